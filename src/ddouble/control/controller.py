@@ -1,0 +1,411 @@
+"""The 500 Hz locomotion controller shared by the real robot and its double.
+
+``Controller.step(state, command, t) -> JointCommand`` is the one entry point: estimator →
+gait → convex MPC (every few ticks, and at every contact change) → swing legs → WBC.
+It never imports a simulator and never reads the wall clock: time is passed in, and the
+optional ``timer`` (e.g. ``time.perf_counter``) is only used to report where time goes.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ddouble.control.estimator import BaseEstimate, EstimatorConfig, StateEstimator
+from ddouble.control.gait import Gait, GaitScheduler, LegPhase, stand, trot
+from ddouble.control.mpc import ConvexMPC, MPCConfig, MPCProblem, gravity_state
+from ddouble.control.swing import SwingConfig, raibert_foothold, swing_trajectory
+from ddouble.control.wbc import WBCConfig, WBCTargets, WholeBodyController
+from ddouble.robot import a1_constants as a1
+from ddouble.robot.model import A1Model, leg_inverse_kinematics
+from ddouble.robot.types import Command, JointCommand, RobotState, quat_to_matrix
+
+
+def wrap_angle(a: float) -> float:
+    """Angle wrapped to [−π, π)."""
+    return (a + np.pi) % (2.0 * np.pi) - np.pi
+
+
+@dataclass
+class ControllerConfig:
+    """Everything that tunes the controller.
+
+    Attributes:
+        control_rate_hz: rate at which ``step`` is called.
+        gait_period_s: trot cycle duration.
+        gait_duty: stance fraction of the trot.
+        mpc_every_ticks: MPC re-solve period in control ticks (also at contact changes).
+        stand_when_idle: switch to a four-legged stand when no motion is commanded.
+        idle_delay_s: how long the command must be zero before standing.
+        max_lin_acc_m_s2: rate limit applied to the commanded velocity.
+        max_yaw_acc_rad_s2: rate limit applied to the commanded yaw rate.
+        max_position_error_m: the integrated desired position stays this close.
+        max_yaw_error_rad: the integrated desired yaw stays this close.
+        swing_kp_nm_per_rad: joint stiffness of swing legs (around the IK targets).
+        swing_kd_nm_s_per_rad: joint damping of swing legs.
+        stance_kd_nm_s_per_rad: joint damping of stance legs.
+        swing_foot_kp: Cartesian stiffness of the swing-foot task, 1/s².
+        swing_foot_kd: Cartesian damping of the swing-foot task, 1/s.
+        base_kp: (6,) feedback on base position / orientation errors in the WBC, 1/s².
+        base_kd: (6,) feedback on base velocity errors in the WBC, 1/s.
+    """
+
+    control_rate_hz: float = 500.0
+    gait_period_s: float = 0.3
+    gait_duty: float = 0.5
+    mpc_every_ticks: int = 5
+    stand_when_idle: bool = True
+    idle_delay_s: float = 0.3
+    max_lin_acc_m_s2: float = 2.0
+    max_yaw_acc_rad_s2: float = 4.0
+    max_position_error_m: float = 0.1
+    max_yaw_error_rad: float = 0.3
+    swing_kp_nm_per_rad: float = 40.0
+    swing_kd_nm_s_per_rad: float = 1.5
+    stance_kd_nm_s_per_rad: float = 0.0
+    swing_foot_kp: float = 400.0
+    swing_foot_kd: float = 40.0
+    base_kp: tuple[float, ...] = (0.0, 0.0, 50.0, 50.0, 50.0, 0.0)
+    base_kd: tuple[float, ...] = (5.0, 5.0, 10.0, 5.0, 5.0, 5.0)
+    mpc: MPCConfig = field(default_factory=MPCConfig)
+    wbc: WBCConfig = field(default_factory=WBCConfig)
+    swing: SwingConfig = field(default_factory=SwingConfig)
+    estimator: EstimatorConfig = field(default_factory=EstimatorConfig)
+
+
+@dataclass
+class ControllerTelemetry:
+    """What the controller computed at its last step (for logs, plots and tests).
+
+    Attributes:
+        estimate: base state estimate.
+        phase: gait phase of each leg.
+        gait: active gait name.
+        command: rate-limited velocity command actually tracked.
+        desired_position_world_m: (3,) base position target.
+        desired_velocity_world_m_s: (3,) base velocity target.
+        desired_yaw_rad: yaw target.
+        mpc_forces_world_n: (4, 3) MPC forces applied this tick.
+        wbc_forces_world_n: (4, 3) WBC contact forces.
+        foot_targets_world_m: (4, 3) swing-foot position targets (NaN for stance feet).
+        mpc_solved: True if the MPC was solved at this tick.
+        wbc_ok: True if the WBC QP met the torque limits.
+        timings_s: seconds spent per stage (estimator, mpc, swing, wbc), when timed.
+    """
+
+    estimate: BaseEstimate
+    phase: LegPhase
+    gait: str
+    command: Command
+    desired_position_world_m: np.ndarray
+    desired_velocity_world_m_s: np.ndarray
+    desired_yaw_rad: float
+    mpc_forces_world_n: np.ndarray
+    wbc_forces_world_n: np.ndarray
+    foot_targets_world_m: np.ndarray
+    mpc_solved: bool
+    wbc_ok: bool
+    timings_s: dict[str, float]
+
+
+class Controller:
+    """MPC + WBC trotting controller for the A1."""
+
+    def __init__(
+        self,
+        config: ControllerConfig | None = None,
+        model: A1Model | None = None,
+        timer: Callable[[], float] | None = None,
+    ) -> None:
+        self.config = cfg = config or ControllerConfig()
+        self.model = model or A1Model()
+        self.timer = timer
+        self.dt_s = 1.0 / cfg.control_rate_hz
+        self.estimator = StateEstimator(self.dt_s, cfg.estimator)
+        self.mpc = ConvexMPC(cfg.mpc)
+        self.wbc = WholeBodyController(cfg.wbc)
+        self.inertia_base = self.model.centroidal_inertia_base(a1.STAND_JOINT_ANGLES_RAD)
+        self.trot_gait: Gait = trot(cfg.gait_period_s, cfg.gait_duty)
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget all state; the next step re-initialises from the measurements."""
+        self.gait = GaitScheduler(stand(), 0.0)
+        self._ticks = 0
+        self._cmd = Command()
+        self._idle_since: float | None = 0.0
+        self._p_des: np.ndarray | None = None
+        self._yaw_des: float | None = None
+        self._prev_stance = np.ones(a1.N_LEGS, dtype=bool)
+        self._liftoff = np.zeros((a1.N_LEGS, 3))
+        self._forces = np.zeros((a1.N_LEGS, 3))
+        self._ground_z = 0.0
+        self._vel_est = np.zeros(3)
+        self.telemetry: ControllerTelemetry | None = None
+        self.fault: str = ""
+
+    # -- helpers -------------------------------------------------------------------------
+    def _now(self) -> float:
+        return self.timer() if self.timer is not None else 0.0
+
+    def _filter_command(self, command: Command) -> Command:
+        dt, cfg = self.dt_s, self.config
+        lin, yaw = cfg.max_lin_acc_m_s2 * dt, cfg.max_yaw_acc_rad_s2 * dt
+        c = self._cmd
+        self._cmd = Command(
+            vx_m_s=c.vx_m_s + float(np.clip(command.vx_m_s - c.vx_m_s, -lin, lin)),
+            vy_m_s=c.vy_m_s + float(np.clip(command.vy_m_s - c.vy_m_s, -lin, lin)),
+            yaw_rate_rad_s=c.yaw_rate_rad_s
+            + float(np.clip(command.yaw_rate_rad_s - c.yaw_rate_rad_s, -yaw, yaw)),
+            body_height_m=c.body_height_m
+            + float(np.clip(command.body_height_m - c.body_height_m, -0.1 * dt, 0.1 * dt)),
+        )
+        return self._cmd
+
+    def _select_gait(self, command: Command, t_s: float) -> None:
+        moving = not command.is_zero()
+        if moving:
+            self._idle_since = None
+            self.gait.request(self.trot_gait, t_s)
+        else:
+            if self._idle_since is None:
+                self._idle_since = t_s
+            if self.config.stand_when_idle and t_s - self._idle_since >= self.config.idle_delay_s:
+                self.gait.request(stand(), t_s)
+
+    def _damping(self, state: RobotState, reason: str) -> JointCommand:
+        self.fault = reason
+        return JointCommand.damping_command(state.q_rad, reason=reason)
+
+    # -- the step ------------------------------------------------------------------------
+    def step(self, state: RobotState, command: Command, t_s: float) -> JointCommand:
+        """Compute the joint command for the measured ``state`` at time ``t_s``.
+
+        Args:
+            state: latest sensor readings.
+            command: operator velocity command (heading frame).
+            t_s: controller time, s (monotonic, from the caller's clock).
+
+        Returns:
+            The joint command; a damping command (``damping=True``, with ``reason``) when
+            the state is not finite or an internal solve fails irrecoverably.
+        """
+        if not state.is_finite():
+            return self._damping(state, "non-finite robot state (NaN/inf in sensors)")
+        cfg = self.config
+        timings: dict[str, float] = {}
+        t0 = self._now()
+
+        cmd = self._filter_command(command)
+        self._select_gait(cmd, t_s)
+        phase = self.gait.update(t_s)
+        stance = phase.stance
+
+        quat = state.base_quat_xyzw
+        snap = self.model.update(quat, state.q_rad, self._vel_est, state.gyro_rad_s, state.dq_rad_s)
+        rot = snap.rotation_world_base
+        if not self.estimator.initialized:
+            self.estimator.reset(snap.foot_offset_world_m)
+        # The foot sphere rolls: its ground contact point, not its centre, is at rest.
+        rel_vel = snap.foot_contact_velocity_world_m_s - self._vel_est
+        est = self.estimator.update(
+            rot, state.accel_m_s2, snap.foot_offset_world_m, rel_vel, stance, phase.progress
+        )
+        self._vel_est = est.lin_vel_world_m_s
+        p, v = est.position_world_m, est.lin_vel_world_m_s
+        feet = p + snap.foot_offset_world_m
+        t1 = self._now()
+        timings["estimator"] = t1 - t0
+
+        # Desired motion: integrate the command, stay close to where the robot is.
+        yaw = float(state.base_rpy_rad[2])
+        if self._yaw_des is None or self._p_des is None:
+            self._yaw_des, self._p_des = yaw, p.copy()
+        self._yaw_des = yaw + float(
+            np.clip(
+                wrap_angle(self._yaw_des + cmd.yaw_rate_rad_s * self.dt_s - yaw),
+                -cfg.max_yaw_error_rad,
+                cfg.max_yaw_error_rad,
+            )
+        )
+        c, s = np.cos(yaw), np.sin(yaw)
+        v_des = np.array([c * cmd.vx_m_s - s * cmd.vy_m_s, s * cmd.vx_m_s + c * cmd.vy_m_s, 0.0])
+        p_des = self._p_des + v_des * self.dt_s
+        p_des[:2] = p[:2] + np.clip(
+            p_des[:2] - p[:2], -cfg.max_position_error_m, cfg.max_position_error_m
+        )
+        if np.any(stance & self._prev_stance):
+            ground = float(np.mean(feet[stance, 2])) - a1.FOOT_RADIUS_M
+            self._ground_z += 0.02 * (ground - self._ground_z)
+        p_des[2] = self._ground_z + cmd.body_height_m
+        self._p_des = p_des
+
+        # Lift-off bookkeeping for swing trajectories.
+        lifted = self._prev_stance & ~stance
+        self._liftoff[lifted] = feet[lifted]
+        contact_changed = bool(np.any(stance != self._prev_stance))
+        self._prev_stance = stance.copy()
+
+        # Footholds of legs in swing (needed by the MPC's lever arms and the swing legs).
+        footholds = feet.copy()
+        for leg in np.flatnonzero(~stance):
+            footholds[leg] = raibert_foothold(
+                int(leg),
+                p,
+                yaw,
+                v,
+                v_des,
+                cmd.yaw_rate_rad_s,
+                float(phase.remaining_s[leg]),
+                self.trot_gait.stance_s,
+                cmd.body_height_m,
+                self._ground_z,
+                cfg.swing,
+            )
+
+        mpc_solved = False
+        if contact_changed or self._ticks % cfg.mpc_every_ticks == 0:
+            mpc_solved = self._solve_mpc(state, snap, p, v, p_des, v_des, cmd, footholds, feet, t_s)
+        self._forces[~stance] = 0.0
+        t2 = self._now()
+        timings["mpc"] = t2 - t1
+
+        # Swing feet: trajectory + Cartesian feedback.
+        foot_acc = np.zeros((a1.N_LEGS, 3))
+        foot_targets = np.full((a1.N_LEGS, 3), np.nan)
+        foot_vel_targets = np.zeros((a1.N_LEGS, 3))
+        swing_s = self.trot_gait.swing_s
+        for leg in np.flatnonzero(~stance):
+            pos, vel, acc = swing_trajectory(
+                self._liftoff[leg], footholds[leg], float(phase.progress[leg]), swing_s, cfg.swing
+            )
+            foot_targets[leg], foot_vel_targets[leg] = pos, vel
+            foot_acc[leg] = (
+                acc
+                + cfg.swing_foot_kp * (pos - feet[leg])
+                + cfg.swing_foot_kd * (vel - snap.foot_velocity_world_m_s[leg])
+            )
+        t3 = self._now()
+        timings["swing"] = t3 - t2
+
+        # Base acceleration implied by the planned forces, plus feedback.
+        mass = self.model.mass_kg
+        com = snap.com_offset_world_m
+        f_sum = self._forces.sum(axis=0)
+        lin_acc = f_sum / mass + np.array([0.0, 0.0, -a1.GRAVITY_M_S2])
+        torque = np.cross(feet - (p + com), self._forces).sum(axis=0)
+        inertia_world = rot @ self.inertia_base @ rot.T
+        ang_acc = np.linalg.solve(inertia_world, torque)
+        kp, kd = np.asarray(cfg.base_kp), np.asarray(cfg.base_kd)
+        omega_world = rot @ state.gyro_rad_s
+        rot_err = _rotation_error(rot, state.base_rpy_rad, self._yaw_des)
+        lin_acc = lin_acc + kp[:3] * (p_des - p) + kd[:3] * (v_des - v)
+        omega_des = np.array([0.0, 0.0, cmd.yaw_rate_rad_s])
+        ang_acc = ang_acc + kp[3:] * rot_err + kd[3:] * (omega_des - omega_world)
+        wbc = self.wbc.solve(
+            snap,
+            WBCTargets(stance, self._forces, lin_acc, ang_acc, foot_acc),
+        )
+        t4 = self._now()
+        timings["wbc"] = t4 - t3
+
+        joint_cmd = self._joint_command(
+            state, snap, wbc.tau_nm, stance, foot_targets, foot_vel_targets, p, v, rot
+        )
+        self.telemetry = ControllerTelemetry(
+            estimate=est,
+            phase=phase,
+            gait=self.gait.gait.name,
+            command=cmd,
+            desired_position_world_m=p_des,
+            desired_velocity_world_m_s=v_des,
+            desired_yaw_rad=self._yaw_des,
+            mpc_forces_world_n=self._forces.copy(),
+            wbc_forces_world_n=wbc.forces_world_n,
+            foot_targets_world_m=foot_targets,
+            mpc_solved=mpc_solved,
+            wbc_ok=wbc.ok,
+            timings_s=timings,
+        )
+        self._ticks += 1
+        return joint_cmd
+
+    def _solve_mpc(self, state, snap, p, v, p_des, v_des, cmd, footholds, feet, t_s) -> bool:
+        mcfg = self.mpc.config
+        n, dt = mcfg.horizon, mcfg.dt_s
+        com_off = snap.com_offset_world_m
+        rpy = state.base_rpy_rad
+        yaw = float(rpy[2])
+        x0 = np.zeros(13)
+        x0[0:3] = rpy
+        x0[3:6] = p + com_off
+        x0[6:9] = snap.rotation_world_base @ state.gyro_rad_s
+        x0[9:12] = v
+        x0[12] = gravity_state()
+        k = np.arange(1, n + 1)[:, None]
+        x_ref = np.zeros((n, 13))
+        yaw_ref = yaw + wrap_angle(self._yaw_des - yaw)
+        x_ref[:, 2] = yaw_ref + cmd.yaw_rate_rad_s * k[:, 0] * dt
+        x_ref[:, 3:6] = p_des + com_off + v_des * (k * dt)
+        x_ref[:, 8] = cmd.yaw_rate_rad_s
+        x_ref[:, 9:12] = v_des
+        x_ref[:, 12] = gravity_state()
+        contact = self.gait.contact_schedule(t_s, dt, n)
+        stance_now = contact[0]
+        foot_world = np.where(stance_now[:, None], feet, footholds)
+        # Lever arms from the CoM as it is predicted to move (not from the reference,
+        # which may lead or lag the robot).
+        com_pred = (p + com_off)[None, :] + v_des[None, :] * (k * dt)
+        offsets = foot_world[None, :, :] - com_pred[:, None, :]
+        sol = self.mpc.solve(
+            MPCProblem(x0, x_ref, offsets, contact, self.model.mass_kg, self.inertia_base)
+        )
+        if sol.ok:
+            self._forces = sol.forces_world_n[0].copy()
+        else:
+            # Keep the robot up: share its weight among the stance feet.
+            n_st = max(int(stance_now.sum()), 1)
+            self._forces = np.zeros((a1.N_LEGS, 3))
+            self._forces[stance_now, 2] = self.model.mass_kg * a1.GRAVITY_M_S2 / n_st
+        return sol.ok
+
+    def _joint_command(self, state, snap, tau, stance, foot_targets, foot_vel_targets, p, v, rot):
+        cfg = self.config
+        q_des = state.q_rad.copy()
+        dq_des = state.dq_rad_s.copy()
+        kp = np.zeros(a1.N_JOINTS)
+        kd = np.full(a1.N_JOINTS, cfg.stance_kd_nm_s_per_rad)
+        omega_world = rot @ state.gyro_rad_s
+        for leg in np.flatnonzero(~stance):
+            sl = slice(3 * leg, 3 * leg + 3)
+            target_base = rot.T @ (foot_targets[leg] - p)
+            q_des[sl] = leg_inverse_kinematics(int(leg), target_base)
+            rel_world = foot_vel_targets[leg] - v - np.cross(omega_world, foot_targets[leg] - p)
+            j_leg = rot.T @ snap.foot_jacobian_world[leg][:, 6 + 3 * leg : 9 + 3 * leg]
+            try:
+                dq_des[sl] = np.linalg.solve(j_leg, rot.T @ rel_world)
+            except np.linalg.LinAlgError:
+                dq_des[sl] = 0.0
+            kp[sl] = cfg.swing_kp_nm_per_rad
+            kd[sl] = cfg.swing_kd_nm_s_per_rad
+        dq_des = np.clip(dq_des, -a1.JOINT_VELOCITY_LIMIT_RAD_S, a1.JOINT_VELOCITY_LIMIT_RAD_S)
+        return JointCommand(
+            tau_ff_nm=tau,
+            q_des_rad=q_des,
+            dq_des_rad_s=dq_des,
+            kp_nm_per_rad=kp,
+            kd_nm_s_per_rad=kd,
+        )
+
+
+def _rotation_error(rot: np.ndarray, rpy: np.ndarray, yaw_des: float) -> np.ndarray:
+    """World-frame orientation error (3,) towards level attitude at ``yaw_des`` (small angle)."""
+    c, s = np.cos(yaw_des), np.sin(yaw_des)
+    r_des = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    e = r_des @ rot.T
+    return 0.5 * np.array([e[2, 1] - e[1, 2], e[0, 2] - e[2, 0], e[1, 0] - e[0, 1]])
+
+
+__all__ = ["Controller", "ControllerConfig", "ControllerTelemetry", "quat_to_matrix"]

@@ -1,0 +1,165 @@
+"""Base state estimation: IMU + leg kinematics linear Kalman filter.
+
+State ``x = [p (3), v (3), p_foot (4×3)]`` in the world frame (base origin position and
+velocity, foot-centre positions).  The accelerometer drives the prediction; stance feet
+are assumed fixed, which makes the foot offsets from leg kinematics (position) and the
+foot velocities relative to the base (velocity) measurements of the base state.  Feet in
+swing get a large process noise so they follow the kinematics freely.  Orientation and
+angular velocity come straight from the IMU.  (After Bledt et al. 2018, MIT Cheetah 3.)
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ddouble.robot.a1_constants import FOOT_RADIUS_M, GRAVITY_M_S2, N_LEGS
+
+
+@dataclass
+class EstimatorConfig:
+    """Noise densities (MIT Cheetah values) and the stance trust window.
+
+    Attributes:
+        accel_noise: process noise on position from IMU integration.
+        accel_vel_noise: process noise on velocity.
+        foot_noise: process noise on a stance foot position.
+        foot_pos_meas_noise: measurement noise of a foot offset, m.
+        foot_vel_meas_noise: measurement noise of a foot velocity, m/s.
+        trust_window: fraction of the stance at its start and end where measurements
+            are trusted progressively less.
+        swing_inflation: variance multiplier for untrusted legs.
+    """
+
+    accel_noise: float = 0.02
+    accel_vel_noise: float = 0.02
+    foot_noise: float = 0.002
+    foot_pos_meas_noise: float = 0.001
+    foot_vel_meas_noise: float = 0.1
+    trust_window: float = 0.2
+    swing_inflation: float = 1000.0
+
+
+@dataclass
+class BaseEstimate:
+    """Estimated base state.
+
+    Attributes:
+        position_world_m: (3,) base origin.
+        lin_vel_world_m_s: (3,) base origin velocity.
+        foot_position_world_m: (4, 3) foot-centre positions.
+    """
+
+    position_world_m: np.ndarray
+    lin_vel_world_m_s: np.ndarray
+    foot_position_world_m: np.ndarray
+
+
+class StateEstimator:
+    """Linear Kalman filter over base position/velocity and foot positions."""
+
+    N = 6 + 3 * N_LEGS
+
+    def __init__(self, dt_s: float, config: EstimatorConfig | None = None) -> None:
+        self.dt_s = dt_s
+        self.config = config or EstimatorConfig()
+        n = self.N
+        self.A = np.eye(n)
+        self.A[0:3, 3:6] = dt_s * np.eye(3)
+        self.B = np.zeros((n, 3))
+        self.B[3:6] = dt_s * np.eye(3)
+        # Measurements: foot offsets (p_i − p) and velocities (−v), 12 + 12 rows.
+        C = np.zeros((24, n))
+        for i in range(N_LEGS):
+            C[3 * i : 3 * i + 3, 0:3] = -np.eye(3)
+            C[3 * i : 3 * i + 3, 6 + 3 * i : 9 + 3 * i] = np.eye(3)
+            C[12 + 3 * i : 15 + 3 * i, 3:6] = np.eye(3)
+        self.C = C
+        self.x = np.zeros(n)
+        self.P = np.eye(n) * 1e-2
+        self.initialized = False
+
+    def reset(self, foot_offset_world_m: np.ndarray, ground_height_m: float = 0.0) -> None:
+        """Start at rest with the feet on the ground below the base.
+
+        Args:
+            foot_offset_world_m: (4, 3) foot centre minus base origin, world axes.
+            ground_height_m: ground height under the robot.
+        """
+        z = ground_height_m + FOOT_RADIUS_M - float(np.mean(foot_offset_world_m[:, 2]))
+        self.x[:] = 0.0
+        self.x[2] = z
+        self.x[6:] = (foot_offset_world_m + self.x[0:3]).ravel()
+        self.P = np.eye(self.N) * 1e-3
+        self.initialized = True
+
+    def update(
+        self,
+        rotation_world_base: np.ndarray,
+        accel_m_s2: np.ndarray,
+        foot_offset_world_m: np.ndarray,
+        foot_rel_vel_world_m_s: np.ndarray,
+        stance: np.ndarray,
+        stance_progress: np.ndarray,
+    ) -> BaseEstimate:
+        """One predict + correct step.
+
+        Args:
+            rotation_world_base: (3, 3) IMU orientation.
+            accel_m_s2: (3,) accelerometer specific force, base frame.
+            foot_offset_world_m: (4, 3) kinematic foot offsets from the base origin.
+            foot_rel_vel_world_m_s: (4, 3) foot velocity relative to the base origin
+                (joint motion and base rotation), world axes.
+            stance: (4,) legs assumed on the ground.
+            stance_progress: (4,) progress [0, 1] through the stance of each leg.
+        """
+        if not self.initialized:
+            self.reset(foot_offset_world_m)
+        cfg, dt = self.config, self.dt_s
+        acc_world = rotation_world_base @ accel_m_s2 - np.array([0.0, 0.0, GRAVITY_M_S2])
+        x = self.A @ self.x + self.B @ acc_world
+        x[0:3] += 0.5 * dt * dt * acc_world
+
+        w = cfg.trust_window
+        trust = np.where(
+            stance,
+            np.clip(np.minimum(stance_progress, 1.0 - stance_progress) / max(w, 1e-6), 0.0, 1.0),
+            0.0,
+        )
+        # Always keep some trust so that a stand (progress 0) still anchors the base.
+        trust = np.where(stance & (stance_progress == 0.0), 1.0, trust)
+        inflate = 1.0 + (1.0 - trust) * cfg.swing_inflation
+
+        q_diag = np.empty(self.N)
+        q_diag[0:3] = dt / 20.0 * cfg.accel_noise
+        q_diag[3:6] = dt * GRAVITY_M_S2 / 20.0 * cfg.accel_vel_noise
+        q_diag[6:] = np.repeat(dt * cfg.foot_noise * inflate, 3)
+        r_diag = np.concatenate(
+            [
+                np.repeat(cfg.foot_pos_meas_noise * inflate, 3),
+                np.repeat(cfg.foot_vel_meas_noise * inflate, 3),
+            ]
+        )
+        P = self.A @ self.P @ self.A.T
+        P[np.diag_indices(self.N)] += q_diag
+
+        y = np.concatenate([foot_offset_world_m.ravel(), -foot_rel_vel_world_m_s.ravel()])
+        C = self.C
+        PCt = P @ C.T
+        S = C @ PCt
+        S[np.diag_indices(24)] += r_diag
+        K = np.linalg.solve(S, PCt.T).T
+        x = x + K @ (y - C @ x)
+        P = P - K @ C @ P
+        self.P = 0.5 * (P + P.T)
+        self.x = x
+        return self.estimate()
+
+    def estimate(self) -> BaseEstimate:
+        """Current estimate (copies)."""
+        return BaseEstimate(
+            position_world_m=self.x[0:3].copy(),
+            lin_vel_world_m_s=self.x[3:6].copy(),
+            foot_position_world_m=self.x[6:].reshape(N_LEGS, 3).copy(),
+        )

@@ -1,0 +1,120 @@
+"""Gait scheduling: which feet are in stance, now and over the MPC horizon."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ddouble.robot.a1_constants import N_LEGS
+
+
+@dataclass(frozen=True)
+class Gait:
+    """A periodic gait.
+
+    Attributes:
+        name: gait name.
+        period_s: duration of one gait cycle.
+        duty: stance fraction of the cycle for each leg (1.0: always in stance).
+        offsets: (4,) phase at which each leg's stance starts, in cycles [0, 1).
+    """
+
+    name: str
+    period_s: float
+    duty: float
+    offsets: tuple[float, float, float, float]
+
+    @property
+    def stance_s(self) -> float:
+        return self.period_s * self.duty
+
+    @property
+    def swing_s(self) -> float:
+        return self.period_s * (1.0 - self.duty)
+
+
+def trot(period_s: float = 0.3, duty: float = 0.5) -> Gait:
+    """Diagonal pairs FL+RR and FR+RL alternate."""
+    return Gait("trot", period_s, duty, (0.0, 0.5, 0.5, 0.0))
+
+
+def stand() -> Gait:
+    """All four feet on the ground."""
+    return Gait("stand", 1.0, 1.0, (0.0, 0.0, 0.0, 0.0))
+
+
+@dataclass
+class LegPhase:
+    """Where each leg is in its cycle at one instant (arrays of shape (4,)).
+
+    Attributes:
+        stance: True for legs that should be on the ground.
+        progress: fraction [0, 1) of the current stance or swing elapsed.
+        remaining_s: time left in the current stance or swing.
+    """
+
+    stance: np.ndarray
+    progress: np.ndarray
+    remaining_s: np.ndarray
+
+
+@dataclass
+class GaitScheduler:
+    """Runs a gait and switches gaits only when it is safe (all four feet down).
+
+    Attributes:
+        gait: active gait.
+        start_time_s: time the active gait started (phase 0).
+    """
+
+    gait: Gait = field(default_factory=stand)
+    start_time_s: float = 0.0
+    _pending: Gait | None = None
+
+    def request(self, gait: Gait, t_s: float) -> None:
+        """Ask for ``gait``; a walking gait starts at once, stopping waits for a touchdown."""
+        if gait.name == self.gait.name:
+            self._pending = None
+            return
+        if self.gait.duty >= 1.0:
+            self.gait, self.start_time_s, self._pending = gait, t_s, None
+        else:
+            self._pending = gait
+
+    def _cycle_phase(self, t_s: float) -> np.ndarray:
+        cycles = (t_s - self.start_time_s) / self.gait.period_s
+        return (cycles + np.asarray(self.gait.offsets)) % 1.0
+
+    def update(self, t_s: float) -> LegPhase:
+        """Advance to time ``t_s`` (applying a pending switch at a touchdown) and report."""
+        if self._pending is not None:
+            # Switch when every swinging leg is within 3 % of its touchdown: for a trot that
+            # is the end of each half cycle, when one pair lands as the other would lift.
+            now = self.phase_at(t_s)
+            if np.all(now.stance | (now.progress > 0.97)):
+                self.gait, self.start_time_s, self._pending = self._pending, t_s, None
+        return self.phase_at(t_s)
+
+    def phase_at(self, t_s: float) -> LegPhase:
+        """Leg phases of the active gait at ``t_s`` (no switching)."""
+        g = self.gait
+        if g.duty >= 1.0:
+            ones = np.ones(N_LEGS, dtype=bool)
+            return LegPhase(ones, np.zeros(N_LEGS), np.full(N_LEGS, np.inf))
+        phi = self._cycle_phase(t_s)
+        stance = phi < g.duty
+        progress = np.where(stance, phi / g.duty, (phi - g.duty) / (1.0 - g.duty))
+        remaining = np.where(stance, (g.duty - phi), (1.0 - phi)) * g.period_s
+        return LegPhase(stance, progress, remaining)
+
+    def contact_schedule(self, t_s: float, dt_s: float, steps: int) -> np.ndarray:
+        """(steps, 4) predicted stance flags at ``t_s + k·dt_s`` (mid-interval sampling)."""
+        g = self.gait
+        if g.duty >= 1.0:
+            return np.ones((steps, N_LEGS), dtype=bool)
+        times = t_s + (np.arange(steps) + 0.5) * dt_s
+        cycles = (times[:, None] - self.start_time_s) / g.period_s + np.asarray(g.offsets)
+        sched = (cycles % 1.0) < g.duty
+        sched[0] = self.phase_at(t_s).stance
+        return sched

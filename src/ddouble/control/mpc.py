@@ -1,0 +1,193 @@
+"""Convex centroidal MPC (Di Carlo et al. 2018), condensed to ground-reaction forces.
+
+State ``x = [Θ (roll, pitch, yaw), p_com, ω_world, v_com, −g]`` (13,), input the four
+feet's ground-reaction forces in the world frame (12,).  Linearised about the reference
+yaw; the discretisation ``I + A dt + A² dt²/2`` is exact because ``A³ = 0`` and ``A²B = 0``.
+Force variables of feet the contact schedule puts in swing are removed before solving.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ddouble.control.qp import solve_qp
+from ddouble.robot.a1_constants import GRAVITY_M_S2, N_LEGS
+
+
+@dataclass
+class MPCConfig:
+    """MPC settings.
+
+    Attributes:
+        horizon: number of prediction steps.
+        dt_s: prediction step.
+        weights: (12,) state weights (rpy, p, ω, v).
+        force_weight: α, weight on the squared forces, 1/N².
+        friction_coefficient: μ of the friction pyramid.
+        force_min_n: minimum normal force of a stance foot.
+        force_max_n: maximum normal force of a stance foot.
+    """
+
+    horizon: int = 10
+    dt_s: float = 0.03
+    weights: tuple[float, ...] = (2.0, 2.0, 10.0, 2.0, 2.0, 50.0, 0.1, 0.1, 0.3, 0.5, 0.5, 0.2)
+    force_weight: float = 2e-5
+    friction_coefficient: float = 0.5
+    force_min_n: float = 1.0
+    force_max_n: float = 160.0
+
+
+@dataclass
+class MPCProblem:
+    """Inputs of one MPC solve.
+
+    Attributes:
+        x0: (13,) current state.
+        x_ref: (horizon, 13) reference states at steps 1..horizon.
+        foot_offsets_world_m: (horizon, 4, 3) foot positions minus the CoM, per step.
+        contact: (horizon, 4) stance flags per step.
+        mass_kg: total mass.
+        inertia_base: (3, 3) rotational inertia about the CoM in the base frame.
+    """
+
+    x0: np.ndarray
+    x_ref: np.ndarray
+    foot_offsets_world_m: np.ndarray
+    contact: np.ndarray
+    mass_kg: float
+    inertia_base: np.ndarray
+
+
+@dataclass
+class MPCSolution:
+    """Result of one MPC solve.
+
+    Attributes:
+        forces_world_n: (horizon, 4, 3) planned ground-reaction forces (zero in swing).
+        ok: True when the QP was solved.
+        predicted_states: (horizon, 13) predicted trajectory.
+    """
+
+    forces_world_n: np.ndarray
+    ok: bool
+    predicted_states: np.ndarray = field(default_factory=lambda: np.zeros((0, 13)))
+
+
+def _skew(v: np.ndarray) -> np.ndarray:
+    """(..., 3, 3) cross-product matrices of (..., 3) vectors."""
+    s = np.zeros((*v.shape[:-1], 3, 3))
+    s[..., 0, 1], s[..., 0, 2] = -v[..., 2], v[..., 1]
+    s[..., 1, 0], s[..., 1, 2] = v[..., 2], -v[..., 0]
+    s[..., 2, 0], s[..., 2, 1] = -v[..., 1], v[..., 0]
+    return s
+
+
+class ConvexMPC:
+    """Condensed convex MPC solved as a dense QP."""
+
+    def __init__(self, config: MPCConfig | None = None) -> None:
+        self.config = config or MPCConfig()
+        n = self.config.horizon
+        self._q_sqrt = np.tile(np.sqrt(np.append(self.config.weights, 0.0)), n)
+
+    def dynamics(
+        self,
+        yaw_rad: float,
+        foot_offsets_world_m: np.ndarray,
+        mass_kg: float,
+        inertia_base: np.ndarray,
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Discrete (Ad (13, 13), Bd (n, 13, 12)) for per-step foot offsets (n, 4, 3)."""
+        dt = self.config.dt_s
+        c, s = np.cos(yaw_rad), np.sin(yaw_rad)
+        rz = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+        A = np.zeros((13, 13))
+        A[0:3, 6:9] = rz.T
+        A[3:6, 9:12] = np.eye(3)
+        A[11, 12] = 1.0
+        Ad = np.eye(13) + A * dt + (A @ A) * (0.5 * dt * dt)
+        inv_inertia = rz @ np.linalg.inv(inertia_base) @ rz.T
+        steps = foot_offsets_world_m.shape[0]
+        Bc = np.zeros((steps, 13, 12))
+        ang = inv_inertia @ _skew(foot_offsets_world_m)  # (steps, 4, 3, 3)
+        Bc[:, 6:9, :] = ang.transpose(0, 2, 1, 3).reshape(steps, 3, 12)
+        Bc[:, 9:12, :] = np.tile(np.eye(3) / mass_kg, (1, N_LEGS))
+        Bd = Bc * dt + (A @ Bc) * (0.5 * dt * dt)
+        return Ad, Bd
+
+    def solve(self, problem: MPCProblem) -> MPCSolution:
+        """Plan forces over the horizon; swing feet get exactly zero force."""
+        cfg = self.config
+        n = cfg.horizon
+        Ad, Bd = self.dynamics(
+            float(problem.x_ref[0, 2]),
+            problem.foot_offsets_world_m,
+            problem.mass_kg,
+            problem.inertia_base,
+        )
+        powers = np.empty((n + 1, 13, 13))
+        powers[0] = np.eye(13)
+        for m in range(1, n + 1):
+            powers[m] = Ad @ powers[m - 1]
+        Aqp = powers[1:].reshape(n * 13, 13)
+
+        # Condensed input matrix restricted to stance-force columns: the column block of
+        # step j holds Ad^(k-j) Bd_j in the row block of every step k >= j.
+        contact = problem.contact
+        counts = 3 * contact.sum(axis=1)
+        cols = np.flatnonzero(np.repeat(contact.reshape(-1), 3))
+        Bqp = np.zeros((n * 13, cols.size))
+        start = 0
+        for j in range(n):
+            c_j = int(counts[j])
+            if c_j == 0:
+                continue
+            bd = Bd[j][:, np.repeat(contact[j], 3)]
+            Bqp[j * 13 :, start : start + c_j] = (powers[: n - j] @ bd).reshape(-1, c_j)
+            start += c_j
+        Bw = Bqp * self._q_sqrt[:, None]
+        err0 = (Aqp @ problem.x0 - problem.x_ref.reshape(-1)) * self._q_sqrt
+        H = 2.0 * (Bw.T @ Bw)
+        H[np.diag_indices(cols.size)] += 2.0 * cfg.force_weight
+        g = 2.0 * Bw.T @ err0
+
+        n_f = cols.size // 3
+        mu = cfg.friction_coefficient
+        lb = np.tile([-np.inf, -np.inf, cfg.force_min_n], n_f)
+        ub = np.tile([np.inf, np.inf, cfg.force_max_n], n_f)
+        lb[np.isinf(lb)] = -1e30
+        ub[np.isinf(ub)] = 1e30
+        A_ineq = friction_pyramid_matrix(n_f, mu)
+        res = solve_qp(
+            H,
+            g,
+            lb=lb,
+            ub=ub,
+            A=A_ineq,
+            upper=np.zeros(4 * n_f),
+            lower=np.full(4 * n_f, -1e30),
+        )
+        u = np.zeros(n * 12)
+        if res.ok:
+            u[cols] = res.x
+            predicted = (Aqp @ problem.x0 + Bqp @ res.x).reshape(n, 13)
+        else:
+            predicted = np.zeros((0, 13))
+        forces = u.reshape(n, N_LEGS, 3)
+        return MPCSolution(forces, res.ok, predicted)
+
+
+def friction_pyramid_matrix(n_forces: int, mu: float) -> np.ndarray:
+    """(4 n, 3 n) rows ``±f_x − μ f_z ≤ 0``, ``±f_y − μ f_z ≤ 0`` for n stacked forces."""
+    cone = np.array([[1.0, 0, -mu], [-1.0, 0, -mu], [0, 1.0, -mu], [0, -1.0, -mu]])
+    out = np.zeros((4 * n_forces, 3 * n_forces))
+    for i in range(n_forces):
+        out[4 * i : 4 * i + 4, 3 * i : 3 * i + 3] = cone
+    return out
+
+
+def gravity_state() -> float:
+    """Value of the MPC's 13th state (−g)."""
+    return -GRAVITY_M_S2

@@ -1,0 +1,117 @@
+"""Swing-leg footholds (Raibert heuristic with velocity feedback) and foot trajectories."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ddouble.robot import a1_constants as a1
+
+
+@dataclass
+class SwingConfig:
+    """Swing-leg settings.
+
+    Attributes:
+        height_m: apex height of the foot above the line from lift-off to touchdown.
+        velocity_gain: Raibert feedback gain on the velocity error, s.
+        max_step_offset_m: clamp on the foothold offset from the nominal position.
+        touchdown_speed_m_s: downward foot speed at touchdown (soft landing, seeks ground).
+    """
+
+    height_m: float = 0.08
+    velocity_gain: float = 0.05
+    max_step_offset_m: float = 0.2
+    touchdown_speed_m_s: float = 0.1
+
+
+def min_jerk(s: float) -> tuple[float, float, float]:
+    """Quintic 0→1 blend and its first and second derivatives at ``s`` ∈ [0, 1]."""
+    s = min(max(s, 0.0), 1.0)
+    return (
+        s**3 * (10 - 15 * s + 6 * s * s),
+        30 * s * s * (1 - s) ** 2,
+        60 * s * (1 - s) * (1 - 2 * s),
+    )
+
+
+def nominal_foot_offsets_base() -> np.ndarray:
+    """(4, 3) foot positions under the thighs in the base frame (z = 0)."""
+    off = a1.HIP_OFFSETS_IN_BASE_M.copy()
+    off[:, 1] += a1.LEG_SIDE_SIGN * a1.THIGH_OFFSET_M
+    off[:, 2] = 0.0
+    return off
+
+
+def raibert_foothold(
+    leg: int,
+    base_pos_world_m: np.ndarray,
+    yaw_rad: float,
+    base_vel_world_m_s: np.ndarray,
+    des_vel_world_m_s: np.ndarray,
+    des_yaw_rate_rad_s: float,
+    time_to_touchdown_s: float,
+    stance_s: float,
+    body_height_m: float,
+    ground_z_m: float,
+    config: SwingConfig,
+) -> np.ndarray:
+    """World foothold (3,) of one leg for its next touchdown (foot-centre position).
+
+    ``p = hip(t_td) + v_des·T_st/2 + k (v − v_des) + ½ h/g (v × ω_des)``, where hip(t_td)
+    is the nominal foot position under the thigh, moved with the desired motion until
+    touchdown and rotated by the desired yaw over half the next stance.
+    """
+    yaw_future = yaw_rad + des_yaw_rate_rad_s * (time_to_touchdown_s + 0.5 * stance_s)
+    c, s = np.cos(yaw_future), np.sin(yaw_future)
+    off = nominal_foot_offsets_base()[leg]
+    hip = base_pos_world_m + np.array([c * off[0] - s * off[1], s * off[0] + c * off[1], 0.0])
+    hip = hip + des_vel_world_m_s * time_to_touchdown_s
+    v = base_vel_world_m_s
+    step = des_vel_world_m_s * (0.5 * stance_s) + config.velocity_gain * (v - des_vel_world_m_s)
+    omega = np.array([0.0, 0.0, des_yaw_rate_rad_s])
+    step = step + 0.5 * body_height_m / a1.GRAVITY_M_S2 * np.cross(v, omega)
+    step[2] = 0.0
+    norm = np.linalg.norm(step[:2])
+    if norm > config.max_step_offset_m:
+        step *= config.max_step_offset_m / norm
+    target = hip + step
+    target[2] = ground_z_m + a1.FOOT_RADIUS_M
+    return target
+
+
+def swing_trajectory(
+    start_m: np.ndarray,
+    end_m: np.ndarray,
+    progress: float,
+    duration_s: float,
+    config: SwingConfig,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Desired foot position, velocity and acceleration (each (3,)) during a swing.
+
+    Horizontal motion is a min-jerk blend from lift-off to touchdown; vertical motion rises
+    to the apex in the first half and descends in the second, ending with a small
+    downward speed so that a late ground contact is still found.
+    """
+    T = max(duration_s, 1e-3)
+    b, db, ddb = min_jerk(progress)
+    delta = end_m - start_m
+    pos = start_m + delta * b
+    vel = delta * (db / T)
+    acc = delta * (ddb / (T * T))
+    apex = max(start_m[2], end_m[2]) + config.height_m
+    if progress < 0.5:
+        h, dh, ddh = min_jerk(2.0 * progress)
+        z0, z1, scale = start_m[2], apex, 2.0 / T
+    else:
+        h, dh, ddh = min_jerk(2.0 * progress - 1.0)
+        z0, z1, scale = apex, end_m[2], 2.0 / T
+    pos[2] = z0 + (z1 - z0) * h
+    vel[2] = (z1 - z0) * dh * scale
+    acc[2] = (z1 - z0) * ddh * scale * scale
+    if progress >= 0.5:
+        # Blend in a constant descent speed over the last part of the swing.
+        w = min(max((progress - 0.75) / 0.25, 0.0), 1.0)
+        vel[2] -= config.touchdown_speed_m_s * w
+    return pos, vel, acc

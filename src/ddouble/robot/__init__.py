@@ -1,0 +1,1 @@
+"""The robot: constants, kinematics/dynamics model, state types and the robot interface."""

@@ -1,0 +1,192 @@
+"""Pinocchio model of the A1 with a free-flyer root.
+
+Conventions (pinocchio's): configuration ``q = [p_base (3), quat_xyzw (4), joints (12)]``,
+velocity ``v = [v_base (3, base frame), ω_base (3, base frame), dq (12)]``.  The base
+position does not change the Jacobians, the mass matrix or the nonlinear effects, so
+:meth:`A1Model.update` evaluates everything with the base at the world origin and reports
+foot positions *relative to the base origin*, expressed in world axes.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+
+from ddouble.robot import a1_constants as a1
+
+_LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+
+
+@dataclass
+class KinematicsSnapshot:
+    """Kinematics and dynamics at one instant (base at the origin, world-aligned axes).
+
+    Attributes:
+        rotation_world_base: (3, 3) R, world←base.
+        foot_offset_world_m: (4, 3) foot centre minus base origin, world axes.
+        foot_velocity_world_m_s: (4, 3) foot centre velocity (base motion included).
+        foot_contact_velocity_world_m_s: (4, 3) velocity of the point of the foot sphere
+            touching the ground (zero for a foot rolling without slipping).
+        foot_jacobian_world: (4, 3, 18) d(foot velocity, world)/d(v).
+        foot_drift_world_m_s2: (4, 3) foot classical acceleration at zero generalized
+            acceleration (the J̇v term).
+        mass_matrix: (18, 18) M(q).
+        nonlinear_effects: (18,) h(q, v) = C(q, v) v + g(q).
+        v: (18,) the generalized velocity used.
+        com_offset_world_m: (3,) centre of mass minus base origin, world axes.
+    """
+
+    rotation_world_base: np.ndarray
+    foot_offset_world_m: np.ndarray
+    foot_velocity_world_m_s: np.ndarray
+    foot_contact_velocity_world_m_s: np.ndarray
+    foot_jacobian_world: np.ndarray
+    foot_drift_world_m_s2: np.ndarray
+    mass_matrix: np.ndarray
+    nonlinear_effects: np.ndarray
+    v: np.ndarray
+    com_offset_world_m: np.ndarray
+
+
+class A1Model:
+    """Kinematics and rigid-body dynamics of the A1 (pinocchio, free-flyer root)."""
+
+    def __init__(self, urdf: str | Path | None = None) -> None:
+        path = Path(urdf) if urdf is not None else a1.urdf_path()
+        if not path.is_file():
+            raise FileNotFoundError(f"URDF not found: {path}")
+        self.model = pin.buildModelFromUrdf(str(path), pin.JointModelFreeFlyer())
+        self.data = self.model.createData()
+        names = [self.model.names[i] for i in range(2, self.model.njoints)]
+        if tuple(names) != a1.JOINT_NAMES:
+            raise ValueError(f"unexpected joint order in {path}: {names}")
+        self.foot_frame_ids = [self.model.getFrameId(f) for f in a1.FOOT_FRAMES]
+        self.mass_kg = float(pin.computeTotalMass(self.model))
+        self._q = pin.neutral(self.model)
+        self._zero_a = np.zeros(self.model.nv)
+
+    @property
+    def nv(self) -> int:
+        """Number of generalized velocities (18)."""
+        return self.model.nv
+
+    def configuration(
+        self, base_pos_world_m: np.ndarray, quat_xyzw: np.ndarray, q_rad: np.ndarray
+    ) -> np.ndarray:
+        """Pinocchio configuration (19,) from a base pose and 12 joint angles."""
+        return np.concatenate([base_pos_world_m, quat_xyzw, q_rad])
+
+    def generalized_velocity(
+        self,
+        rotation_world_base: np.ndarray,
+        base_lin_vel_world_m_s: np.ndarray,
+        gyro_rad_s: np.ndarray,
+        dq_rad_s: np.ndarray,
+    ) -> np.ndarray:
+        """Pinocchio velocity (18,): base linear velocity converted to the base frame."""
+        return np.concatenate(
+            [rotation_world_base.T @ base_lin_vel_world_m_s, gyro_rad_s, dq_rad_s]
+        )
+
+    def update(
+        self,
+        quat_xyzw: np.ndarray,
+        q_rad: np.ndarray,
+        base_lin_vel_world_m_s: np.ndarray,
+        gyro_rad_s: np.ndarray,
+        dq_rad_s: np.ndarray,
+    ) -> KinematicsSnapshot:
+        """Evaluate kinematics and dynamics with the base at the world origin.
+
+        Args:
+            quat_xyzw: (4,) base orientation world←base.
+            q_rad: (12,) joint positions.
+            base_lin_vel_world_m_s: (3,) base linear velocity, world frame.
+            gyro_rad_s: (3,) base angular velocity, base frame.
+            dq_rad_s: (12,) joint velocities.
+        """
+        model, data = self.model, self.data
+        q = self._q
+        q[:3] = 0.0
+        q[3:7] = quat_xyzw / np.linalg.norm(quat_xyzw)
+        q[7:] = q_rad
+        rot = pin.Quaternion(q[6], q[3], q[4], q[5]).toRotationMatrix()
+        v = self.generalized_velocity(rot, base_lin_vel_world_m_s, gyro_rad_s, dq_rad_s)
+        pin.computeAllTerms(model, data, q, v)
+        # Second-order kinematics with zero acceleration give the J̇v drift terms.
+        pin.forwardKinematics(model, data, q, v, self._zero_a)
+        pin.updateFramePlacements(model, data)
+        offsets = np.empty((4, 3))
+        vels = np.empty((4, 3))
+        contact_vels = np.empty((4, 3))
+        to_contact = np.array([0.0, 0.0, -a1.FOOT_RADIUS_M])
+        jacs = np.empty((4, 3, model.nv))
+        drifts = np.empty((4, 3))
+        for i, fid in enumerate(self.foot_frame_ids):
+            offsets[i] = data.oMf[fid].translation
+            jacs[i] = pin.getFrameJacobian(model, data, fid, _LWA)[:3]
+            twist = pin.getFrameVelocity(model, data, fid, _LWA)
+            vels[i] = twist.linear
+            contact_vels[i] = twist.linear + np.cross(twist.angular, to_contact)
+            drifts[i] = pin.getFrameClassicalAcceleration(model, data, fid, _LWA).linear
+        return KinematicsSnapshot(
+            rotation_world_base=rot,
+            foot_offset_world_m=offsets,
+            foot_velocity_world_m_s=vels,
+            foot_contact_velocity_world_m_s=contact_vels,
+            foot_jacobian_world=jacs,
+            foot_drift_world_m_s2=drifts,
+            mass_matrix=data.M.copy(),
+            nonlinear_effects=data.nle.copy(),
+            v=v,
+            com_offset_world_m=data.com[0].copy(),
+        )
+
+    def centroidal_inertia_base(self, q_rad: np.ndarray) -> np.ndarray:
+        """(3, 3) rotational inertia of the whole robot about its CoM, base frame, at ``q``."""
+        q = self.configuration(np.zeros(3), np.array([0.0, 0.0, 0.0, 1.0]), q_rad)
+        pin.ccrba(self.model, self.data, q, np.zeros(self.model.nv))
+        return np.array(self.data.Ig.inertia)
+
+    def foot_positions_world(
+        self, base_pos_world_m: np.ndarray, quat_xyzw: np.ndarray, q_rad: np.ndarray
+    ) -> np.ndarray:
+        """(4, 3) foot-centre positions in the world for a given base pose and joints."""
+        q = self.configuration(base_pos_world_m, quat_xyzw, q_rad)
+        pin.framesForwardKinematics(self.model, self.data, q)
+        return np.array([self.data.oMf[f].translation for f in self.foot_frame_ids])
+
+
+def leg_forward_kinematics(leg: int, q_leg_rad: np.ndarray) -> np.ndarray:
+    """Foot centre (3,) in the base frame from one leg's (abduction, hip, knee) angles."""
+    q1, q2, q3 = q_leg_rad
+    s = a1.LEG_SIDE_SIGN[leg]
+    l1, l2, l3 = a1.THIGH_OFFSET_M, a1.THIGH_LENGTH_M, a1.CALF_LENGTH_M
+    x = -l2 * np.sin(q2) - l3 * np.sin(q2 + q3)
+    z = -l2 * np.cos(q2) - l3 * np.cos(q2 + q3)
+    y = s * l1
+    c1, s1 = np.cos(q1), np.sin(q1)
+    return a1.HIP_OFFSETS_IN_BASE_M[leg] + np.array([x, y * c1 - z * s1, y * s1 + z * c1])
+
+
+def leg_inverse_kinematics(leg: int, foot_in_base_m: np.ndarray) -> np.ndarray:
+    """Joint angles (3,) placing one leg's foot centre at ``foot_in_base_m`` (base frame).
+
+    Targets out of reach are projected onto the reachable shell, so the result is always
+    finite; the knee is kept bent backwards (negative angle), as on the A1.
+    """
+    s = a1.LEG_SIDE_SIGN[leg]
+    l1, l2, l3 = a1.THIGH_OFFSET_M, a1.THIGH_LENGTH_M, a1.CALF_LENGTH_M
+    px, py, pz = np.asarray(foot_in_base_m, float) - a1.HIP_OFFSETS_IN_BASE_M[leg]
+    r_yz2 = max(py * py + pz * pz, l1 * l1 + 1e-6)
+    z_leg = -np.sqrt(r_yz2 - l1 * l1)
+    q1 = np.arctan2(pz, py) - np.arctan2(z_leg, s * l1)
+    q1 = (q1 + np.pi) % (2 * np.pi) - np.pi
+    length = np.clip(np.hypot(px, z_leg), 0.05, l2 + l3 - 1e-4)
+    cos_knee = np.clip((length**2 - l2 * l2 - l3 * l3) / (2 * l2 * l3), -1.0, 1.0)
+    q3 = -np.arccos(cos_knee)
+    q2 = np.arctan2(-px, -z_leg) - np.arctan2(l3 * np.sin(q3), l2 + l3 * np.cos(q3))
+    return np.array([q1, q2, q3])

@@ -1,0 +1,294 @@
+"""Headless PyBullet world with the A1 driven by joint torques.
+
+The A1 is loaded with its URDF inertia (``URDF_USE_INERTIA_FROM_FILE``), its default joint
+motors disabled, and torque control.  Joint commands (feed-forward torque + PD) are
+evaluated at the physics rate, as the A1's motor drivers do, and clipped to ±33.5 N·m.
+PyBullet reports the base pose at the trunk's centre of mass; this module converts to and
+from the URDF trunk origin, which is the base frame of the rest of the code base.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import pybullet as pb
+
+from ddouble.robot import a1_constants as a1
+from ddouble.robot.model import leg_forward_kinematics
+from ddouble.robot.types import JointCommand, RobotState, quat_to_matrix, quat_to_rpy
+
+
+@dataclass
+class SimConfig:
+    """Settings of the simulated world.
+
+    Attributes:
+        physics_rate_hz: physics integration rate.
+        control_rate_hz: rate at which :meth:`PyBulletA1.step` is called.
+        solver_iterations: PyBullet constraint-solver iterations per step.
+        foot_friction: lateral friction coefficient of the feet (ground is 1.0).
+        start_xy_m: initial base position on the ground plane.
+        start_yaw_rad: initial heading.
+        start_joint_angles_rad: (12,) initial joints; the base is placed so feet touch down.
+        contact_threshold_n: foot force above which the contact flag is set.
+    """
+
+    physics_rate_hz: float = 1000.0
+    control_rate_hz: float = 500.0
+    solver_iterations: int = 30
+    foot_friction: float = 1.0
+    start_xy_m: tuple[float, float] = (0.0, 0.0)
+    start_yaw_rad: float = 0.0
+    start_joint_angles_rad: np.ndarray = field(
+        default_factory=lambda: a1.STAND_JOINT_ANGLES_RAD.copy()
+    )
+    contact_threshold_n: float = 5.0
+
+    def __post_init__(self) -> None:
+        if self.physics_rate_hz <= 0 or self.control_rate_hz <= 0:
+            raise ValueError("physics_rate_hz and control_rate_hz must be positive")
+        ratio = self.physics_rate_hz / self.control_rate_hz
+        if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
+            raise ValueError(
+                f"physics_rate_hz ({self.physics_rate_hz}) must be an integer multiple of "
+                f"control_rate_hz ({self.control_rate_hz})"
+            )
+
+    @property
+    def substeps(self) -> int:
+        """Physics steps per control step."""
+        return round(self.physics_rate_hz / self.control_rate_hz)
+
+
+@dataclass
+class TrueBaseState:
+    """Simulator ground truth of the base (never given to the controller).
+
+    Attributes:
+        position_world_m: (3,) trunk origin.
+        quat_xyzw: (4,) orientation world←base.
+        lin_vel_world_m_s: (3,) trunk-origin velocity.
+        ang_vel_world_rad_s: (3,) angular velocity in the world frame.
+    """
+
+    position_world_m: np.ndarray
+    quat_xyzw: np.ndarray
+    lin_vel_world_m_s: np.ndarray
+    ang_vel_world_rad_s: np.ndarray
+
+
+class PyBulletA1:
+    """The A1 in a headless PyBullet world; implements ``RobotInterface``."""
+
+    def __init__(self, config: SimConfig | None = None) -> None:
+        self.config = config or SimConfig()
+        self.control_rate_hz = self.config.control_rate_hz
+        self._client: int | None = None
+        self._step = 0
+        self._last_tau = np.zeros(a1.N_JOINTS)
+        self._last_cmd = JointCommand()
+        self._prev_vel_world: np.ndarray | None = None
+
+    # -- setup ---------------------------------------------------------------------------
+    @property
+    def client(self) -> int:
+        if self._client is None:
+            raise RuntimeError("simulation not started: call reset() first")
+        return self._client
+
+    def _connect(self) -> None:
+        if self._client is not None:
+            pb.disconnect(self._client)
+        self._client = pb.connect(pb.DIRECT)
+        c = self._client
+        pb.setGravity(0, 0, -a1.GRAVITY_M_S2, physicsClientId=c)
+        pb.setPhysicsEngineParameter(
+            fixedTimeStep=1.0 / self.config.physics_rate_hz,
+            numSolverIterations=self.config.solver_iterations,
+            physicsClientId=c,
+        )
+
+    def build_ground(self) -> None:
+        """Create the ground (an infinite rigid plane). Terrain-aware worlds override this."""
+        c = self.client
+        shape = pb.createCollisionShape(pb.GEOM_PLANE, physicsClientId=c)
+        self.ground_id = pb.createMultiBody(0, shape, physicsClientId=c)
+        pb.changeDynamics(self.ground_id, -1, lateralFriction=1.0, physicsClientId=c)
+
+    def _load_robot(self) -> None:
+        c = self.client
+        flags = pb.URDF_USE_INERTIA_FROM_FILE
+        self.robot_id = pb.loadURDF(
+            str(a1.urdf_path()), [0, 0, 0.5], flags=flags, useFixedBase=False, physicsClientId=c
+        )
+        name_to_index = {}
+        for j in range(pb.getNumJoints(self.robot_id, physicsClientId=c)):
+            info = pb.getJointInfo(self.robot_id, j, physicsClientId=c)
+            name_to_index[info[1].decode()] = j
+        self.joint_ids = [name_to_index[n] for n in a1.JOINT_NAMES]
+        self.foot_link_ids = [name_to_index[f"{leg}_toe_fixed"] for leg in a1.LEGS]
+        # Default velocity motors would fight the torque commands.
+        pb.setJointMotorControlArray(
+            self.robot_id,
+            self.joint_ids,
+            pb.VELOCITY_CONTROL,
+            forces=[0.0] * a1.N_JOINTS,
+            physicsClientId=c,
+        )
+        for link in self.foot_link_ids:
+            pb.changeDynamics(
+                self.robot_id, link, lateralFriction=self.config.foot_friction, physicsClientId=c
+            )
+        # PyBullet reports the base pose of the trunk's *principal inertial frame*: shifted to
+        # the centre of mass and rotated to diagonalise the URDF inertia tensor.
+        info = pb.getDynamicsInfo(self.robot_id, -1, physicsClientId=c)
+        self._inertial_pos_base, self._inertial_quat_base = info[3], info[4]
+        self._inv_inertial = pb.invertTransform(info[3], info[4])
+
+    def start_base_pose(self) -> tuple[np.ndarray, np.ndarray]:
+        """Trunk origin and quaternion at reset: feet just touching the ground below."""
+        q = np.asarray(self.config.start_joint_angles_rad, float)
+        lowest = min(leg_forward_kinematics(i, q[3 * i : 3 * i + 3])[2] for i in range(a1.N_LEGS))
+        z = -lowest + a1.FOOT_RADIUS_M + self.ground_height_at(*self.config.start_xy_m) + 1e-3
+        quat = np.array(pb.getQuaternionFromEuler([0.0, 0.0, self.config.start_yaw_rad]))
+        return np.array([*self.config.start_xy_m, z]), quat
+
+    def ground_height_at(self, x_m: float, y_m: float) -> float:
+        """Height of the ground surface at (x, y); flat here."""
+        return 0.0
+
+    def reset(self) -> RobotState:
+        """(Re)build the world, place the A1 standing, return the first state."""
+        self._connect()
+        self.build_ground()
+        self._load_robot()
+        pos, quat = self.start_base_pose()
+        self.set_base_pose(pos, quat)
+        q0 = np.asarray(self.config.start_joint_angles_rad, float)
+        for j, qj in zip(self.joint_ids, q0, strict=True):
+            pb.resetJointState(self.robot_id, j, qj, 0.0, physicsClientId=self.client)
+        self._step = 0
+        self._last_tau = np.zeros(a1.N_JOINTS)
+        self._last_cmd = JointCommand()
+        self._prev_vel_world = None
+        self.time_s = 0.0
+        return self.read_state()
+
+    def set_base_pose(self, position_world_m: np.ndarray, quat_xyzw: np.ndarray) -> None:
+        """Place the trunk origin at ``position_world_m`` with orientation ``quat_xyzw``."""
+        com, com_quat = pb.multiplyTransforms(
+            list(position_world_m),
+            list(quat_xyzw),
+            self._inertial_pos_base,
+            self._inertial_quat_base,
+        )
+        pb.resetBasePositionAndOrientation(
+            self.robot_id, com, com_quat, physicsClientId=self.client
+        )
+        pb.resetBaseVelocity(self.robot_id, [0, 0, 0], [0, 0, 0], physicsClientId=self.client)
+
+    # -- stepping ------------------------------------------------------------------------
+    def _joint_states(self) -> tuple[np.ndarray, np.ndarray]:
+        states = pb.getJointStates(self.robot_id, self.joint_ids, physicsClientId=self.client)
+        q = np.fromiter((s[0] for s in states), float, a1.N_JOINTS)
+        dq = np.fromiter((s[1] for s in states), float, a1.N_JOINTS)
+        return q, dq
+
+    def step(self, command: JointCommand) -> RobotState:
+        """Apply ``command`` for one control period (PD evaluated every physics step)."""
+        c = self.client
+        self._last_cmd = command
+        for _ in range(self.config.substeps):
+            q, dq = self._joint_states()
+            tau = command.torque(q, dq, a1.TORQUE_LIMIT_NM)
+            pb.setJointMotorControlArray(
+                self.robot_id,
+                self.joint_ids,
+                pb.TORQUE_CONTROL,
+                forces=tau.tolist(),
+                physicsClientId=c,
+            )
+            self.before_physics_step()
+            pb.stepSimulation(physicsClientId=c)
+            self._last_tau = tau
+        self._step += 1
+        self.time_s = self._step / self.config.control_rate_hz
+        return self.read_state()
+
+    def before_physics_step(self) -> None:
+        """Hook for worlds that apply forces every physics step (soft terrain)."""
+
+    # -- sensing -------------------------------------------------------------------------
+    def true_base_state(self) -> TrueBaseState:
+        """Ground-truth base pose and velocity (trunk origin)."""
+        c = self.client
+        com, com_quat = pb.getBasePositionAndOrientation(self.robot_id, physicsClientId=c)
+        v_com, w = pb.getBaseVelocity(self.robot_id, physicsClientId=c)
+        pos, quat = pb.multiplyTransforms(com, com_quat, *self._inv_inertial)
+        quat = np.array(quat)
+        if quat[3] < 0:
+            quat = -quat
+        pos = np.array(pos)
+        r = np.array(com) - pos
+        w = np.array(w)
+        return TrueBaseState(
+            position_world_m=pos,
+            quat_xyzw=quat,
+            lin_vel_world_m_s=np.array(v_com) - np.cross(w, r),
+            ang_vel_world_rad_s=w,
+        )
+
+    def foot_contact_forces(self) -> np.ndarray:
+        """(4,) normal force on each foot, summed over its contact points, N."""
+        forces = np.zeros(a1.N_LEGS)
+        for i, link in enumerate(self.foot_link_ids):
+            pts = pb.getContactPoints(
+                bodyA=self.robot_id, linkIndexA=link, physicsClientId=self.client
+            )
+            forces[i] = sum(p[9] for p in pts)
+        return forces
+
+    def foot_positions_world(self) -> np.ndarray:
+        """(4, 3) true foot-centre positions."""
+        states = pb.getLinkStates(
+            self.robot_id,
+            self.foot_link_ids,
+            computeForwardKinematics=1,
+            physicsClientId=self.client,
+        )
+        return np.array([s[4] for s in states])
+
+    def read_state(self) -> RobotState:
+        """Sensor readings: IMU, encoders, foot forces (noise-free in this world)."""
+        true = self.true_base_state()
+        rot = quat_to_matrix(true.quat_xyzw)
+        dt = 1.0 / self.config.control_rate_hz
+        if self._prev_vel_world is None:
+            acc_world = np.zeros(3)
+        else:
+            acc_world = (true.lin_vel_world_m_s - self._prev_vel_world) / dt
+        self._prev_vel_world = true.lin_vel_world_m_s
+        specific_force = rot.T @ (acc_world + np.array([0.0, 0.0, a1.GRAVITY_M_S2]))
+        q, dq = self._joint_states()
+        forces = self.foot_contact_forces()
+        return RobotState(
+            time_s=self.time_s,
+            step=self._step,
+            base_quat_xyzw=true.quat_xyzw,
+            base_rpy_rad=quat_to_rpy(true.quat_xyzw),
+            gyro_rad_s=rot.T @ true.ang_vel_world_rad_s,
+            accel_m_s2=specific_force,
+            q_rad=q,
+            dq_rad_s=dq,
+            tau_measured_nm=self._last_tau.copy(),
+            tau_commanded_nm=self._last_cmd.tau_ff_nm.copy(),
+            foot_force_n=forces,
+            foot_contact=forces > self.config.contact_threshold_n,
+        )
+
+    def close(self) -> None:
+        """Disconnect from the physics server."""
+        if self._client is not None:
+            pb.disconnect(self._client)
+            self._client = None
