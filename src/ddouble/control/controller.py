@@ -19,13 +19,9 @@ from ddouble.control.mpc import ConvexMPC, MPCConfig, MPCProblem, gravity_state
 from ddouble.control.swing import SwingConfig, raibert_foothold, swing_trajectory
 from ddouble.control.wbc import WBCConfig, WBCTargets, WholeBodyController
 from ddouble.robot import a1_constants as a1
+from ddouble.robot.fastmath import clamp, cross, solve_small, wrap_angle
 from ddouble.robot.model import A1Model, leg_inverse_kinematics
 from ddouble.robot.types import Command, JointCommand, RobotState, quat_to_matrix
-
-
-def wrap_angle(a: float) -> float:
-    """Angle wrapped to [−π, π)."""
-    return (a + np.pi) % (2.0 * np.pi) - np.pi
 
 
 @dataclass
@@ -55,7 +51,7 @@ class ControllerConfig:
     control_rate_hz: float = 500.0
     gait_period_s: float = 0.3
     gait_duty: float = 0.5
-    mpc_every_ticks: int = 5
+    mpc_every_ticks: int = 10
     stand_when_idle: bool = True
     idle_delay_s: float = 0.3
     max_lin_acc_m_s2: float = 2.0
@@ -127,6 +123,7 @@ class Controller:
         self.mpc = ConvexMPC(cfg.mpc)
         self.wbc = WholeBodyController(cfg.wbc)
         self.inertia_base = self.model.centroidal_inertia_base(a1.STAND_JOINT_ANGLES_RAD)
+        self._inv_inertia_base = np.linalg.inv(self.inertia_base)
         self.trot_gait: Gait = trot(cfg.gait_period_s, cfg.gait_duty)
         self.reset()
 
@@ -155,12 +152,12 @@ class Controller:
         lin, yaw = cfg.max_lin_acc_m_s2 * dt, cfg.max_yaw_acc_rad_s2 * dt
         c = self._cmd
         self._cmd = Command(
-            vx_m_s=c.vx_m_s + float(np.clip(command.vx_m_s - c.vx_m_s, -lin, lin)),
-            vy_m_s=c.vy_m_s + float(np.clip(command.vy_m_s - c.vy_m_s, -lin, lin)),
+            vx_m_s=c.vx_m_s + clamp(command.vx_m_s - c.vx_m_s, -lin, lin),
+            vy_m_s=c.vy_m_s + clamp(command.vy_m_s - c.vy_m_s, -lin, lin),
             yaw_rate_rad_s=c.yaw_rate_rad_s
-            + float(np.clip(command.yaw_rate_rad_s - c.yaw_rate_rad_s, -yaw, yaw)),
+            + clamp(command.yaw_rate_rad_s - c.yaw_rate_rad_s, -yaw, yaw),
             body_height_m=c.body_height_m
-            + float(np.clip(command.body_height_m - c.body_height_m, -0.1 * dt, 0.1 * dt)),
+            + clamp(command.body_height_m - c.body_height_m, -0.1 * dt, 0.1 * dt),
         )
         return self._cmd
 
@@ -295,9 +292,8 @@ class Controller:
         com = snap.com_offset_world_m
         f_sum = self._forces.sum(axis=0)
         lin_acc = f_sum / mass + np.array([0.0, 0.0, -a1.GRAVITY_M_S2])
-        torque = np.cross(feet - (p + com), self._forces).sum(axis=0)
-        inertia_world = rot @ self.inertia_base @ rot.T
-        ang_acc = np.linalg.solve(inertia_world, torque)
+        torque = cross(feet - (p + com), self._forces).sum(axis=0)
+        ang_acc = rot @ (self._inv_inertia_base @ (rot.T @ torque))
         kp, kd = np.asarray(cfg.base_kp), np.asarray(cfg.base_kd)
         omega_world = rot @ state.gyro_rad_s
         rot_err = _rotation_error(rot, state.base_rpy_rad, self._yaw_des)
@@ -382,10 +378,10 @@ class Controller:
             sl = slice(3 * leg, 3 * leg + 3)
             target_base = rot.T @ (foot_targets[leg] - p)
             q_des[sl] = leg_inverse_kinematics(int(leg), target_base)
-            rel_world = foot_vel_targets[leg] - v - np.cross(omega_world, foot_targets[leg] - p)
+            rel_world = foot_vel_targets[leg] - v - cross(omega_world, foot_targets[leg] - p)
             j_leg = rot.T @ snap.foot_jacobian_world[leg][:, 6 + 3 * leg : 9 + 3 * leg]
             try:
-                dq_des[sl] = np.linalg.solve(j_leg, rot.T @ rel_world)
+                dq_des[sl] = solve_small(j_leg, rot.T @ rel_world)
             except np.linalg.LinAlgError:
                 dq_des[sl] = 0.0
             kp[sl] = cfg.swing_kp_nm_per_rad

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ddouble.robot.a1_constants import FOOT_RADIUS_M, GRAVITY_M_S2, N_LEGS
+from ddouble.robot.fastmath import solve_spd
 
 
 @dataclass
@@ -65,10 +66,6 @@ class StateEstimator:
         self.dt_s = dt_s
         self.config = config or EstimatorConfig()
         n = self.N
-        self.A = np.eye(n)
-        self.A[0:3, 3:6] = dt_s * np.eye(3)
-        self.B = np.zeros((n, 3))
-        self.B[3:6] = dt_s * np.eye(3)
         # Measurements: foot offsets (p_i − p) and velocities (−v), 12 + 12 rows.
         C = np.zeros((24, n))
         for i in range(N_LEGS):
@@ -76,6 +73,14 @@ class StateEstimator:
             C[3 * i : 3 * i + 3, 6 + 3 * i : 9 + 3 * i] = np.eye(3)
             C[12 + 3 * i : 15 + 3 * i, 3:6] = np.eye(3)
         self.C = C
+        # Measurement rows of each leg: its offset (3) and its velocity (3).
+        self._rows = np.array(
+            [[*range(3 * i, 3 * i + 3), *range(12 + 3 * i, 15 + 3 * i)] for i in range(N_LEGS)]
+        )
+        self._diag = np.diag_indices(n)
+        self._q_diag = np.empty(n)
+        self._q_diag[0:3] = dt_s / 20.0 * self.config.accel_noise
+        self._q_diag[3:6] = dt_s * GRAVITY_M_S2 / 20.0 * self.config.accel_vel_noise
         self.x = np.zeros(n)
         self.P = np.eye(n) * 1e-2
         self.initialized = False
@@ -117,9 +122,11 @@ class StateEstimator:
         if not self.initialized:
             self.reset(foot_offset_world_m)
         cfg, dt = self.config, self.dt_s
-        acc_world = rotation_world_base @ accel_m_s2 - np.array([0.0, 0.0, GRAVITY_M_S2])
-        x = self.A @ self.x + self.B @ acc_world
-        x[0:3] += 0.5 * dt * dt * acc_world
+        acc_world = rotation_world_base @ accel_m_s2
+        acc_world[2] -= GRAVITY_M_S2
+        x = self.x.copy()
+        x[0:3] += dt * x[3:6] + (0.5 * dt * dt) * acc_world
+        x[3:6] += dt * acc_world
 
         w = cfg.trust_window
         trust = np.where(
@@ -127,32 +134,36 @@ class StateEstimator:
             np.clip(np.minimum(stance_progress, 1.0 - stance_progress) / max(w, 1e-6), 0.0, 1.0),
             0.0,
         )
-        # Always keep some trust so that a stand (progress 0) still anchors the base.
-        trust = np.where(stance & (stance_progress == 0.0), 1.0, trust)
         inflate = 1.0 + (1.0 - trust) * cfg.swing_inflation
 
-        q_diag = np.empty(self.N)
-        q_diag[0:3] = dt / 20.0 * cfg.accel_noise
-        q_diag[3:6] = dt * GRAVITY_M_S2 / 20.0 * cfg.accel_vel_noise
+        q_diag = self._q_diag
         q_diag[6:] = np.repeat(dt * cfg.foot_noise * inflate, 3)
-        r_diag = np.concatenate(
-            [
-                np.repeat(cfg.foot_pos_meas_noise * inflate, 3),
-                np.repeat(cfg.foot_vel_meas_noise * inflate, 3),
-            ]
-        )
-        P = self.A @ self.P @ self.A.T
-        P[np.diag_indices(self.N)] += q_diag
+        # P ← A P Aᵀ + Q with A = [[I, dt I], [0, I]] on the base block, identity elsewhere.
+        P = self.P
+        P[0:3] += dt * P[3:6]
+        P[:, 0:3] += dt * P[:, 3:6]
+        P[self._diag] += q_diag
 
-        y = np.concatenate([foot_offset_world_m.ravel(), -foot_rel_vel_world_m_s.ravel()])
-        C = self.C
-        PCt = P @ C.T
-        S = C @ PCt
-        S[np.diag_indices(24)] += r_diag
-        K = np.linalg.solve(S, PCt.T).T
-        x = x + K @ (y - C @ x)
-        P = P - K @ C @ P
-        self.P = 0.5 * (P + P.T)
+        # Only legs with some trust are measured: the others would carry no information.
+        legs = np.flatnonzero(trust > 0.0)
+        if legs.size:
+            rows = self._rows[legs].ravel()
+            y_all = np.concatenate([foot_offset_world_m.ravel(), -foot_rel_vel_world_m_s.ravel()])
+            r_all = np.concatenate(
+                [
+                    np.repeat(cfg.foot_pos_meas_noise * inflate, 3),
+                    np.repeat(cfg.foot_vel_meas_noise * inflate, 3),
+                ]
+            )
+            C = self.C[rows]
+            PCt = P @ C.T
+            S = C @ PCt
+            S[np.diag_indices(rows.size)] += r_all[rows]
+            K = solve_spd(S, PCt.T).T
+            x = x + K @ (y_all[rows] - C @ x)
+            P = P - K @ PCt.T
+            P = 0.5 * (P + P.T)
+        self.P = P
         self.x = x
         return self.estimate()
 

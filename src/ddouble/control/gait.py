@@ -100,8 +100,9 @@ class GaitScheduler:
         """Leg phases of the active gait at ``t_s`` (no switching)."""
         g = self.gait
         if g.duty >= 1.0:
+            # A stand is "mid-stance" forever: fully trusted contacts, no lift-off ahead.
             ones = np.ones(N_LEGS, dtype=bool)
-            return LegPhase(ones, np.zeros(N_LEGS), np.full(N_LEGS, np.inf))
+            return LegPhase(ones, np.full(N_LEGS, 0.5), np.full(N_LEGS, np.inf))
         phi = self._cycle_phase(t_s)
         stance = phi < g.duty
         progress = np.where(stance, phi / g.duty, (phi - g.duty) / (1.0 - g.duty))

@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ddouble.control.qp import solve_qp
+from ddouble.control.qp import INF, solve_dense
 from ddouble.robot.a1_constants import GRAVITY_M_S2, N_LEGS
 
 
@@ -91,6 +91,34 @@ class ConvexMPC:
         self.config = config or MPCConfig()
         n = self.config.horizon
         self._q_sqrt = np.tile(np.sqrt(np.append(self.config.weights, 0.0)), n)
+        self._inertia_cache: tuple[bytes, np.ndarray] | None = None
+        self._mass_cache: tuple[float, np.ndarray] | None = None
+        self._templates: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = {}
+
+    def _inverse_inertia(self, inertia: np.ndarray) -> np.ndarray:
+        key = inertia.tobytes()
+        if self._inertia_cache is None or self._inertia_cache[0] != key:
+            self._inertia_cache = (key, np.linalg.inv(inertia))
+        return self._inertia_cache[1]
+
+    def _linear_block(self, mass_kg: float) -> np.ndarray:
+        if self._mass_cache is None or self._mass_cache[0] != mass_kg:
+            self._mass_cache = (mass_kg, np.tile(np.eye(3) / mass_kg, (1, N_LEGS)))
+        return self._mass_cache[1]
+
+    def _template(self, n_f: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Friction-pyramid rows and bounds for ``n_f`` stance forces (cached)."""
+        if n_f not in self._templates:
+            cfg = self.config
+            A = friction_pyramid_matrix(n_f, cfg.friction_coefficient)
+            lower = np.full(3 * n_f + 4 * n_f, -INF)
+            upper = np.full(3 * n_f + 4 * n_f, INF)
+            lower[2 : 3 * n_f : 3] = cfg.force_min_n
+            upper[2 : 3 * n_f : 3] = cfg.force_max_n
+            upper[3 * n_f :] = 0.0
+            sense = np.zeros(7 * n_f, dtype=np.int32)
+            self._templates[n_f] = (A, lower, upper, sense)
+        return self._templates[n_f]
 
     def dynamics(
         self,
@@ -108,12 +136,12 @@ class ConvexMPC:
         A[3:6, 9:12] = np.eye(3)
         A[11, 12] = 1.0
         Ad = np.eye(13) + A * dt + (A @ A) * (0.5 * dt * dt)
-        inv_inertia = rz @ np.linalg.inv(inertia_base) @ rz.T
+        inv_inertia = rz @ self._inverse_inertia(inertia_base) @ rz.T
         steps = foot_offsets_world_m.shape[0]
         Bc = np.zeros((steps, 13, 12))
         ang = inv_inertia @ _skew(foot_offsets_world_m)  # (steps, 4, 3, 3)
         Bc[:, 6:9, :] = ang.transpose(0, 2, 1, 3).reshape(steps, 3, 12)
-        Bc[:, 9:12, :] = np.tile(np.eye(3) / mass_kg, (1, N_LEGS))
+        Bc[:, 9:12, :] = self._linear_block(mass_kg)
         Bd = Bc * dt + (A @ Bc) * (0.5 * dt * dt)
         return Ad, Bd
 
@@ -154,21 +182,8 @@ class ConvexMPC:
         g = 2.0 * Bw.T @ err0
 
         n_f = cols.size // 3
-        mu = cfg.friction_coefficient
-        lb = np.tile([-np.inf, -np.inf, cfg.force_min_n], n_f)
-        ub = np.tile([np.inf, np.inf, cfg.force_max_n], n_f)
-        lb[np.isinf(lb)] = -1e30
-        ub[np.isinf(ub)] = 1e30
-        A_ineq = friction_pyramid_matrix(n_f, mu)
-        res = solve_qp(
-            H,
-            g,
-            lb=lb,
-            ub=ub,
-            A=A_ineq,
-            upper=np.zeros(4 * n_f),
-            lower=np.full(4 * n_f, -1e30),
-        )
+        A_ineq, lower, upper, sense = self._template(n_f)
+        res = solve_dense(H, g, A_ineq, lower, upper, sense)
         u = np.zeros(n * 12)
         if res.ok:
             u[cols] = res.x

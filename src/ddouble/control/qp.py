@@ -15,7 +15,9 @@ from dataclasses import dataclass
 import daqp
 import numpy as np
 
-_INF = 1e30
+#: What DAQP treats as an absent bound.
+INF = 1e30
+_INF = INF
 
 
 @dataclass
@@ -73,15 +75,28 @@ def solve_qp(
     blower = np.concatenate([bl, *lo])
     bupper = np.concatenate([bu, *hi])
     sense_all = np.concatenate([np.zeros(n, dtype=np.int32), *sense])
-    x, _fval, exitflag, info = daqp.solve(
-        np.ascontiguousarray(H, float),
-        np.ascontiguousarray(g, float),
-        np.ascontiguousarray(A_all, float),
-        bupper,
-        blower,
-        sense_all,
-    )
+    return solve_dense(H, g, A_all, blower, bupper, sense_all)
+
+
+def solve_dense(
+    H: np.ndarray,
+    g: np.ndarray,
+    A: np.ndarray,
+    lower: np.ndarray,
+    upper: np.ndarray,
+    sense: np.ndarray,
+) -> QPResult:
+    """DAQP's native form, for callers that assemble their arrays once per tick.
+
+    Args:
+        H: (n, n) Hessian; g: (n,) linear term.
+        A: (m, n) general constraints.
+        lower, upper: (n + m,) bounds: the first n are simple bounds on x, the rest on A x.
+        sense: (n + m,) int32 flags: 0 inequality, 5 equality.
+    """
+    x, _fval, exitflag, info = daqp.solve(H, g, A, upper, lower, sense)
     ok = exitflag >= 1
+    n = g.shape[0]
     return QPResult(
         np.asarray(x) if ok else np.full(n, np.nan), ok, int(exitflag), int(info["iterations"])
     )

@@ -71,7 +71,9 @@ def raibert_foothold(
     v = base_vel_world_m_s
     step = des_vel_world_m_s * (0.5 * stance_s) + config.velocity_gain * (v - des_vel_world_m_s)
     omega = np.array([0.0, 0.0, des_yaw_rate_rad_s])
-    step = step + 0.5 * body_height_m / a1.GRAVITY_M_S2 * np.cross(v, omega)
+    step = step + 0.5 * body_height_m / a1.GRAVITY_M_S2 * np.array(
+        [v[1] * omega[2], -v[0] * omega[2], 0.0]
+    )
     step[2] = 0.0
     norm = np.linalg.norm(step[:2])
     if norm > config.max_step_offset_m:

@@ -16,7 +16,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from ddouble.control.mpc import friction_pyramid_matrix
-from ddouble.control.qp import solve_qp
+from ddouble.control.qp import INF as _INF
+from ddouble.control.qp import solve_dense
+from ddouble.robot.fastmath import cross
 from ddouble.robot.a1_constants import N_JOINTS, N_LEGS, TORQUE_LIMIT_NM
 from ddouble.robot.model import KinematicsSnapshot
 
@@ -89,6 +91,29 @@ class WholeBodyController:
 
     def __init__(self, config: WBCConfig | None = None) -> None:
         self.config = config or WBCConfig()
+        self._templates: dict[int, tuple[np.ndarray, ...]] = {}
+
+    def _template(self, nv: int, nc: int) -> tuple[np.ndarray, ...]:
+        """Constant parts of the QP for ``nc`` stance feet (cached)."""
+        if nc not in self._templates:
+            cfg = self.config
+            nx = nv + 3 * nc
+            n_rows = 6 + 4 * nc + N_JOINTS
+            A = np.zeros((n_rows, nx))
+            A[6 : 6 + 4 * nc, nv:] = friction_pyramid_matrix(nc, cfg.friction_coefficient)
+            lower = np.full(nx + n_rows, -_INF)
+            upper = np.full(nx + n_rows, _INF)
+            lower[nv + 2 : nx : 3] = 0.0
+            upper[nv + 2 : nx : 3] = cfg.force_max_n
+            upper[nx + 6 : nx + 6 + 4 * nc] = 0.0
+            sense = np.zeros(nx + n_rows, dtype=np.int32)
+            sense[nx : nx + 6] = 5  # floating-base equations of motion
+            diag = np.full(nx, cfg.regularization)
+            diag[0:3] += cfg.base_linear_weight
+            diag[3:6] += cfg.base_angular_weight
+            diag[nv:] += cfg.force_weight
+            self._templates[nc] = (A, lower, upper, sense, diag)
+        return self._templates[nc]
 
     def solve(self, snap: KinematicsSnapshot, targets: WBCTargets) -> WBCResult:
         """Joint torques realising the targets under the floating-base dynamics."""
@@ -99,67 +124,47 @@ class WholeBodyController:
         nx = nv + 3 * nc
         M, h, J = snap.mass_matrix, snap.nonlinear_effects, snap.foot_jacobian_world
         rot = snap.rotation_world_base
-        v_lin, omega = snap.v[0:3], snap.v[3:6]
+        A_tpl, lower_tpl, upper_tpl, sense, diag = self._template(nv, nc)
 
-        H = np.zeros((nx, nx))
+        # Cost: base tasks (pinocchio's local free-flyer coordinates), foot tasks (stance
+        # feet still, swing feet on their trajectories), forces close to the MPC's.
         g = np.zeros(nx)
-        # Base tasks, in pinocchio's local free-flyer coordinates.
-        b_lin = rot.T @ targets.base_lin_acc_world_m_s2 - np.cross(omega, v_lin)
-        b_ang = rot.T @ targets.base_ang_acc_world_rad_s2
-        H[0:3, 0:3] += cfg.base_linear_weight * np.eye(3)
-        g[0:3] -= cfg.base_linear_weight * b_lin
-        H[3:6, 3:6] += cfg.base_angular_weight * np.eye(3)
-        g[3:6] -= cfg.base_angular_weight * b_ang
-        # Foot tasks: stance feet still, swing feet on their trajectories.
-        w_feet = np.where(targets.stance, cfg.contact_weight, cfg.swing_weight)
-        b_feet = (
-            np.where(targets.stance[:, None], 0.0, targets.foot_acc_world_m_s2)
-            - snap.foot_drift_world_m_s2
+        g[0:3] = -cfg.base_linear_weight * (
+            rot.T @ targets.base_lin_acc_world_m_s2 - cross(snap.v[3:6], snap.v[0:3])
         )
-        Jw = (J * np.sqrt(w_feet)[:, None, None]).reshape(3 * N_LEGS, nv)
+        g[3:6] = -cfg.base_angular_weight * (rot.T @ targets.base_ang_acc_world_rad_s2)
+        sqrt_w = np.where(targets.stance, np.sqrt(cfg.contact_weight), np.sqrt(cfg.swing_weight))
+        b_feet = targets.foot_acc_world_m_s2 * ~targets.stance[:, None] - snap.foot_drift_world_m_s2
+        Jw = (J * sqrt_w[:, None, None]).reshape(3 * N_LEGS, nv)
+        H = np.diag(diag)
         H[:nv, :nv] += Jw.T @ Jw
-        g[:nv] -= Jw.T @ (b_feet * np.sqrt(w_feet)[:, None]).reshape(-1)
-        H[6:nv, 6:nv] += cfg.regularization * np.eye(nv - 6)
-        H[0:6, 0:6] += cfg.regularization * np.eye(6)
-        # Contact forces close to the MPC's.
-        f_ref = targets.forces_world_n[legs].reshape(-1)
-        H[nv:, nv:] += cfg.force_weight * np.eye(3 * nc)
-        g[nv:] -= cfg.force_weight * f_ref
+        g[:nv] -= Jw.T @ (b_feet * sqrt_w[:, None]).reshape(-1)
+        g[nv:] = -cfg.force_weight * targets.forces_world_n[legs].reshape(-1)
 
-        Jc = J[legs].reshape(3 * nc, nv)
-        A_eq = np.hstack([M[0:6], -Jc[:, 0:6].T])
-        b_eq = -h[0:6]
-        A_tau = np.hstack([M[6:], -Jc[:, 6:].T])
+        # Constraints: floating-base dynamics (equality), friction, torque limits.
+        Jc_t = J[legs].reshape(3 * nc, nv).T
+        A = A_tpl.copy()
+        A[0:6, :nv] = M[0:6]
+        A[0:6, nv:] = -Jc_t[0:6]
+        A[6 + 4 * nc :, :nv] = M[6:]
+        A[6 + 4 * nc :, nv:] = -Jc_t[6:]
         lim = cfg.torque_limit_nm
-        fric = friction_pyramid_matrix(nc, cfg.friction_coefficient)
-        A_ineq = np.vstack([np.hstack([np.zeros((4 * nc, nv)), fric]), A_tau])
-        lower = np.concatenate([np.full(4 * nc, -1e30), -lim - h[6:]])
-        upper = np.concatenate([np.zeros(4 * nc), lim - h[6:]])
-        lb = np.full(nx, -1e30)
-        ub = np.full(nx, 1e30)
-        lb[nv + 2 :: 3] = 0.0
-        ub[nv + 2 :: 3] = cfg.force_max_n
+        lower, upper = lower_tpl.copy(), upper_tpl.copy()
+        lower[nx : nx + 6] = upper[nx : nx + 6] = -h[0:6]
+        lower[nx + 6 + 4 * nc :] = -lim - h[6:]
+        upper[nx + 6 + 4 * nc :] = lim - h[6:]
 
-        res = solve_qp(H, g, lb=lb, ub=ub, A_eq=A_eq, b_eq=b_eq, A=A_ineq, lower=lower, upper=upper)
+        res = solve_dense(H, g, A, lower, upper, sense)
         ok = res.ok
         if not ok:
             # Torque limits made the problem infeasible: drop them, clip afterwards.
-            res = solve_qp(
-                H,
-                g,
-                lb=lb,
-                ub=ub,
-                A_eq=A_eq,
-                b_eq=b_eq,
-                A=A_ineq[: 4 * nc],
-                lower=lower[: 4 * nc],
-                upper=upper[: 4 * nc],
-            )
+            lower[nx + 6 + 4 * nc :] = -_INF
+            upper[nx + 6 + 4 * nc :] = _INF
+            res = solve_dense(H, g, A, lower, upper, sense)
         if not res.ok:
             return WBCResult(np.zeros(N_JOINTS), np.zeros(nv), np.zeros((N_LEGS, 3)), False)
         x = res.x
-        dv, f = x[:nv], x[nv:]
-        tau = np.clip(A_tau @ x + h[6:], -lim, lim)
+        tau = np.clip(A[6 + 4 * nc :] @ x + h[6:], -lim, lim)
         forces = np.zeros((N_LEGS, 3))
-        forces[legs] = f.reshape(nc, 3)
-        return WBCResult(tau, dv, forces, ok)
+        forces[legs] = x[nv:].reshape(nc, 3)
+        return WBCResult(tau, x[:nv], forces, ok)

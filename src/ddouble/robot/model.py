@@ -9,6 +9,7 @@ foot positions *relative to the base origin*, expressed in world axes.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -16,6 +17,7 @@ import numpy as np
 import pinocchio as pin
 
 from ddouble.robot import a1_constants as a1
+from ddouble.robot.fastmath import clamp, cross, wrap_angle
 
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 
@@ -111,7 +113,8 @@ class A1Model:
         model, data = self.model, self.data
         q = self._q
         q[:3] = 0.0
-        q[3:7] = quat_xyzw / np.linalg.norm(quat_xyzw)
+        qx, qy, qz, qw = (float(c) for c in quat_xyzw)
+        q[3:7] = quat_xyzw / math.sqrt(qx * qx + qy * qy + qz * qz + qw * qw)
         q[7:] = q_rad
         rot = pin.Quaternion(q[6], q[3], q[4], q[5]).toRotationMatrix()
         v = self.generalized_velocity(rot, base_lin_vel_world_m_s, gyro_rad_s, dq_rad_s)
@@ -120,18 +123,19 @@ class A1Model:
         pin.forwardKinematics(model, data, q, v, self._zero_a)
         pin.updateFramePlacements(model, data)
         offsets = np.empty((4, 3))
-        vels = np.empty((4, 3))
-        contact_vels = np.empty((4, 3))
-        to_contact = np.array([0.0, 0.0, -a1.FOOT_RADIUS_M])
-        jacs = np.empty((4, 3, model.nv))
+        jac6 = np.empty((4, 6, model.nv))
         drifts = np.empty((4, 3))
         for i, fid in enumerate(self.foot_frame_ids):
             offsets[i] = data.oMf[fid].translation
-            jacs[i] = pin.getFrameJacobian(model, data, fid, _LWA)[:3]
-            twist = pin.getFrameVelocity(model, data, fid, _LWA)
-            vels[i] = twist.linear
-            contact_vels[i] = twist.linear + np.cross(twist.angular, to_contact)
+            jac6[i] = pin.getFrameJacobian(model, data, fid, _LWA)
             drifts[i] = pin.getFrameClassicalAcceleration(model, data, fid, _LWA).linear
+        twists = jac6 @ v  # (4, 6): linear and angular velocity of each foot frame
+        vels = twists[:, :3]
+        # Point of the sphere touching the ground: v + ω × (0, 0, −r).
+        contact_vels = vels.copy()
+        contact_vels[:, 0] -= a1.FOOT_RADIUS_M * twists[:, 4]
+        contact_vels[:, 1] += a1.FOOT_RADIUS_M * twists[:, 3]
+        jacs = jac6[:, :3]
         return KinematicsSnapshot(
             rotation_world_base=rot,
             foot_offset_world_m=offsets,
@@ -178,15 +182,17 @@ def leg_inverse_kinematics(leg: int, foot_in_base_m: np.ndarray) -> np.ndarray:
     Targets out of reach are projected onto the reachable shell, so the result is always
     finite; the knee is kept bent backwards (negative angle), as on the A1.
     """
-    s = a1.LEG_SIDE_SIGN[leg]
+    s = float(a1.LEG_SIDE_SIGN[leg])
     l1, l2, l3 = a1.THIGH_OFFSET_M, a1.THIGH_LENGTH_M, a1.CALF_LENGTH_M
-    px, py, pz = np.asarray(foot_in_base_m, float) - a1.HIP_OFFSETS_IN_BASE_M[leg]
+    hip = a1.HIP_OFFSETS_IN_BASE_M[leg]
+    px = float(foot_in_base_m[0]) - hip[0]
+    py = float(foot_in_base_m[1]) - hip[1]
+    pz = float(foot_in_base_m[2]) - hip[2]
     r_yz2 = max(py * py + pz * pz, l1 * l1 + 1e-6)
-    z_leg = -np.sqrt(r_yz2 - l1 * l1)
-    q1 = np.arctan2(pz, py) - np.arctan2(z_leg, s * l1)
-    q1 = (q1 + np.pi) % (2 * np.pi) - np.pi
-    length = np.clip(np.hypot(px, z_leg), 0.05, l2 + l3 - 1e-4)
-    cos_knee = np.clip((length**2 - l2 * l2 - l3 * l3) / (2 * l2 * l3), -1.0, 1.0)
-    q3 = -np.arccos(cos_knee)
-    q2 = np.arctan2(-px, -z_leg) - np.arctan2(l3 * np.sin(q3), l2 + l3 * np.cos(q3))
+    z_leg = -math.sqrt(r_yz2 - l1 * l1)
+    q1 = wrap_angle(math.atan2(pz, py) - math.atan2(z_leg, s * l1))
+    length = clamp(math.hypot(px, z_leg), 0.05, l2 + l3 - 1e-4)
+    cos_knee = clamp((length * length - l2 * l2 - l3 * l3) / (2 * l2 * l3), -1.0, 1.0)
+    q3 = -math.acos(cos_knee)
+    q2 = math.atan2(-px, -z_leg) - math.atan2(l3 * math.sin(q3), l2 + l3 * math.cos(q3))
     return np.array([q1, q2, q3])

@@ -7,6 +7,7 @@ angular velocity and specific force in the *base* frame (what an IMU measures).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -73,15 +74,17 @@ class RobotState:
 
     def is_finite(self) -> bool:
         """True when every numeric field is finite (no NaN / inf from a sensor)."""
-        arrays = (
-            self.base_quat_xyzw,
-            self.gyro_rad_s,
-            self.accel_m_s2,
-            self.q_rad,
-            self.dq_rad_s,
-            self.foot_force_n,
+        # A sum is NaN/inf iff an element is (or the values are absurdly large): one
+        # reduction per array is much cheaper than elementwise checks at 500 Hz.
+        total = (
+            float(self.base_quat_xyzw.sum())
+            + float(self.gyro_rad_s.sum())
+            + float(self.accel_m_s2.sum())
+            + float(self.q_rad.sum())
+            + float(self.dq_rad_s.sum())
+            + float(self.foot_force_n.sum())
         )
-        return bool(np.isfinite(self.time_s) and all(np.all(np.isfinite(a)) for a in arrays))
+        return math.isfinite(total) and math.isfinite(self.time_s)
 
     def copy(self) -> RobotState:
         """Deep copy (arrays are copied)."""

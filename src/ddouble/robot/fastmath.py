@@ -1,0 +1,58 @@
+"""Small-vector helpers for the 500 Hz loop (numpy's generic versions cost ~10 µs a call)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy.linalg.lapack import dgesv as _gesv
+from scipy.linalg.lapack import dposv as _posv
+
+
+def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Cross product of (..., 3) arrays (broadcasting), without numpy's axis handling."""
+    if a.ndim == 1 and b.ndim == 1:
+        a0, a1, a2 = float(a[0]), float(a[1]), float(a[2])
+        b0, b1, b2 = float(b[0]), float(b[1]), float(b[2])
+        return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
+    ax, ay, az = a[..., 0], a[..., 1], a[..., 2]
+    bx, by, bz = b[..., 0], b[..., 1], b[..., 2]
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    out[..., 0] = ay * bz - az * by
+    out[..., 1] = az * bx - ax * bz
+    out[..., 2] = ax * by - ay * bx
+    return out
+
+
+def clamp(x: float, lo: float, hi: float) -> float:
+    """``x`` limited to [lo, hi] (scalar)."""
+    return lo if x < lo else hi if x > hi else x
+
+
+def wrap_angle(a: float) -> float:
+    """Angle wrapped to [−π, π)."""
+    return (a + math.pi) % (2.0 * math.pi) - math.pi
+
+
+def solve_spd(S: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """Solve ``S X = B`` for symmetric positive-definite S (LAPACK posv; ~3× numpy's solve).
+
+    Raises:
+        np.linalg.LinAlgError: when S is not positive definite.
+    """
+    _c, x, info = _posv(S, B)
+    if info != 0:
+        raise np.linalg.LinAlgError(f"matrix not positive definite (posv info={info})")
+    return x
+
+
+def solve_small(A: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Solve ``A x = b`` for a small square A (LAPACK gesv, no numpy dispatch overhead).
+
+    Raises:
+        np.linalg.LinAlgError: when A is singular.
+    """
+    _lu, _piv, x, info = _gesv(A, b)
+    if info != 0:
+        raise np.linalg.LinAlgError(f"singular matrix (gesv info={info})")
+    return x
