@@ -18,8 +18,8 @@ import numpy as np
 from ddouble.control.mpc import friction_pyramid_matrix
 from ddouble.control.qp import INF as _INF
 from ddouble.control.qp import solve_dense
-from ddouble.robot.fastmath import cross
 from ddouble.robot.a1_constants import N_JOINTS, N_LEGS, TORQUE_LIMIT_NM
+from ddouble.robot.fastmath import cross
 from ddouble.robot.model import KinematicsSnapshot
 
 

@@ -17,7 +17,7 @@ import numpy as np
 import pinocchio as pin
 
 from ddouble.robot import a1_constants as a1
-from ddouble.robot.fastmath import clamp, cross, wrap_angle
+from ddouble.robot.fastmath import clamp, wrap_angle
 
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 
