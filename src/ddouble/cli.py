@@ -1,0 +1,217 @@
+"""The ``ddouble`` command (argument parsing only; the work lives in the packages)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from pathlib import Path
+from typing import Any
+
+
+def _finite_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"expected a finite number, got {text!r}")
+    return value
+
+
+def _positive_float(text: str) -> float:
+    value = _finite_float(text)
+    if value <= 0:
+        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}")
+    return value
+
+
+def _emit(summary: dict[str, Any], out: Path | None, as_json: bool, title: str) -> None:
+    """Print figures for a person (or JSON) and write summary.json into ``out``."""
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    if as_json:
+        print(json.dumps(summary, indent=2))
+        return
+    from rich.console import Console
+    from rich.table import Table
+
+    table = Table(title=title, show_header=True, header_style="bold")
+    table.add_column("figure")
+    table.add_column("value", justify="right")
+    for key, value in summary.items():
+        if isinstance(value, float):
+            text = f"{value:.4g}"
+        else:
+            text = str(value)
+        table.add_row(key, text)
+    Console().print(table)
+    if out is not None:
+        Console().print(f"wrote {out / 'summary.json'}")
+
+
+def _cmd_walk(args: argparse.Namespace) -> int:
+    from ddouble.runs.walk import WalkConfig, config_dict, run_walk
+
+    config = WalkConfig(
+        vx_m_s=args.vx,
+        vy_m_s=args.vy,
+        yaw_rate_rad_s=args.yaw_rate,
+        body_height_m=args.body_height,
+        duration_s=args.duration,
+        seed=args.seed,
+    )
+    try:
+        config.validate()
+    except ValueError as exc:
+        print(f"ddouble walk: error: {exc}", file=sys.stderr)
+        return 2
+    result = _with_progress(lambda cb: run_walk(config, cb), config.duration_s, args.json)
+    out = Path(args.out) if args.out else None
+    if out is not None:
+        from ddouble.report.walk_plots import plot_walk
+
+        result.log.write(out / "log.parquet", {"config": json.dumps(config_dict(config))})
+        plot_walk(result.log, out)
+    _emit(result.summary, out, args.json, "ddouble walk")
+    return 0 if not result.summary["fell"] else 1
+
+
+def _with_progress(fn, total_s: float, quiet: bool):
+    if quiet:
+        return fn(None)
+    from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+
+    with Progress(
+        TextColumn("[bold]simulating"),
+        BarColumn(),
+        TextColumn("{task.completed:.1f}/{task.total:.0f} s"),
+        TimeRemainingColumn(),
+        transient=True,
+    ) as progress:
+        task = progress.add_task("sim", total=total_s)
+        return fn(lambda t: progress.update(task, completed=t))
+
+
+def _cmd_bench(args: argparse.Namespace) -> int:
+    if args.what == "controller":
+        from ddouble.bench.controller_bench import ControllerBenchConfig, run_controller_bench
+
+        summary = run_controller_bench(ControllerBenchConfig(duration_s=args.duration))
+        title = "ddouble bench controller (one run, one core)"
+    else:
+        from ddouble.bench.qp_bench import run_qp_bench
+
+        summary = run_qp_bench()
+        title = "ddouble bench qp (the MPC's reduced QP)"
+    _emit(summary, Path(args.out) if args.out else None, args.json, title)
+    return 0
+
+
+def _cmd_demo(args: argparse.Namespace) -> int:
+    # Until the full digital-double demo lands, the demo is the A1 trotting.
+    ns = argparse.Namespace(
+        vx=1.0,
+        vy=0.0,
+        yaw_rate=0.0,
+        body_height=0.28,
+        duration=10.0,
+        seed=0,
+        out=args.out or "runs/demo",
+        json=args.json,
+    )
+    return _cmd_walk(ns)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="ddouble",
+        description="A real-time digital double that lets a legged robot feel the ground.",
+    )
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    walk = sub.add_parser("walk", help="trot the A1 in PyBullet under the shared controller")
+    walk.add_argument(
+        "--vx",
+        type=_finite_float,
+        default=0.5,
+        metavar="M_S",
+        help="forward velocity (default 0.5)",
+    )
+    walk.add_argument(
+        "--vy",
+        type=_finite_float,
+        default=0.0,
+        metavar="M_S",
+        help="lateral velocity, left positive (default 0)",
+    )
+    walk.add_argument(
+        "--yaw-rate",
+        type=_finite_float,
+        default=0.0,
+        metavar="RAD_S",
+        help="turning rate, counter-clockwise positive (default 0)",
+    )
+    walk.add_argument(
+        "--body-height",
+        type=_finite_float,
+        default=0.28,
+        metavar="M",
+        help="trunk height above the ground (default 0.28)",
+    )
+    walk.add_argument(
+        "--duration",
+        type=_positive_float,
+        default=20.0,
+        metavar="S",
+        help="simulated seconds (default 20)",
+    )
+    walk.add_argument(
+        "--seed",
+        type=int,
+        default=0,
+        metavar="N",
+        help="seed of the start-pose perturbation (default 0)",
+    )
+    walk.add_argument("--out", metavar="DIR", help="write log.parquet, plots and summary.json")
+    walk.add_argument("--json", action="store_true", help="print the summary as JSON")
+    walk.set_defaults(func=_cmd_walk)
+
+    bench = sub.add_parser("bench", help="measure speed against the reference figures")
+    bench.add_argument("what", choices=["controller", "qp"], help="what to measure")
+    bench.add_argument(
+        "--duration",
+        type=_positive_float,
+        default=8.0,
+        metavar="S",
+        help="simulated seconds for `controller` (default 8)",
+    )
+    bench.add_argument("--out", metavar="DIR", help="write summary.json")
+    bench.add_argument("--json", action="store_true", help="print the summary as JSON")
+    bench.set_defaults(func=_cmd_bench)
+
+    demo = sub.add_parser("demo", help="the main job on its built-in default")
+    demo.add_argument("--out", metavar="DIR", help="run folder (default runs/demo)")
+    demo.add_argument("--json", action="store_true", help="print the summary as JSON")
+    demo.set_defaults(func=_cmd_demo)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the ``ddouble`` console script."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args))
+    except FileNotFoundError as exc:
+        print(f"ddouble {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
