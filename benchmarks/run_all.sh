@@ -1,0 +1,7 @@
+#!/usr/bin/env bash
+# Run every benchmark once, writing runs/bench/<name>/summary.json.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+export OPENBLAS_NUM_THREADS=1 OMP_NUM_THREADS=1
+.venv/bin/ddouble bench controller --out runs/bench/controller
+.venv/bin/ddouble bench qp --out runs/bench/qp
