@@ -21,16 +21,16 @@ def _zeros(n: int) -> np.ndarray:
 
 def quat_to_rpy(quat_xyzw: np.ndarray) -> np.ndarray:
     """Roll, pitch, yaw (rad, ZYX convention) of a unit quaternion ``(x, y, z, w)``."""
-    x, y, z, w = quat_xyzw
-    roll = np.arctan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
-    pitch = np.arcsin(np.clip(2.0 * (w * y - z * x), -1.0, 1.0))
-    yaw = np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+    x, y, z, w = (float(c) for c in quat_xyzw)
+    roll = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
+    pitch = math.asin(min(max(2.0 * (w * y - z * x), -1.0), 1.0))
+    yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
     return np.array([roll, pitch, yaw])
 
 
 def quat_to_matrix(quat_xyzw: np.ndarray) -> np.ndarray:
     """Rotation matrix (3, 3) world←base of a unit quaternion ``(x, y, z, w)``."""
-    x, y, z, w = quat_xyzw
+    x, y, z, w = (float(c) for c in quat_xyzw)
     return np.array(
         [
             [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],

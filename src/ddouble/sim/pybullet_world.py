@@ -15,6 +15,7 @@ import numpy as np
 import pybullet as pb
 
 from ddouble.robot import a1_constants as a1
+from ddouble.robot.fastmath import cross
 from ddouble.robot.model import leg_forward_kinematics
 from ddouble.robot.types import JointCommand, RobotState, quat_to_matrix, quat_to_rpy
 
@@ -191,8 +192,8 @@ class PyBulletA1:
     # -- stepping ------------------------------------------------------------------------
     def _joint_states(self) -> tuple[np.ndarray, np.ndarray]:
         states = pb.getJointStates(self.robot_id, self.joint_ids, physicsClientId=self.client)
-        q = np.fromiter((s[0] for s in states), float, a1.N_JOINTS)
-        dq = np.fromiter((s[1] for s in states), float, a1.N_JOINTS)
+        q = np.array([s[0] for s in states])
+        dq = np.array([s[1] for s in states])
         return q, dq
 
     def step(self, command: JointCommand) -> RobotState:
@@ -235,7 +236,7 @@ class PyBulletA1:
         return TrueBaseState(
             position_world_m=pos,
             quat_xyzw=quat,
-            lin_vel_world_m_s=np.array(v_com) - np.cross(w, r),
+            lin_vel_world_m_s=np.array(v_com) - cross(w, r),
             ang_vel_world_rad_s=w,
         )
 
