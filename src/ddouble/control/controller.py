@@ -13,10 +13,16 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ddouble.control.contact import ContactConfig, ContactLogic
 from ddouble.control.estimator import BaseEstimate, EstimatorConfig, StateEstimator
 from ddouble.control.gait import Gait, GaitScheduler, LegPhase, stand, trot
 from ddouble.control.mpc import ConvexMPC, MPCConfig, MPCProblem, gravity_state
-from ddouble.control.swing import SwingConfig, raibert_foothold, swing_trajectory
+from ddouble.control.swing import (
+    SwingConfig,
+    raibert_foothold,
+    searching_trajectory,
+    swing_trajectory,
+)
 from ddouble.control.wbc import WBCConfig, WBCTargets, WholeBodyController
 from ddouble.robot import a1_constants as a1
 from ddouble.robot.fastmath import clamp, cross, solve_small, wrap_angle
@@ -69,6 +75,7 @@ class ControllerConfig:
     wbc: WBCConfig = field(default_factory=WBCConfig)
     swing: SwingConfig = field(default_factory=SwingConfig)
     estimator: EstimatorConfig = field(default_factory=EstimatorConfig)
+    contact: ContactConfig = field(default_factory=ContactConfig)
 
 
 @dataclass
@@ -121,6 +128,7 @@ class Controller:
         self.dt_s = 1.0 / cfg.control_rate_hz
         self.estimator = StateEstimator(self.dt_s, cfg.estimator)
         self.mpc = ConvexMPC(cfg.mpc)
+        self.contact = ContactLogic(cfg.contact)
         self.wbc = WholeBodyController(cfg.wbc)
         self.inertia_base = self.model.centroidal_inertia_base(a1.STAND_JOINT_ANGLES_RAD)
         self._inv_inertia_base = np.linalg.inv(self.inertia_base)
@@ -137,6 +145,8 @@ class Controller:
         self._yaw_des: float | None = None
         self._prev_stance = np.ones(a1.N_LEGS, dtype=bool)
         self._liftoff = np.zeros((a1.N_LEGS, 3))
+        self._touchdown_target = np.zeros((a1.N_LEGS, 3))
+        self.contact.reset()
         self._forces = np.zeros((a1.N_LEGS, 3))
         self._ground_z = 0.0
         self._vel_est = np.zeros(3)
@@ -198,7 +208,10 @@ class Controller:
         cmd = self._filter_command(command)
         self._select_gait(cmd, t_s)
         phase = self.gait.update(t_s)
-        stance = phase.stance
+        contact = self.contact.update(phase, state.foot_contact, self.trot_gait.stance_s)
+        stance = contact.stance
+        # Early-touchdown feet are trusted little at first, like any fresh stance.
+        est_progress = np.where(contact.early, 0.05, phase.progress)
 
         quat = state.base_quat_xyzw
         snap = self.model.update(quat, state.q_rad, self._vel_est, state.gyro_rad_s, state.dq_rad_s)
@@ -208,7 +221,7 @@ class Controller:
         # The foot sphere rolls: its ground contact point, not its centre, is at rest.
         rel_vel = snap.foot_contact_velocity_world_m_s - self._vel_est
         est = self.estimator.update(
-            rot, state.accel_m_s2, snap.foot_offset_world_m, rel_vel, stance, phase.progress
+            rot, state.accel_m_s2, snap.foot_offset_world_m, rel_vel, stance, est_progress
         )
         self._vel_est = est.lin_vel_world_m_s
         p, v = est.position_world_m, est.lin_vel_world_m_s
@@ -247,7 +260,7 @@ class Controller:
 
         # Footholds of legs in swing (needed by the MPC's lever arms and the swing legs).
         footholds = feet.copy()
-        for leg in np.flatnonzero(~stance):
+        for leg in np.flatnonzero(~stance & ~contact.late):
             footholds[leg] = raibert_foothold(
                 int(leg),
                 p,
@@ -264,7 +277,9 @@ class Controller:
 
         mpc_solved = False
         if contact_changed or self._ticks % cfg.mpc_every_ticks == 0:
-            mpc_solved = self._solve_mpc(state, snap, p, v, p_des, v_des, cmd, footholds, feet, t_s)
+            mpc_solved = self._solve_mpc(
+                state, snap, p, v, p_des, v_des, cmd, footholds, feet, t_s, stance
+            )
         self._forces[~stance] = 0.0
         t2 = self._now()
         timings["mpc"] = t2 - t1
@@ -275,9 +290,19 @@ class Controller:
         foot_vel_targets = np.zeros((a1.N_LEGS, 3))
         swing_s = self.trot_gait.swing_s
         for leg in np.flatnonzero(~stance):
-            pos, vel, acc = swing_trajectory(
-                self._liftoff[leg], footholds[leg], float(phase.progress[leg]), swing_s, cfg.swing
-            )
+            if contact.late[leg]:
+                pos, vel, acc = searching_trajectory(
+                    self._touchdown_target[leg], float(contact.late_s[leg]), cfg.swing
+                )
+            else:
+                pos, vel, acc = swing_trajectory(
+                    self._liftoff[leg],
+                    footholds[leg],
+                    float(phase.progress[leg]),
+                    swing_s,
+                    cfg.swing,
+                )
+                self._touchdown_target[leg] = footholds[leg]
             foot_targets[leg], foot_vel_targets[leg] = pos, vel
             foot_acc[leg] = (
                 acc
@@ -328,7 +353,9 @@ class Controller:
         self._ticks += 1
         return joint_cmd
 
-    def _solve_mpc(self, state, snap, p, v, p_des, v_des, cmd, footholds, feet, t_s) -> bool:
+    def _solve_mpc(
+        self, state, snap, p, v, p_des, v_des, cmd, footholds, feet, t_s, stance_now
+    ) -> bool:
         mcfg = self.mpc.config
         n, dt = mcfg.horizon, mcfg.dt_s
         com_off = snap.com_offset_world_m
@@ -349,7 +376,7 @@ class Controller:
         x_ref[:, 9:12] = v_des
         x_ref[:, 12] = gravity_state()
         contact = self.gait.contact_schedule(t_s, dt, n)
-        stance_now = contact[0]
+        contact[0] = stance_now
         foot_world = np.where(stance_now[:, None], feet, footholds)
         # Lever arms from the CoM as it is predicted to move (not from the reference,
         # which may lead or lag the robot).

@@ -17,13 +17,16 @@ class SwingConfig:
         height_m: apex height of the foot above the line from lift-off to touchdown.
         velocity_gain: Raibert feedback gain on the velocity error, s.
         max_step_offset_m: clamp on the foothold offset from the nominal position.
-        touchdown_speed_m_s: downward foot speed at touchdown (soft landing, seeks ground).
+        touchdown_speed_m_s: downward foot speed at touchdown (soft landing, seeks ground);
+            a late foot searches downwards at three times this speed.
+        max_search_depth_m: how far below its foothold a late foot searches.
     """
 
     height_m: float = 0.08
     velocity_gain: float = 0.05
     max_step_offset_m: float = 0.2
     touchdown_speed_m_s: float = 0.1
+    max_search_depth_m: float = 0.12
 
 
 def min_jerk(s: float) -> tuple[float, float, float]:
@@ -92,28 +95,47 @@ def swing_trajectory(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Desired foot position, velocity and acceleration (each (3,)) during a swing.
 
-    Horizontal motion is a min-jerk blend from lift-off to touchdown; vertical motion rises
-    to the apex in the first half and descends in the second, ending with a small
+    The foot rises to the apex over the first 40 % of the swing (fast, to clear an edge
+    behind it), descends over the last 50 %, and moves horizontally with a min-jerk blend
+    over the whole swing (compressing the horizontal motion was measured to cost 5–10 %
+    of speed at 1.5 m/s: the swing legs' reactions slow the body).  The descent ends with a small
     downward speed so that a late ground contact is still found.
     """
     T = max(duration_s, 1e-3)
     b, db, ddb = min_jerk(progress)
     delta = end_m - start_m
+    scale = 1.0 / T
     pos = start_m + delta * b
-    vel = delta * (db / T)
-    acc = delta * (ddb / (T * T))
+    vel = delta * (db * scale)
+    acc = delta * (ddb * scale * scale)
     apex = max(start_m[2], end_m[2]) + config.height_m
     if progress < 0.5:
-        h, dh, ddh = min_jerk(2.0 * progress)
-        z0, z1, scale = start_m[2], apex, 2.0 / T
+        span = 0.4
+        h, dh, ddh = min_jerk(progress / span)
+        z0, z1 = start_m[2], apex
     else:
-        h, dh, ddh = min_jerk(2.0 * progress - 1.0)
-        z0, z1, scale = apex, end_m[2], 2.0 / T
+        span = 0.5
+        h, dh, ddh = min_jerk((progress - 0.5) / span)
+        z0, z1 = apex, end_m[2]
+    zs = 1.0 / (span * T)
     pos[2] = z0 + (z1 - z0) * h
-    vel[2] = (z1 - z0) * dh * scale
-    acc[2] = (z1 - z0) * ddh * scale * scale
+    vel[2] = (z1 - z0) * dh * zs
+    acc[2] = (z1 - z0) * ddh * zs * zs
     if progress >= 0.5:
         # Blend in a constant descent speed over the last part of the swing.
-        w = min(max((progress - 0.75) / 0.25, 0.0), 1.0)
+        w = min(max((progress - 0.8) / 0.2, 0.0), 1.0)
         vel[2] -= config.touchdown_speed_m_s * w
     return pos, vel, acc
+
+
+def searching_trajectory(
+    end_m: np.ndarray, late_s: float, config: SwingConfig
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A late foot keeps descending below its planned foothold at the touchdown speed."""
+    depth = min(config.touchdown_speed_m_s * 3.0 * late_s, config.max_search_depth_m)
+    pos = end_m.copy()
+    pos[2] -= depth
+    vel = np.zeros(3)
+    if depth < config.max_search_depth_m:
+        vel[2] = -config.touchdown_speed_m_s * 3.0
+    return pos, vel, np.zeros(3)

@@ -18,6 +18,7 @@ from ddouble.robot import a1_constants as a1
 from ddouble.robot.fastmath import cross
 from ddouble.robot.model import leg_forward_kinematics
 from ddouble.robot.types import JointCommand, RobotState, quat_to_matrix, quat_to_rpy
+from ddouble.sim.terrain import BuiltTerrain, Terrain, build_terrain
 
 
 @dataclass
@@ -82,8 +83,10 @@ class TrueBaseState:
 class PyBulletA1:
     """The A1 in a headless PyBullet world; implements ``RobotInterface``."""
 
-    def __init__(self, config: SimConfig | None = None) -> None:
+    def __init__(self, config: SimConfig | None = None, terrain: Terrain | None = None) -> None:
         self.config = config or SimConfig()
+        self.terrain = terrain or Terrain()
+        self.built_terrain: BuiltTerrain | None = None
         self.control_rate_hz = self.config.control_rate_hz
         self._client: int | None = None
         self._step = 0
@@ -111,11 +114,8 @@ class PyBulletA1:
         )
 
     def build_ground(self) -> None:
-        """Create the ground (an infinite rigid plane). Terrain-aware worlds override this."""
-        c = self.client
-        shape = pb.createCollisionShape(pb.GEOM_PLANE, physicsClientId=c)
-        self.ground_id = pb.createMultiBody(0, shape, physicsClientId=c)
-        pb.changeDynamics(self.ground_id, -1, lateralFriction=1.0, physicsClientId=c)
+        """Create the terrain (a rigid plane unless elements are given)."""
+        self.built_terrain = build_terrain(self.terrain, self.client)
 
     def _load_robot(self) -> None:
         c = self.client
@@ -156,8 +156,8 @@ class PyBulletA1:
         return np.array([*self.config.start_xy_m, z]), quat
 
     def ground_height_at(self, x_m: float, y_m: float) -> float:
-        """Height of the ground surface at (x, y); flat here."""
-        return 0.0
+        """Nominal height of the ground surface at (x, y)."""
+        return self.terrain.nominal_height(x_m, y_m)
 
     def reset(self) -> RobotState:
         """(Re)build the world, place the A1 standing, return the first state."""
@@ -218,7 +218,9 @@ class PyBulletA1:
         return self.read_state()
 
     def before_physics_step(self) -> None:
-        """Hook for worlds that apply forces every physics step (soft terrain)."""
+        """Apply the soft tiles' spring-damper forces for the coming physics step."""
+        if self.built_terrain is not None and self.built_terrain.tiles:
+            self.built_terrain.apply_springs(self.client)
 
     # -- sensing -------------------------------------------------------------------------
     def true_base_state(self) -> TrueBaseState:

@@ -1,0 +1,109 @@
+"""Per-foot ground truth of the simulated real robot, at every control step.
+
+For each foot:
+
+* ``element``: index into ``terrain.elements`` of what the foot touches (−1: rigid ground
+  plane, −2: nothing);
+* ``sinking_m``: how far the ground under the foot is below its nominal surface — a soft
+  tile's deformation, or the depth reached inside a pit (nominal height minus the bottom of
+  the foot sphere); 0 on rigid ground;
+* ``c_gt``: collapsibility ``sinking / 0.10 m`` clipped to [0, 1];
+* ``k_gt_n_m``: the true stiffness under the foot (the tile's k; 0 over a pit's hole;
+  10,000 N/m for rigid ground, the paper's rigidity threshold).
+
+Feet in swing (no contact) keep the labels of their last contact (sample-and-hold): the
+label describes the ground the foot is on or last stood on, and a reader that wants
+stance-only samples masks with ``in_contact``.  Before the first contact a foot is on
+rigid ground (the robot starts standing on rigid ground).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pybullet as pb
+
+from ddouble.robot import a1_constants as a1
+from ddouble.sim.terrain import RIGID_STIFFNESS_N_M, X_MAX_M, BuiltTerrain, Pit, SoftTile
+
+NOTHING = -2
+GROUND = -1
+
+
+@dataclass
+class FootGroundTruth:
+    """Ground truth of the four feet (arrays of shape (4,)).
+
+    Attributes:
+        in_contact: the foot touches something.
+        element: index of the touched element (−1 ground plane, −2 nothing yet).
+        sinking_m: ground deformation / depth under the foot.
+        c_gt: collapsibility in [0, 1].
+        k_gt_n_m: true stiffness under the foot.
+    """
+
+    in_contact: np.ndarray
+    element: np.ndarray
+    sinking_m: np.ndarray
+    c_gt: np.ndarray
+    k_gt_n_m: np.ndarray
+
+
+class GroundTruthTracker:
+    """Labels each foot from the contacts of a PyBullet world (with sample-and-hold)."""
+
+    def __init__(self, built: BuiltTerrain) -> None:
+        self.built = built
+        self._element = np.full(a1.N_LEGS, GROUND)
+        self._sinking = np.zeros(a1.N_LEGS)
+        self._k = np.full(a1.N_LEGS, RIGID_STIFFNESS_N_M)
+
+    def update(
+        self, client: int, robot_id: int, foot_link_ids: list[int], foot_positions_m: np.ndarray
+    ) -> FootGroundTruth:
+        """Label the feet from the current contacts.
+
+        Args:
+            client: PyBullet client.
+            robot_id: the robot's body id.
+            foot_link_ids: (4,) link indices of the feet, in the code base's leg order.
+            foot_positions_m: (4, 3) foot-centre positions, world frame.
+        """
+        terrain = self.built.terrain
+        in_contact = np.zeros(a1.N_LEGS, dtype=bool)
+        for i, link in enumerate(foot_link_ids):
+            pts = pb.getContactPoints(bodyA=robot_id, linkIndexA=link, physicsClientId=client)
+            if not pts:
+                continue
+            # The contact carrying the largest normal force decides what the foot is on.
+            best = max(pts, key=lambda p: p[9])
+            body = best[2]
+            if body not in self.built.element_of_body:
+                continue
+            in_contact[i] = True
+            idx = self.built.element_of_body[body]
+            self._element[i] = idx
+            if idx < 0:
+                self._sinking[i], self._k[i] = 0.0, RIGID_STIFFNESS_N_M
+                continue
+            element = terrain.elements[idx]
+            tile = self.built.tiles.get(body)
+            if tile is not None:
+                self._sinking[i] = max(tile.sinking(client)[0], 0.0)
+                self._k[i] = tile.spec.stiffness_n_m
+            elif isinstance(element, Pit | SoftTile):
+                # On a pit's (or a tile recess') floor: depth below the nominal surface.
+                nominal = terrain.nominal_height(*foot_positions_m[i, :2])
+                bottom = foot_positions_m[i, 2] - a1.FOOT_RADIUS_M
+                self._sinking[i] = max(nominal - bottom, 0.0)
+                self._k[i] = 0.0
+            else:
+                self._sinking[i], self._k[i] = 0.0, RIGID_STIFFNESS_N_M
+        return FootGroundTruth(
+            in_contact=in_contact,
+            element=self._element.copy(),
+            sinking_m=self._sinking.copy(),
+            c_gt=np.clip(self._sinking / X_MAX_M, 0.0, 1.0),
+            k_gt_n_m=self._k.copy(),
+        )
