@@ -54,16 +54,24 @@ def _emit(summary: dict[str, Any], out: Path | None, as_json: bool, title: str) 
 
 def _cmd_walk(args: argparse.Namespace) -> int:
     from ddouble.runs.walk import WalkConfig, config_dict, run_walk
+    from ddouble.sim.scenario import ScenarioError, load_scenario
 
-    config = WalkConfig(
-        vx_m_s=args.vx,
-        vy_m_s=args.vy,
-        yaw_rate_rad_s=args.yaw_rate,
-        body_height_m=args.body_height,
-        duration_s=args.duration,
-        seed=args.seed,
-    )
     try:
+        scenario = load_scenario(args.scenario, args.set) if args.scenario else None
+        if args.set and not args.scenario:
+            raise ScenarioError("--set needs --scenario NAME")
+        snapshots = tuple(_parse_times(args.snapshots)) if args.snapshots else ()
+        config = WalkConfig(
+            vx_m_s=args.vx,
+            vy_m_s=args.vy,
+            yaw_rate_rad_s=args.yaw_rate,
+            body_height_m=args.body_height,
+            duration_s=args.duration if args.duration is not None else 20.0,
+            seed=args.seed,
+            scenario=scenario,
+            use_scenario_duration=args.duration is None,
+            snapshots_s=snapshots,
+        )
         config.validate()
     except ValueError as exc:
         print(f"ddouble walk: error: {exc}", file=sys.stderr)
@@ -72,9 +80,12 @@ def _cmd_walk(args: argparse.Namespace) -> int:
     out = Path(args.out) if args.out else None
     if out is not None:
         from ddouble.report.walk_plots import plot_walk
+        from ddouble.sim.snapshot import save_png
 
         result.log.write(out / "log.parquet", {"config": json.dumps(config_dict(config))})
         plot_walk(result.log, out)
+        for t, image in sorted(result.snapshots.items()):
+            save_png(image, out / f"snapshot_{t:05.2f}s.png")
     _emit(result.summary, out, args.json, "ddouble walk")
     return 0 if not result.summary["fell"] else 1
 
@@ -93,6 +104,29 @@ def _with_progress(fn, total_s: float, quiet: bool):
     ) as progress:
         task = progress.add_task("sim", total=total_s)
         return fn(lambda t: progress.update(task, completed=t))
+
+
+def _parse_times(text: str) -> list[float]:
+    try:
+        times = [float(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        raise ValueError(f"--snapshots takes comma-separated seconds, got {text!r}") from None
+    if any(not math.isfinite(t) or t < 0 for t in times):
+        raise ValueError(f"--snapshots times must be finite and ≥ 0, got {text!r}")
+    return times
+
+
+def _cmd_scenarios(args: argparse.Namespace) -> int:
+    from ddouble.sim.scenario import list_scenarios
+
+    rows = list_scenarios()
+    if args.json:
+        print(json.dumps([{"name": n, "description": d} for n, d in rows], indent=2))
+        return 0
+    width = max(len(n) for n, _ in rows)
+    for name, desc in rows:
+        print(f"{name:<{width}}  {desc}")
+    return 0
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
@@ -164,9 +198,26 @@ def build_parser() -> argparse.ArgumentParser:
     walk.add_argument(
         "--duration",
         type=_positive_float,
-        default=20.0,
+        default=None,
         metavar="S",
-        help="simulated seconds (default 20)",
+        help="simulated seconds (default 20, or the scenario's)",
+    )
+    walk.add_argument(
+        "--scenario",
+        metavar="NAME",
+        help="run a scenario (`ddouble scenarios` lists them) instead of --vx/...",
+    )
+    walk.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a scenario value, e.g. terrain.tile.stiffness_n_m=3000",
+    )
+    walk.add_argument(
+        "--snapshots",
+        metavar="T1,T2,...",
+        help="save PNG pictures of the scene at these simulated times",
     )
     walk.add_argument(
         "--seed",
@@ -178,6 +229,10 @@ def build_parser() -> argparse.ArgumentParser:
     walk.add_argument("--out", metavar="DIR", help="write log.parquet, plots and summary.json")
     walk.add_argument("--json", action="store_true", help="print the summary as JSON")
     walk.set_defaults(func=_cmd_walk)
+
+    scen = sub.add_parser("scenarios", help="list the shipped scenarios")
+    scen.add_argument("--json", action="store_true", help="print as JSON")
+    scen.set_defaults(func=_cmd_scenarios)
 
     bench = sub.add_parser("bench", help="measure speed against the reference figures")
     bench.add_argument("what", choices=["controller", "qp"], help="what to measure")

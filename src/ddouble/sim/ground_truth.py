@@ -13,8 +13,10 @@ For each foot:
 
 Feet in swing (no contact) keep the labels of their last contact (sample-and-hold): the
 label describes the ground the foot is on or last stood on, and a reader that wants
-stance-only samples masks with ``in_contact``.  Before the first contact a foot is on
-rigid ground (the robot starts standing on rigid ground).
+stance-only samples masks with ``in_contact``.  The exception is a foot falling into a hole
+(over a pit or a flush tile's recess, more than 2 cm below its nominal surface, touching
+nothing): it is labelled with that element and its depth so far (the largest reached).
+Before the first contact a foot is on rigid ground (the robot starts standing on it).
 """
 
 from __future__ import annotations
@@ -29,6 +31,8 @@ from ddouble.sim.terrain import RIGID_STIFFNESS_N_M, X_MAX_M, BuiltTerrain, Pit,
 
 NOTHING = -2
 GROUND = -1
+#: A foot this far below the nominal surface of a hole, touching nothing, is falling in.
+_HOLE_MARGIN_M = 0.02
 
 
 @dataclass
@@ -75,6 +79,7 @@ class GroundTruthTracker:
         for i, link in enumerate(foot_link_ids):
             pts = pb.getContactPoints(bodyA=robot_id, linkIndexA=link, physicsClientId=client)
             if not pts:
+                self._label_hole(i, foot_positions_m[i])
                 continue
             # The contact carrying the largest normal force decides what the foot is on.
             best = max(pts, key=lambda p: p[9])
@@ -107,3 +112,20 @@ class GroundTruthTracker:
             c_gt=np.clip(self._sinking / X_MAX_M, 0.0, 1.0),
             k_gt_n_m=self._k.copy(),
         )
+
+    def _label_hole(self, leg: int, foot_m: np.ndarray) -> None:
+        """A foot touching nothing, below the nominal surface of a hole, is sinking into it
+        (stepping into a pit has no ground contact until the floor or a fall)."""
+        terrain = self.built.terrain
+        x, y = float(foot_m[0]), float(foot_m[1])
+        bottom = float(foot_m[2]) - a1.FOOT_RADIUS_M
+        for idx, element in enumerate(terrain.elements):
+            is_hole = isinstance(element, Pit) or (isinstance(element, SoftTile) and element.flush)
+            if not is_hole or not element.contains_xy(x, y):
+                continue
+            depth = terrain.nominal_height(x, y) - bottom
+            if depth > _HOLE_MARGIN_M:
+                self._element[leg] = idx
+                self._sinking[leg] = max(self._sinking[leg], depth)
+                self._k[leg] = 0.0
+            return
