@@ -16,7 +16,7 @@ import pytest
 from ddouble.control.controller import Controller
 from ddouble.robot import a1_constants as a1
 from ddouble.robot.model import A1Model
-from ddouble.robot.types import Command, JointCommand, quat_to_rpy
+from ddouble.robot.types import Command, quat_to_rpy
 from ddouble.sim.pybullet_world import PyBulletA1
 
 #: Phases of the shared trot run: stand, trot forward, stop (seconds).
@@ -29,7 +29,7 @@ STAND_STILL_S = 3.0
 
 @pytest.fixture(scope="session")
 def model() -> A1Model:
-    """One pinocchio model for the whole session (it is stateless between calls)."""
+    """One pinocchio model for the whole session (each call recomputes from its arguments)."""
     return A1Model()
 
 
@@ -53,9 +53,7 @@ def set_configuration(
     world.set_base_pose(np.asarray(base_pos, float), np.asarray(quat_xyzw, float))
     dq = np.zeros(a1.N_JOINTS) if dq is None else dq
     for j, qj, dqj in zip(world.joint_ids, q, dq, strict=True):
-        pb.resetJointState(
-            world.robot_id, j, float(qj), float(dqj), physicsClientId=world.client
-        )
+        pb.resetJointState(world.robot_id, j, float(qj), float(dqj), physicsClientId=world.client)
 
 
 @pytest.fixture(scope="session")
@@ -113,8 +111,8 @@ def run_closed_loop(
         t = k * dt
         vx = vx_at(t)
         before = world.true_base_state()
-        cmd: JointCommand = controller.step(state, Command(vx_m_s=vx), t)
-        tel = controller.telemetry
+        cmd = controller.step(state, Command(vx_m_s=vx), t)
+        tel = None if cmd.damping else controller.telemetry  # stale after a damping command
         state = world.step(cmd)
         after = world.true_base_state()
         rec["t"].append(t)
@@ -126,7 +124,7 @@ def run_closed_loop(
         rec["est_true_vel"].append(before.lin_vel_world_m_s)
         rec["damping"].append(cmd.damping)
         rec["tau_ff"].append(cmd.tau_ff_nm.copy())
-        if tel is None:  # only when the controller returned a damping command
+        if tel is None:
             rec["est_pos"].append(np.full(3, np.nan))
             rec["est_vel"].append(np.full(3, np.nan))
             rec["gait"].append("")
@@ -140,9 +138,7 @@ def run_closed_loop(
             rec["stance"].append(tel.phase.stance.copy())
             rec["progress"].append(tel.phase.progress.copy())
             rec["wbc_ok"].append(tel.wbc_ok)
-    return RunLog(
-        **{k: (v if k == "gait" else np.array(v)) for k, v in rec.items()}  # type: ignore[arg-type]
-    )
+    return RunLog(**{k: (v if k == "gait" else np.array(v)) for k, v in rec.items()})
 
 
 def _trot_command(t: float) -> float:

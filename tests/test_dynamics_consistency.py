@@ -84,9 +84,7 @@ def _expected_world_accelerations(rot, v, dv):
     return lin, rot @ dv[3:6]
 
 
-@pytest.mark.parametrize(
-    ("seed", "base_motion"), [(0, False), (1, False), (2, True), (3, True)]
-)
+@pytest.mark.parametrize(("seed", "base_motion"), [(0, False), (1, False), (2, True), (3, True)])
 def test_aba_matches_pybullet_in_flight(model, air_sim, place, random_quat, seed, base_motion):
     rng = np.random.default_rng(seed)
     q, quat, v, tau = _random_flight_state(rng, random_quat, base_motion)
@@ -123,12 +121,6 @@ def test_snapshot_dynamics_match_pybullet_in_flight(model, air_sim, place, rando
     assert_allclose(lin_pb, lin, atol=1e-3 * np.abs(lin).max() + 2e-3)
 
 
-@pytest.mark.xfail(
-    reason="PyBulletA1 keeps PyBullet's default linearDamping/angularDamping (0.04) on the "
-    "trunk and every link, so the simulated A1 is not the URDF rigid body the controller "
-    "models: a free-flying robot moving at 1 m/s decelerates at 0.08 m/s²",
-    strict=True,
-)
 def test_simulated_robot_has_no_extra_velocity_damping(sim, place):
     """In free flight with zero torque the CoM accelerates at exactly g."""
     sim.reset()
@@ -169,22 +161,33 @@ WBC_CASES = {
         stance=[True] * 4, base_acc=[0.5, -0.3, 1.0], ang_acc=[1.0, -2.0, 0.5], moving=True
     ),
     "trot-pair": dict(
-        stance=[True, False, False, True], base_acc=[0.3, 0.0, 0.0], ang_acc=[0.0, 0.0, 0.0],
+        stance=[True, False, False, True],
+        base_acc=[0.3, 0.0, 0.0],
+        ang_acc=[0.0, 0.0, 0.0],
         moving=True,
     ),
     "three-legs": dict(
-        stance=[True, True, False, True], base_acc=[0.0, 0.0, 0.0], ang_acc=[0.0, 0.0, 0.0],
+        stance=[True, True, False, True],
+        base_acc=[0.0, 0.0, 0.0],
+        ang_acc=[0.0, 0.0, 0.0],
         moving=False,
     ),
     # Far beyond the motors (and the friction cone): the limits must bind.
     "jump": dict(
-        stance=[True] * 4, base_acc=[20.0, 0.0, 5.0], ang_acc=[0.0, 0.0, 0.0], moving=False,
+        stance=[True] * 4,
+        base_acc=[20.0, 0.0, 5.0],
+        ang_acc=[0.0, 0.0, 0.0],
+        moving=False,
         force=[150.0, 0.0, 190.0],
     ),
     # The same with weaker motors, so that the torque limits bind.
     "jump-weak-motors": dict(
-        stance=[True] * 4, base_acc=[20.0, 0.0, 5.0], ang_acc=[0.0, 0.0, 0.0], moving=False,
-        force=[150.0, 0.0, 190.0], config=dict(torque_limit_nm=12.0),
+        stance=[True] * 4,
+        base_acc=[20.0, 0.0, 5.0],
+        ang_acc=[0.0, 0.0, 0.0],
+        moving=False,
+        force=[150.0, 0.0, 190.0],
+        config=dict(torque_limit_nm=12.0),
     ),
 }
 

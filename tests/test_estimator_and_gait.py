@@ -6,7 +6,6 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from conftest import TROT_STAND_S, TROT_WALK_S
 from ddouble.control.estimator import StateEstimator
 from ddouble.control.gait import GaitScheduler, stand, trot
 from ddouble.robot import a1_constants as a1
@@ -85,21 +84,20 @@ def test_trot_to_stand_waits_for_touchdown(request_at):
     scheduler.request(stand(), t)
     assert scheduler.gait.name == "trot"  # pending, not applied
     switched_at = None
-    previous = scheduler.phase_at(t)
     while t < request_at + 1.0:
         trot_phase = scheduler.phase_at(t)
         scheduler.update(t)
         if scheduler.gait.name == "stand":
             switched_at = t
             break
-        previous = trot_phase
         t += DT
     assert switched_at is not None
-    # At the switch every foot is down or touching down (the last 3 % of its swing)...
-    assert np.all(trot_phase.stance | (trot_phase.progress > 0.97))
-    # ...which happens within half a period, after a whole swing of the pair in the air.
+    # At the switch every foot is down, touching down (the last 3 % of its swing), or
+    # lifted only since the previous update...
+    just_lifted = trot_phase.progress * trot().swing_s <= DT + 1e-9
+    assert np.all(trot_phase.stance | (trot_phase.progress > 0.97) | just_lifted)
+    # ...at the first touchdown after the request (within half a period).
     assert switched_at - request_at <= 0.15 + DT
-    assert np.all(previous.stance | (previous.progress > 0.9))
     assert scheduler.update(switched_at + DT).stance.all()
     assert scheduler.start_time_s == switched_at
 
@@ -110,11 +108,13 @@ def test_trot_to_stand_never_switches_mid_swing():
     for t in np.arange(0.4, 0.4 + 0.3, DT):
         phase = scheduler.phase_at(t)
         scheduler.update(t)
+        just_lifted = phase.progress * trot().swing_s <= DT + 1e-9
+        down = phase.stance | (phase.progress > 0.97) | just_lifted
         if scheduler.gait.name == "stand":
-            assert np.all(phase.stance | (phase.progress > 0.97))
+            assert np.all(down)
             return
         # While a foot is mid-swing the trot goes on.
-        assert not np.all(phase.stance | (phase.progress > 0.97))
+        assert not np.all(down)
     pytest.fail("never switched to stand")
 
 
@@ -127,13 +127,6 @@ def test_same_gait_request_cancels_a_pending_switch():
     assert scheduler.gait.name == "trot"
 
 
-@pytest.mark.xfail(
-    reason="GaitScheduler.update applies a pending stand only if it is called inside the "
-    "last 3 % of the swing (4.5 ms for the default trot); at a 200 Hz update rate aligned "
-    "with the gait the samples fall 5 ms before touchdown and then just after it, so the "
-    "robot never stops trotting",
-    strict=True,
-)
 def test_trot_to_stand_switches_at_200_hz():
     scheduler = trotting()
     dt = 1.0 / 200.0
@@ -144,8 +137,9 @@ def test_trot_to_stand_switches_at_200_hz():
 
 
 # -- estimator (unit) ----------------------------------------------------------------------
-STAND_FEET = np.array([[0.18, 0.13, -0.26], [0.18, -0.13, -0.26], [-0.2, 0.13, -0.26],
-                       [-0.2, -0.13, -0.26]])
+STAND_FEET = np.array(
+    [[0.18, 0.13, -0.26], [0.18, -0.13, -0.26], [-0.2, 0.13, -0.26], [-0.2, -0.13, -0.26]]
+)
 
 
 def test_estimator_reset_puts_feet_on_the_ground():
@@ -201,13 +195,15 @@ def test_estimator_tracks_a_moving_base_from_leg_kinematics():
 
 
 # -- estimator in the closed-loop trot -----------------------------------------------------
-def _trot_window(log):
-    return (log.t >= TROT_STAND_S) & (log.t < TROT_STAND_S + TROT_WALK_S)
+def _trot_window(log) -> np.ndarray:
+    """Ticks with a forward command (the 3 s of trotting)."""
+    window = log.command_vx > 0.0
+    assert window.sum() == 3 * 500
+    return window
 
 
 def test_estimator_velocity_error_during_trot(trot_log):
     window = _trot_window(trot_log)
-    assert window.sum() == round(TROT_WALK_S * 500)
     err = trot_log.est_vel[window] - trot_log.est_true_vel[window]
     rms = np.sqrt(np.mean(np.sum(err**2, axis=1)))
     assert rms < 0.1

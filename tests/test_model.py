@@ -337,7 +337,8 @@ def test_leg_ik_of_unreachable_target_is_finite_and_reaches_towards_it():
         # Fully stretched (up to the 0.1 mm margin) along the target direction, no abduction.
         sagittal = (target - hip)[[0, 2]]
         reach = a1.THIGH_LENGTH_M + a1.CALF_LENGTH_M - 1e-4
-        assert_allclose((foot - hip)[[0, 2]], reach * sagittal / np.linalg.norm(sagittal), atol=1e-9)
+        direction = sagittal / np.linalg.norm(sagittal)
+        assert_allclose((foot - hip)[[0, 2]], reach * direction, atol=1e-9)
         assert_allclose(foot[1], target[1], atol=1e-9)
 
 

@@ -203,7 +203,11 @@ def test_prediction_is_the_rollout_of_the_returned_forces(standing, t):
     config = MPCConfig()
     mpc = ConvexMPC(config)
     problem = make_problem(
-        standing, config, trot_schedule(config, t), rpy=(0.05, -0.03, 0.2), v_ref=(0.4, 0.1, 0.0),
+        standing,
+        config,
+        trot_schedule(config, t),
+        rpy=(0.05, -0.03, 0.2),
+        v_ref=(0.4, 0.1, 0.0),
         yaw_ref=0.2,
     )
     problem.x0[6:9] = [0.1, -0.2, 0.3]

@@ -44,6 +44,8 @@ class ControllerConfig:
         max_lin_acc_m_s2: rate limit applied to the commanded velocity.
         max_yaw_acc_rad_s2: rate limit applied to the commanded yaw rate.
         max_position_error_m: the integrated desired position stays this close.
+        velocity_ki: integral gain on the horizontal velocity error, 1/s.
+        velocity_integral_max_m_s: bound of the integral correction.
         max_yaw_error_rad: the integrated desired yaw stays this close.
         swing_kp_nm_per_rad: joint stiffness of swing legs (around the IK targets).
         swing_kd_nm_s_per_rad: joint damping of swing legs.
@@ -63,6 +65,8 @@ class ControllerConfig:
     max_lin_acc_m_s2: float = 2.0
     max_yaw_acc_rad_s2: float = 4.0
     max_position_error_m: float = 0.1
+    velocity_ki: float = 1.0
+    velocity_integral_max_m_s: float = 0.3
     max_yaw_error_rad: float = 0.3
     swing_kp_nm_per_rad: float = 40.0
     swing_kd_nm_s_per_rad: float = 1.5
@@ -150,6 +154,7 @@ class Controller:
         self._forces = np.zeros((a1.N_LEGS, 3))
         self._ground_z = 0.0
         self._vel_est = np.zeros(3)
+        self._vel_int = np.zeros(3)
         self.telemetry: ControllerTelemetry | None = None
         self.fault: str = ""
 
@@ -197,7 +202,9 @@ class Controller:
 
         Returns:
             The joint command; a damping command (``damping=True``, with ``reason``) when
-            the state is not finite or an internal solve fails irrecoverably.
+            the state is not finite.  A failed MPC solve falls back to sharing the weight
+            among the stance feet, a failed WBC solve to Jᵀf torques (``telemetry``
+            reports both).
         """
         if not state.is_finite():
             return self._damping(state, "non-finite robot state (NaN/inf in sensors)")
@@ -242,6 +249,20 @@ class Controller:
         )
         c, s = np.cos(yaw), np.sin(yaw)
         v_des = np.array([c * cmd.vx_m_s - s * cmd.vy_m_s, s * cmd.vx_m_s + c * cmd.vy_m_s, 0.0])
+        # Integral action on the velocity error removes the steady-state lag of the
+        # single-rigid-body model (swing-leg reactions, foot rolling) at high speed.
+        # It is kept in the heading frame so that it turns with the robot.
+        if self.gait.gait.duty < 1.0:
+            ex, ey = v_des[0] - v[0], v_des[1] - v[1]
+            self._vel_int[0] += cfg.velocity_ki * (c * ex + s * ey) * self.dt_s
+            self._vel_int[1] += cfg.velocity_ki * (-s * ex + c * ey) * self.dt_s
+            norm = float(np.hypot(self._vel_int[0], self._vel_int[1]))
+            if norm > cfg.velocity_integral_max_m_s:
+                self._vel_int *= cfg.velocity_integral_max_m_s / norm
+        else:
+            self._vel_int *= 0.99
+        ix, iy = self._vel_int[0], self._vel_int[1]
+        v_ref = v_des + np.array([c * ix - s * iy, s * ix + c * iy, 0.0])
         p_des = self._p_des + v_des * self.dt_s
         p_des[:2] = p[:2] + np.clip(
             p_des[:2] - p[:2], -cfg.max_position_error_m, cfg.max_position_error_m
@@ -278,7 +299,7 @@ class Controller:
         mpc_solved = False
         if contact_changed or self._ticks % cfg.mpc_every_ticks == 0:
             mpc_solved = self._solve_mpc(
-                state, snap, p, v, p_des, v_des, cmd, footholds, feet, t_s, stance
+                state, snap, p, v, p_des, v_ref, cmd, footholds, feet, t_s, stance
             )
         self._forces[~stance] = 0.0
         t2 = self._now()
@@ -322,7 +343,7 @@ class Controller:
         kp, kd = np.asarray(cfg.base_kp), np.asarray(cfg.base_kd)
         omega_world = rot @ state.gyro_rad_s
         rot_err = _rotation_error(rot, state.base_rpy_rad, self._yaw_des)
-        lin_acc = lin_acc + kp[:3] * (p_des - p) + kd[:3] * (v_des - v)
+        lin_acc = lin_acc + kp[:3] * (p_des - p) + kd[:3] * (v_ref - v)
         omega_des = np.array([0.0, 0.0, cmd.yaw_rate_rad_s])
         ang_acc = ang_acc + kp[3:] * rot_err + kd[3:] * (omega_des - omega_world)
         wbc = self.wbc.solve(

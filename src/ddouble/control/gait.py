@@ -71,6 +71,8 @@ class GaitScheduler:
     gait: Gait = field(default_factory=stand)
     start_time_s: float = 0.0
     _pending: Gait | None = None
+    _prev_stance: np.ndarray = field(default_factory=lambda: np.ones(N_LEGS, dtype=bool))
+    _prev_time_s: float = -np.inf
 
     def request(self, gait: Gait, t_s: float) -> None:
         """Ask for ``gait``; a walking gait starts at once, stopping waits for a touchdown."""
@@ -89,12 +91,18 @@ class GaitScheduler:
     def update(self, t_s: float) -> LegPhase:
         """Advance to time ``t_s`` (applying a pending switch at a touchdown) and report."""
         if self._pending is not None:
-            # Switch when every swinging leg is within 3 % of its touchdown: for a trot that
-            # is the end of each half cycle, when one pair lands as the other would lift.
+            # Switch when every leg is down or about to be: each swinging leg is within 3 % of
+            # its touchdown, or lifted only since the previous call (at a low update rate
+            # the touchdown instant falls between two calls).  For a trot this is the end
+            # of each half cycle, when one pair lands as the other lifts.
             now = self.phase_at(t_s)
-            if np.all(now.stance | (now.progress > 0.97)):
+            recent = t_s - self._prev_time_s <= 0.1 * self.gait.swing_s
+            fresh = ~now.stance & self._prev_stance & recent
+            if np.all(now.stance | (now.progress > 0.97) | fresh):
                 self.gait, self.start_time_s, self._pending = self._pending, t_s, None
-        return self.phase_at(t_s)
+        phase = self.phase_at(t_s)
+        self._prev_stance, self._prev_time_s = phase.stance, t_s
+        return phase
 
     def phase_at(self, t_s: float) -> LegPhase:
         """Leg phases of the active gait at ``t_s`` (no switching)."""

@@ -77,7 +77,8 @@ class WBCResult:
         tau_nm: (12,) joint torques.
         dv: (18,) generalized accelerations.
         forces_world_n: (4, 3) contact forces (zero for swing feet).
-        ok: True if the QP with torque limits was solved.
+        ok: True if the QP with torque limits was solved (False: solved without them and
+            clipped, or, if even that failed, the Jᵀf fallback).
     """
 
     tau_nm: np.ndarray
@@ -162,7 +163,13 @@ class WholeBodyController:
             upper[nx + 6 + 4 * nc :] = _INF
             res = solve_dense(H, g, A, lower, upper, sense)
         if not res.ok:
-            return WBCResult(np.zeros(N_JOINTS), np.zeros(nv), np.zeros((N_LEGS, 3)), False)
+            # No QP solution at all: fall back to the MPC forces through the Jacobian
+            # transpose plus the legs' bias forces (the common "Jᵀf" controller).
+            f_ref = targets.forces_world_n[legs].reshape(-1)
+            tau = np.clip(h[6:] - Jc_t[6:] @ f_ref, -lim, lim)
+            forces = np.zeros((N_LEGS, 3))
+            forces[legs] = f_ref.reshape(nc, 3)
+            return WBCResult(tau, np.zeros(nv), forces, False)
         x = res.x
         tau = np.clip(A[6 + 4 * nc :] @ x + h[6:], -lim, lim)
         forces = np.zeros((N_LEGS, 3))

@@ -159,7 +159,8 @@ class A1Model:
         self, base_pos_world_m: np.ndarray, quat_xyzw: np.ndarray, q_rad: np.ndarray
     ) -> np.ndarray:
         """(4, 3) foot-centre positions in the world for a given base pose and joints."""
-        q = self.configuration(base_pos_world_m, quat_xyzw, q_rad)
+        quat = np.asarray(quat_xyzw, float)
+        q = self.configuration(base_pos_world_m, quat / np.linalg.norm(quat), q_rad)
         pin.framesForwardKinematics(self.model, self.data, q)
         return np.array([self.data.oMf[f].translation for f in self.foot_frame_ids])
 

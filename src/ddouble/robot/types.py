@@ -78,6 +78,7 @@ class RobotState:
         # reduction per array is much cheaper than elementwise checks at 500 Hz.
         total = (
             float(self.base_quat_xyzw.sum())
+            + float(self.base_rpy_rad.sum())
             + float(self.gyro_rad_s.sum())
             + float(self.accel_m_s2.sum())
             + float(self.q_rad.sum())

@@ -18,6 +18,7 @@ from ddouble.robot import a1_constants as a1
 from ddouble.robot.fastmath import cross
 from ddouble.robot.model import leg_forward_kinematics
 from ddouble.robot.types import JointCommand, RobotState, quat_to_matrix, quat_to_rpy
+from ddouble.sim.imperfections import Imperfections, SensorModel
 from ddouble.sim.terrain import BuiltTerrain, Terrain, build_terrain
 
 
@@ -29,7 +30,6 @@ class SimConfig:
         physics_rate_hz: physics integration rate.
         control_rate_hz: rate at which :meth:`PyBulletA1.step` is called.
         solver_iterations: PyBullet constraint-solver iterations per step.
-        foot_friction: lateral friction coefficient of the feet (ground is 1.0).
         start_xy_m: initial base position on the ground plane.
         start_yaw_rad: initial heading.
         start_joint_angles_rad: (12,) initial joints; the base is placed so feet touch down.
@@ -39,7 +39,6 @@ class SimConfig:
     physics_rate_hz: float = 1000.0
     control_rate_hz: float = 500.0
     solver_iterations: int = 30
-    foot_friction: float = 1.0
     start_xy_m: tuple[float, float] = (0.0, 0.0)
     start_yaw_rad: float = 0.0
     start_joint_angles_rad: np.ndarray = field(
@@ -83,9 +82,15 @@ class TrueBaseState:
 class PyBulletA1:
     """The A1 in a headless PyBullet world; implements ``RobotInterface``."""
 
-    def __init__(self, config: SimConfig | None = None, terrain: Terrain | None = None) -> None:
+    def __init__(
+        self,
+        config: SimConfig | None = None,
+        terrain: Terrain | None = None,
+        imperfections: Imperfections | None = None,
+    ) -> None:
         self.config = config or SimConfig()
         self.terrain = terrain or Terrain()
+        self.imperfections = imperfections or Imperfections.none()
         self.built_terrain: BuiltTerrain | None = None
         self.control_rate_hz = self.config.control_rate_hz
         self._client: int | None = None
@@ -137,9 +142,26 @@ class PyBulletA1:
             forces=[0.0] * a1.N_JOINTS,
             physicsClientId=c,
         )
+        # PyBullet damps every link's velocity by default (0.04): the A1 would not be the
+        # rigid body the controller models.
+        for link in range(-1, pb.getNumJoints(self.robot_id, physicsClientId=c)):
+            pb.changeDynamics(
+                self.robot_id, link, linearDamping=0.0, angularDamping=0.0, physicsClientId=c
+            )
         for link in self.foot_link_ids:
             pb.changeDynamics(
-                self.robot_id, link, lateralFriction=self.config.foot_friction, physicsClientId=c
+                self.robot_id,
+                link,
+                lateralFriction=self.imperfections.foot_friction,
+                physicsClientId=c,
+            )
+        if self.imperfections.payload_kg:
+            trunk_mass = pb.getDynamicsInfo(self.robot_id, -1, physicsClientId=c)[0]
+            pb.changeDynamics(
+                self.robot_id,
+                -1,
+                mass=trunk_mass + self.imperfections.payload_kg,
+                physicsClientId=c,
             )
         # PyBullet reports the base pose of the trunk's *principal inertial frame*: shifted to
         # the centre of mass and rotated to diagonalise the URDF inertia tensor.
@@ -170,10 +192,16 @@ class PyBulletA1:
         for j, qj in zip(self.joint_ids, q0, strict=True):
             pb.resetJointState(self.robot_id, j, qj, 0.0, physicsClientId=self.client)
         self._step = 0
+        self._physics_step = 0
         self._last_tau = np.zeros(a1.N_JOINTS)
         self._last_cmd = JointCommand()
+        self._active_cmd = JointCommand()
+        self._incoming: list[tuple[int, JointCommand]] = []
         self._prev_vel_world = None
         self.time_s = 0.0
+        imp = self.imperfections
+        self._sensors = None if imp.is_ideal() else SensorModel(imp)
+        self._timing_rng = np.random.default_rng(imp.seed + 1)
         return self.read_state()
 
     def set_base_pose(self, position_world_m: np.ndarray, quat_xyzw: np.ndarray) -> None:
@@ -199,10 +227,20 @@ class PyBulletA1:
     def step(self, command: JointCommand) -> RobotState:
         """Apply ``command`` for one control period (PD evaluated every physics step)."""
         c = self.client
+        imp = self.imperfections
         self._last_cmd = command
+        delay = imp.actuator_delay_physics_steps
+        if (
+            imp.late_command_probability
+            and self._timing_rng.random() < imp.late_command_probability
+        ):
+            delay += 1
+        self._incoming.append((self._physics_step + delay, command))
         for _ in range(self.config.substeps):
+            while self._incoming and self._incoming[0][0] <= self._physics_step:
+                self._active_cmd = self._incoming.pop(0)[1]
             q, dq = self._joint_states()
-            tau = command.torque(q, dq, a1.TORQUE_LIMIT_NM)
+            tau = self._active_cmd.torque(q, dq, imp.torque_limit_nm)
             pb.setJointMotorControlArray(
                 self.robot_id,
                 self.joint_ids,
@@ -212,6 +250,7 @@ class PyBulletA1:
             )
             self.before_physics_step()
             pb.stepSimulation(physicsClientId=c)
+            self._physics_step += 1
             self._last_tau = tau
         self._step += 1
         self.time_s = self._step / self.config.control_rate_hz
@@ -275,7 +314,7 @@ class PyBulletA1:
         specific_force = rot.T @ (acc_world + np.array([0.0, 0.0, a1.GRAVITY_M_S2]))
         q, dq = self._joint_states()
         forces = self.foot_contact_forces()
-        return RobotState(
+        state = RobotState(
             time_s=self.time_s,
             step=self._step,
             base_quat_xyzw=true.quat_xyzw,
@@ -289,6 +328,9 @@ class PyBulletA1:
             foot_force_n=forces,
             foot_contact=forces > self.config.contact_threshold_n,
         )
+        if self._sensors is not None:
+            state = self._sensors.apply(state, self.config.contact_threshold_n)
+        return state
 
     def close(self) -> None:
         """Disconnect from the physics server."""

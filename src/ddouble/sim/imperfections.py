@@ -1,0 +1,112 @@
+"""How the simulated *real* robot differs from its ideal double.
+
+Every field is configurable and :meth:`Imperfections.none` switches everything off (the
+double).  The defaults are estimates of a Unitree A1 from public sources and common sense,
+not measurements of a particular robot:
+
+* IMU (the A1's is a consumer MEMS unit read at 500 Hz): gyro white noise 0.005 rad/s and
+  a per-run bias up to ±0.003 rad/s per axis; accelerometer noise 0.05 m/s², bias up to
+  ±0.05 m/s²; orientation (the IMU's own filter) noise 0.002 rad.
+* Encoders (on the motor side, behind a 9.1:1 gear): joint position noise 2e-4 rad;
+  velocity (differentiated) noise 0.05 rad/s.
+* Foot force sensors (uncalibrated pressure sensors, DESIGN: contact above ~20 counts):
+  noise 3 N, a per-foot offset up to ±5 N and gain error up to ±15 %.
+* Actuators: torque limit 33.5 N·m (the motor's); the command takes effect after a delay of
+  1 physics step (1 ms: the UDP round trip of the low-level link).
+* Body: +0.5 kg of unmodelled payload on the trunk; foot friction 0.8 instead of the
+  double's 1.0.
+* Control loop: with probability 5 % per tick, the new command arrives one physics step
+  late (models a 500 Hz loop with about 1 ms of jitter).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields, replace
+
+import numpy as np
+
+from ddouble.robot import a1_constants as a1
+from ddouble.robot.types import RobotState, quat_to_rpy
+
+
+@dataclass(frozen=True)
+class Imperfections:
+    """Sensor, actuator, body and timing imperfections (see the module docstring)."""
+
+    gyro_noise_rad_s: float = 0.005
+    gyro_bias_rad_s: float = 0.003
+    accel_noise_m_s2: float = 0.05
+    accel_bias_m_s2: float = 0.05
+    orientation_noise_rad: float = 0.002
+    joint_position_noise_rad: float = 2e-4
+    joint_velocity_noise_rad_s: float = 0.05
+    foot_force_noise_n: float = 3.0
+    foot_force_offset_n: float = 5.0
+    foot_force_gain_error: float = 0.15
+    torque_limit_nm: float = a1.TORQUE_LIMIT_NM
+    actuator_delay_physics_steps: int = 1
+    payload_kg: float = 0.5
+    foot_friction: float = 0.8
+    late_command_probability: float = 0.05
+    seed: int = 0
+
+    @staticmethod
+    def none() -> Imperfections:
+        """The ideal robot (the double): no noise, no bias, no delay, no mismatch."""
+        zeros = {f.name: 0 for f in fields(Imperfections) if f.name != "seed"}
+        zeros.update(torque_limit_nm=a1.TORQUE_LIMIT_NM, foot_friction=1.0)
+        return Imperfections(**zeros)
+
+    def is_ideal(self) -> bool:
+        return self == replace(Imperfections.none(), seed=self.seed)
+
+
+class SensorModel:
+    """Applies noise and biases to measured states (reproducible for a seed)."""
+
+    def __init__(self, imp: Imperfections) -> None:
+        self.imp = imp
+        self.rng = np.random.default_rng(imp.seed)
+        r = self.rng
+        self.gyro_bias = r.uniform(-1, 1, 3) * imp.gyro_bias_rad_s
+        self.accel_bias = r.uniform(-1, 1, 3) * imp.accel_bias_m_s2
+        self.force_offset = r.uniform(-1, 1, a1.N_LEGS) * imp.foot_force_offset_n
+        self.force_gain = 1.0 + r.uniform(-1, 1, a1.N_LEGS) * imp.foot_force_gain_error
+
+    def apply(self, state: RobotState, contact_threshold_n: float) -> RobotState:
+        """A noisy copy of ``state``."""
+        imp, r = self.imp, self.rng
+        s = state.copy()
+        s.gyro_rad_s = s.gyro_rad_s + self.gyro_bias + r.normal(0, imp.gyro_noise_rad_s, 3)
+        s.accel_m_s2 = s.accel_m_s2 + self.accel_bias + r.normal(0, imp.accel_noise_m_s2, 3)
+        if imp.orientation_noise_rad > 0:
+            s.base_quat_xyzw = _perturb_quat(
+                s.base_quat_xyzw, r.normal(0, imp.orientation_noise_rad, 3)
+            )
+            s.base_rpy_rad = quat_to_rpy(s.base_quat_xyzw)
+        s.q_rad = s.q_rad + r.normal(0, imp.joint_position_noise_rad, a1.N_JOINTS)
+        s.dq_rad_s = s.dq_rad_s + r.normal(0, imp.joint_velocity_noise_rad_s, a1.N_JOINTS)
+        force = s.foot_force_n * self.force_gain + self.force_offset
+        force = force + r.normal(0, imp.foot_force_noise_n, a1.N_LEGS)
+        s.foot_force_n = np.maximum(force, 0.0)
+        s.foot_contact = s.foot_force_n > contact_threshold_n
+        return s
+
+
+def _perturb_quat(quat_xyzw: np.ndarray, rotvec: np.ndarray) -> np.ndarray:
+    angle = float(np.linalg.norm(rotvec))
+    if angle < 1e-12:
+        return quat_xyzw
+    axis = rotvec / angle
+    dq = np.array([*(axis * np.sin(angle / 2)), np.cos(angle / 2)])
+    x1, y1, z1, w1 = dq
+    x2, y2, z2, w2 = quat_xyzw
+    out = np.array(
+        [
+            w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
+            w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
+            w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2,
+            w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2,
+        ]
+    )
+    return out / np.linalg.norm(out)
