@@ -18,6 +18,7 @@ from ddouble.robot import a1_constants as a1
 from ddouble.robot.fastmath import cross
 from ddouble.robot.model import leg_forward_kinematics
 from ddouble.robot.types import JointCommand, RobotState, quat_to_matrix, quat_to_rpy
+from ddouble.sim.ground_truth import FootGroundTruth, GroundTruthTracker
 from ddouble.sim.imperfections import Imperfections, SensorModel
 from ddouble.sim.terrain import BuiltTerrain, Terrain, build_terrain
 
@@ -201,6 +202,7 @@ class PyBulletA1:
         self.time_s = 0.0
         imp = self.imperfections
         self._sensors = None if imp.is_ideal() else SensorModel(imp)
+        self._tracker = GroundTruthTracker(self.built_terrain)
         self._timing_rng = np.random.default_rng(imp.seed + 1)
         return self.read_state()
 
@@ -290,6 +292,12 @@ class PyBulletA1:
             )
             forces[i] = sum(p[9] for p in pts)
         return forces
+
+    def ground_truth(self) -> FootGroundTruth:
+        """Per-foot ground truth now (see :mod:`ddouble.sim.ground_truth`)."""
+        return self._tracker.update(
+            self.client, self.robot_id, self.foot_link_ids, self.foot_positions_world()
+        )
 
     def foot_positions_world(self) -> np.ndarray:
         """(4, 3) true foot-centre positions."""
