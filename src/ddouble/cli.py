@@ -129,6 +129,163 @@ def _cmd_scenarios(args: argparse.Namespace) -> int:
     return 0
 
 
+def _scenario_or_exit(args: argparse.Namespace, prog: str):
+    from ddouble.sim.scenario import ScenarioError, load_scenario
+
+    try:
+        return load_scenario(args.scenario, args.set)
+    except ScenarioError as exc:
+        print(f"ddouble {prog}: error: {exc}", file=sys.stderr)
+        raise SystemExit(2) from None
+
+
+def _cmd_sync_server(args: argparse.Namespace) -> int:
+    from ddouble.sync.server import ServerConfig, run_server
+
+    cfg = ServerConfig(
+        host=args.host,
+        port=args.port,
+        token=args.token,
+        pair_every=args.pair_every,
+        sync=not args.no_sync,
+        exit_when_done=args.exit_when_done,
+    )
+    try:
+        cfg.validate()
+    except ValueError as exc:
+        print(f"ddouble sync-server: error: {exc}", file=sys.stderr)
+        return 2
+
+    def ready(port: int, _server) -> None:
+        print(f"synchronizer listening on {args.host}:{port}", flush=True)
+        if args.port_file:
+            Path(args.port_file).write_text(str(port))
+
+    stats = run_server(cfg, ready)
+    print(json.dumps({k: v for k, v in vars(stats).items() if k != "lags"}), flush=True)
+    return 0
+
+
+def _cmd_double(args: argparse.Namespace) -> int:
+    from ddouble.double.runtime import DoubleSideConfig, run_double_side
+    from ddouble.double.sides import SideSpec
+    from ddouble.sync.client import parse_address
+
+    scenario = _scenario_or_exit(args, "double")
+    try:
+        host, port = parse_address(args.connect)
+        out = run_double_side(
+            DoubleSideConfig(
+                SideSpec(scenario, "double", False), host, port, args.token, sync=not args.no_sync
+            )
+        )
+    except (ValueError, ConnectionError, TimeoutError) as exc:
+        print(f"ddouble double: error: {exc}", file=sys.stderr)
+        return 2
+    print(json.dumps(out), flush=True)
+    return 0
+
+
+def _cmd_real_side(args: argparse.Namespace) -> int:
+    from ddouble.double.runtime import RealSideConfig, run_real_side
+    from ddouble.double.sides import SideSpec
+    from ddouble.sync.client import parse_address
+
+    try:
+        host, port = parse_address(args.connect)
+    except ValueError as exc:
+        print(f"ddouble real-side: error: {exc}", file=sys.stderr)
+        return 2
+    if args.real.startswith("replay:"):
+        from ddouble.double.replay import run_replay_side
+
+        try:
+            out = run_replay_side(args.real.removeprefix("replay:"), host, port, args.token)
+        except (ValueError, FileNotFoundError, ConnectionError, TimeoutError) as exc:
+            print(f"ddouble real-side: error: {exc}", file=sys.stderr)
+            return 2
+        print(json.dumps(out), flush=True)
+        return 0
+    if args.real == "a1":
+        print(
+            "ddouble real-side: error: the A1 hardware link is not implemented yet "
+            "(use --real sim, mujoco or replay:PATH)",
+            file=sys.stderr,
+        )
+        return 2
+    scenario = _scenario_or_exit(args, "real-side")
+    duration = args.duration if args.duration is not None else scenario.duration_s
+    spec = SideSpec(scenario, args.real, not args.no_imperfections, args.seed)
+    period = args.loop_period_ms / 1e3 if args.loop_period_ms else None
+    try:
+        out = run_real_side(RealSideConfig(spec, host, port, args.token, duration, period))
+    except (ValueError, ImportError, ConnectionError, TimeoutError) as exc:
+        print(f"ddouble real-side: error: {exc}", file=sys.stderr)
+        return 2
+    print(json.dumps(out), flush=True)
+    return 0
+
+
+def _cmd_run(args: argparse.Namespace) -> int:
+    from ddouble.double.session import SessionConfig, run_session
+
+    _scenario_or_exit(args, "run")  # validate before starting processes
+    if args.real not in ("sim", "mujoco") and not args.real.startswith("replay:"):
+        print(
+            f"ddouble run: error: --real must be sim, mujoco or replay:PATH, got {args.real!r}",
+            file=sys.stderr,
+        )
+        return 2
+    if args.real == "mujoco":
+        try:
+            import mujoco  # noqa: F401
+        except ImportError:
+            print(
+                "ddouble run: error: --real mujoco needs the MuJoCo extra: "
+                "pip install 'ddouble[mujoco]'",
+                file=sys.stderr,
+            )
+            return 2
+    out = Path(args.out) if args.out else None
+    if args.lockstep:
+        from ddouble.double.lockstep import LockstepConfig, run_lockstep
+
+        scenario = _scenario_or_exit(args, "run")
+        res = _with_progress(
+            lambda cb: run_lockstep(
+                LockstepConfig(
+                    scenario, args.real, not args.no_imperfections, args.seed, args.duration
+                ),
+                cb,
+            ),
+            args.duration or scenario.duration_s,
+            args.json,
+        )
+        log, events = res.log, []
+    else:
+        cfg = SessionConfig(
+            args.scenario,
+            args.set,
+            args.real,
+            not args.no_sync,
+            args.duration,
+            args.seed,
+            not args.no_imperfections,
+        )
+        res = run_session(cfg)
+        log, events = res.log, res.events
+    from ddouble.double.summary import summarize_run
+
+    summary = summarize_run(log, events, sync=not args.no_sync, lockstep=args.lockstep)
+    if out is not None:
+        log.write(out / "log.parquet", {"events": json.dumps(events)})
+        from ddouble.report.run_plots import plot_run
+
+        plot_run(log, out)
+    _emit(summary, out, args.json, f"ddouble run {args.scenario}")
+    return 0
+
+
 def _cmd_bench(args: argparse.Namespace) -> int:
     if args.what == "controller":
         from ddouble.bench.controller_bench import ControllerBenchConfig, run_controller_bench
@@ -247,6 +404,84 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--json", action="store_true", help="print the summary as JSON")
     bench.set_defaults(func=_cmd_bench)
 
+    def add_scenario_args(p: argparse.ArgumentParser) -> None:
+        p.add_argument(
+            "--scenario",
+            default="flat",
+            metavar="NAME",
+            help="scenario name or TOML path (default flat)",
+        )
+        p.add_argument(
+            "--set",
+            action="append",
+            default=[],
+            metavar="KEY=VALUE",
+            help="override a scenario value",
+        )
+
+    srv = sub.add_parser("sync-server", help="the time synchronizer (localhost by default)")
+    srv.add_argument("--host", default="127.0.0.1", help="bind address (default 127.0.0.1)")
+    srv.add_argument("--port", type=int, default=7700, help="TCP port (default 7700; 0: any)")
+    srv.add_argument("--token", default="", help="auth token (required off loopback)")
+    srv.add_argument(
+        "--pair-every",
+        type=int,
+        default=10,
+        metavar="K",
+        help="publish every K-th paired step to observers (default 10: 50 Hz)",
+    )
+    srv.add_argument("--no-sync", action="store_true", help="let the double run free")
+    srv.add_argument("--port-file", help=argparse.SUPPRESS)
+    srv.add_argument(
+        "--exit-when-done",
+        action="store_true",
+        help="exit when the session's real side and double have left",
+    )
+    srv.set_defaults(func=_cmd_sync_server)
+
+    dbl = sub.add_parser("double", help="the digital double (connects to a synchronizer)")
+    dbl.add_argument("--connect", required=True, metavar="HOST:PORT")
+    dbl.add_argument("--token", default="")
+    dbl.add_argument("--no-sync", action="store_true", help="run free, not paced by the real")
+    add_scenario_args(dbl)
+    dbl.set_defaults(func=_cmd_double)
+
+    real = sub.add_parser("real-side", help="the real side (simulated, MuJoCo or a replay)")
+    real.add_argument("--connect", required=True, metavar="HOST:PORT")
+    real.add_argument("--token", default="")
+    real.add_argument("--real", default="sim", help="sim | mujoco | replay:PATH | a1")
+    real.add_argument("--duration", type=_positive_float, default=None, metavar="S")
+    real.add_argument("--seed", type=int, default=0)
+    real.add_argument(
+        "--no-imperfections",
+        action="store_true",
+        help="an ideal simulated real robot (no noise, delay, mismatch)",
+    )
+    real.add_argument(
+        "--loop-period-ms",
+        type=_positive_float,
+        default=None,
+        help="wall-clock control period (default: 1000 / control rate)",
+    )
+    add_scenario_args(real)
+    real.set_defaults(func=_cmd_real_side)
+
+    run = sub.add_parser("run", help="real side + double + synchronizer on localhost")
+    run.add_argument("--real", default="sim", help="sim | mujoco | replay:PATH (default sim)")
+    run.add_argument("--no-sync", action="store_true", help="do not pace the double")
+    run.add_argument(
+        "--lockstep",
+        action="store_true",
+        help="both robots in this process, stepped alternately (no sockets)",
+    )
+    run.add_argument("--duration", type=_positive_float, default=None, metavar="S")
+    run.add_argument("--seed", type=int, default=0)
+    run.add_argument("--no-imperfections", action="store_true")
+    run.add_argument("--out", metavar="DIR", help="write log.parquet, plots, summary.json")
+    run.add_argument("--json", action="store_true")
+    add_scenario_args(run)
+    run.set_defaults(func=_cmd_run)
+
     demo = sub.add_parser("demo", help="the main job on its built-in default")
     demo.add_argument("--out", metavar="DIR", help="run folder (default runs/demo)")
     demo.add_argument("--json", action="store_true", help="print the summary as JSON")
@@ -263,6 +498,8 @@ def main(argv: list[str] | None = None) -> int:
     except FileNotFoundError as exc:
         print(f"ddouble {args.command}: error: {exc}", file=sys.stderr)
         return 2
+    except SystemExit as exc:
+        return int(exc.code or 0)
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130

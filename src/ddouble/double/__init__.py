@@ -1,0 +1,1 @@
+"""Running a real side and a digital double together (networked or in-process lockstep)."""

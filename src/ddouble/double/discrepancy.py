@@ -1,0 +1,64 @@
+"""Discrepancy between the real robot and its double at the same control step.
+
+The state vector ``X = [Θ (roll, pitch, yaw), q (12), q̇ (12), f (4)]`` (31,) and the
+discrepancy ``s_n = X_real − X_double`` with the yaw difference wrapped to [−π, π).  The
+per-foot view used by the paper's models has 9 channels: roll, pitch, yaw and that leg's
+three joint positions and three joint velocities.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ddouble.robot import a1_constants as a1
+from ddouble.robot.types import RobotState
+
+_SHORT = [n.removesuffix("_joint") for n in a1.JOINT_NAMES]
+STATE_NAMES: tuple[str, ...] = (
+    "roll_rad",
+    "pitch_rad",
+    "yaw_rad",
+    *(f"q_{j}_rad" for j in _SHORT),
+    *(f"dq_{j}_rad_s" for j in _SHORT),
+    *(f"foot_force_{leg}_n" for leg in a1.LEGS),
+)
+YAW = 2
+Q = slice(3, 15)
+DQ = slice(15, 27)
+FORCE = slice(27, 31)
+#: Names of the 9 per-foot channels.
+FOOT_CHANNELS: tuple[str, ...] = (
+    "roll",
+    "pitch",
+    "yaw",
+    "q_abduction",
+    "q_hip",
+    "q_knee",
+    "dq_abduction",
+    "dq_hip",
+    "dq_knee",
+)
+
+
+def state_vector(state: RobotState) -> np.ndarray:
+    """(31,) X of a measured state."""
+    return np.concatenate([state.base_rpy_rad, state.q_rad, state.dq_rad_s, state.foot_force_n])
+
+
+def discrepancy(real: np.ndarray, double: np.ndarray) -> np.ndarray:
+    """s = X_real − X_double for (..., 31) arrays, yaw wrapped."""
+    s = np.asarray(real, float) - np.asarray(double, float)
+    s[..., YAW] = (s[..., YAW] + np.pi) % (2 * np.pi) - np.pi
+    return s
+
+
+def foot_channels(s: np.ndarray) -> np.ndarray:
+    """(..., 4, 9) per-foot channels of (..., 31) discrepancies."""
+    s = np.asarray(s, float)
+    out = np.empty((*s.shape[:-1], a1.N_LEGS, 9))
+    out[..., :, 0:3] = s[..., None, 0:3]
+    q = s[..., Q].reshape(*s.shape[:-1], a1.N_LEGS, 3)
+    dq = s[..., DQ].reshape(*s.shape[:-1], a1.N_LEGS, 3)
+    out[..., :, 3:6] = q
+    out[..., :, 6:9] = dq
+    return out

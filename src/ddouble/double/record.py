@@ -1,0 +1,71 @@
+"""Rows of the paired (real, double) stream: the one log format of networked and lockstep runs."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from ddouble.double.discrepancy import STATE_NAMES, discrepancy
+from ddouble.robot import a1_constants as a1
+from ddouble.sync import protocol as P
+
+
+class CommandHistory:
+    """Commands in force from given steps (as forwarded by the real side)."""
+
+    def __init__(self) -> None:
+        self._items: list[P.CommandMsg] = []
+
+    def add(self, msg: P.CommandMsg) -> None:
+        self._items.append(msg)
+
+    def at(self, step: int) -> P.CommandMsg | None:
+        best = None
+        for c in self._items:
+            if c.step <= step and (best is None or c.step >= best.step):
+                best = c
+        return best
+
+
+def pair_row(
+    real: P.State,
+    double: P.State,
+    real_extras: tuple[str, ...],
+    double_extras: tuple[str, ...],
+    command: P.CommandMsg | None,
+) -> dict[str, Any]:
+    """One log row for a paired step (both states, discrepancy, command, timing, extras)."""
+    row: dict[str, Any] = {
+        "step": int(real.step),
+        "double_step": int(double.step),
+        "time_s": float(real.time_s),
+        "cmd_vx_m_s": command.vx_m_s if command else 0.0,
+        "cmd_vy_m_s": command.vy_m_s if command else 0.0,
+        "cmd_yaw_rate_rad_s": command.yaw_rate_rad_s if command else 0.0,
+        "cmd_body_height_m": command.body_height_m if command else 0.28,
+        "cmd_source": int(command.source) if command else 0,
+        "real_loop_dt_ms": real.loop_dt_s * 1e3,
+        "real_compute_ms": real.compute_s * 1e3,
+        "double_loop_dt_ms": double.loop_dt_s * 1e3,
+        "double_compute_ms": double.compute_s * 1e3,
+        "double_minus_real_wall_ms": (double.wall_time_s - real.wall_time_s) * 1e3,
+    }
+    s = discrepancy(real.vector, double.vector)
+    for i, name in enumerate(STATE_NAMES):
+        row[f"real_{name}"] = float(real.vector[i])
+        row[f"double_{name}"] = float(double.vector[i])
+        row[f"disc_{name}"] = float(s[i])
+    for i, leg in enumerate(a1.LEGS):
+        row[f"real_contact_{leg}"] = bool(real.contact[i])
+        row[f"double_contact_{leg}"] = bool(double.contact[i])
+    for name, value in zip(real_extras, real.extras, strict=False):
+        row[f"real_{name}"] = float(value)
+    for name, value in zip(double_extras, double.extras, strict=False):
+        row[f"double_{name}"] = float(value)
+    return row
+
+
+def discrepancy_matrix(rows: list[dict[str, Any]]) -> np.ndarray:
+    """(n, 31) discrepancy columns of logged rows."""
+    return np.array([[r[f"disc_{n}"] for n in STATE_NAMES] for r in rows])

@@ -1,0 +1,181 @@
+"""The networked runtimes: the real side and the double, each in its own process.
+
+* :func:`run_real_side` paces the real robot by the wall clock (its own control period),
+  publishes every step's state and every command change, and never waits for the host.
+* :func:`run_double_side` runs the double on the scenario's derived ideal world with the
+  same controller; with sync it computes step n only once granted (the real robot has
+  reached n) and executes the command the real side executed at n; without sync it paces
+  itself by its own wall clock and applies forwarded commands when they arrive.
+"""
+
+from __future__ import annotations
+
+import signal
+import time
+from dataclasses import dataclass
+from typing import Any
+
+from ddouble.double.sides import (
+    DOUBLE_EXTRAS,
+    REAL_EXTRAS,
+    Side,
+    SideSpec,
+    command_from_message,
+    command_message,
+    make_robot,
+)
+from ddouble.robot.types import Command
+from ddouble.sync import protocol as P
+from ddouble.sync.client import DoubleLink, RealLink
+
+
+@dataclass
+class RealSideConfig:
+    """The real side of a networked run.
+
+    Attributes:
+        spec: robot backend and scenario.
+        host, port: the synchronizer.
+        token: auth token.
+        duration_s: simulated time to run.
+        loop_period_s: wall-clock period of the control loop (the controller always
+            assumes 1 / control_rate: a real robot whose loop runs late keeps stepping by
+            the nominal period, as the paper's A1 did at 2.5 ms).
+    """
+
+    spec: SideSpec
+    host: str = "127.0.0.1"
+    port: int = 0
+    token: str = ""
+    duration_s: float = 8.0
+    loop_period_s: float | None = None
+
+
+class _Stop:
+    """SIGINT / SIGTERM turn into a clean stop of the loop."""
+
+    def __init__(self) -> None:
+        self.requested = False
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            try:
+                signal.signal(sig, self._handler)
+            except ValueError:  # not the main thread (tests)
+                pass
+
+    def _handler(self, *_: Any) -> None:
+        self.requested = True
+
+
+def _sleep_until(deadline: float) -> None:
+    while (remaining := deadline - time.monotonic()) > 0:
+        time.sleep(min(remaining, 0.0005) if remaining < 0.001 else remaining - 0.0005)
+
+
+def run_real_side(cfg: RealSideConfig) -> dict[str, Any]:
+    """Run the real side until its duration (or a stop request); return its figures."""
+    stop = _Stop()
+    rate = cfg.spec.control_rate_hz
+    period = cfg.loop_period_s or 1.0 / rate
+    side = Side(make_robot(cfg.spec), REAL_EXTRAS, control_rate_hz=rate)
+    side.reset()
+    link = RealLink(cfg.host, cfg.port, REAL_EXTRAS, cfg.token)
+    if not link.wait_start(60.0):
+        link.close()
+        side.close()
+        raise TimeoutError("no START from the synchronizer within 60 s (is a double connected?)")
+    n_steps = round(cfg.duration_s * rate)
+    last_cmd: Command | None = None
+    overruns = 0
+    t0 = time.monotonic()
+    n = 0
+    try:
+        for n in range(n_steps):
+            if stop.requested:
+                break
+            _sleep_until(t0 + n * period)
+            if time.monotonic() - (t0 + n * period) > period:
+                overruns += 1
+            command = cfg.spec.scenario.command_at(n / rate)
+            if command != last_cmd:
+                link.publish(command_message(n, command, P.CommandSource.SCRIPT), n)
+                last_cmd = command
+            frame = side.step(n, command)
+            link.publish(frame, n)
+    finally:
+        link.close()
+        side.close()
+    return {
+        "steps": n + 1,
+        "overruns": overruns,
+        "dropped_frames": link.stats.dropped,
+        "sync_lost_at_step": link.stats.lost_at_step,
+        "sync_error": link.error,
+        "fell": side.fell,
+    }
+
+
+@dataclass
+class DoubleSideConfig:
+    """The double of a networked run.
+
+    Attributes:
+        spec: scenario (the double runs its derived ideal world).
+        host, port, token: the synchronizer.
+        sync: wait for grants (False: run free at ``loop_period_s``).
+        loop_period_s: wall-clock period when running free.
+        max_steps: stop after this many steps (None: until the real side is gone).
+    """
+
+    spec: SideSpec
+    host: str = "127.0.0.1"
+    port: int = 0
+    token: str = ""
+    sync: bool = True
+    loop_period_s: float | None = None
+    max_steps: int | None = None
+
+
+def run_double_side(cfg: DoubleSideConfig) -> dict[str, Any]:
+    """Run the double until the real side is gone (or ``max_steps``); return its figures."""
+    stop = _Stop()
+    rate = cfg.spec.control_rate_hz
+    side = Side(
+        make_robot(SideSpec(cfg.spec.scenario, "double", False, 0, rate)),
+        DOUBLE_EXTRAS,
+        control_rate_hz=rate,
+    )
+    side.reset()
+    link = DoubleLink(cfg.host, cfg.port, DOUBLE_EXTRAS, cfg.token)
+    start = link.wait_start(60.0)
+    if start is None:
+        link.close()
+        side.close()
+        raise TimeoutError("no START from the synchronizer within 60 s")
+    n, granted = start, start - 1
+    period = cfg.loop_period_s or 1.0 / rate
+    t0 = time.monotonic()
+    command = cfg.spec.scenario.command_at(0.0)
+    try:
+        while not stop.requested and (cfg.max_steps is None or n < start + cfg.max_steps):
+            if cfg.sync:
+                if n > granted:
+                    got = link.request(n)
+                    if got is None:
+                        break  # the real side is gone
+                    granted = got
+                msg = link.command_at(n)
+            else:
+                _sleep_until(t0 + (n - start) * period)
+                link.poll()
+                msg = link.command_at(10**12)
+            if msg is not None:
+                command = command_from_message(msg)
+            frame = side.step(n, command)
+            link.send_state(frame)
+            n += 1
+    except ConnectionError:
+        pass
+    finally:
+        link.close()
+        side.close()
+    return {"steps": n - start, "wait_s": link.wait_s_total, "fell": side.fell}

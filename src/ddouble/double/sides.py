@@ -1,0 +1,204 @@
+"""One side (real or double) as a robot + the shared controller, one control step at a time.
+
+Both the networked runtime and the in-process lockstep use these, so that they produce
+identical frames.  At step n a side measures its state X_n, computes the command for the
+velocity set-point in force, and advances its robot to step n + 1; the frame of step n
+carries X_n.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ddouble.control.controller import Controller, ControllerConfig
+from ddouble.double.discrepancy import state_vector
+from ddouble.robot import a1_constants as a1
+from ddouble.robot.interface import RobotInterface
+from ddouble.robot.types import Command, RobotState
+from ddouble.sim.imperfections import Imperfections
+from ddouble.sim.scenario import Scenario
+from ddouble.sim.terrain import ideal_terrain
+from ddouble.sync import protocol as P
+
+#: Extra values in the real side's frames (ground truth where known, true and estimated base).
+REAL_EXTRAS: tuple[str, ...] = (
+    *(f"c_gt_{leg}" for leg in a1.LEGS),
+    *(f"sinking_{leg}_m" for leg in a1.LEGS),
+    *(f"k_gt_{leg}_n_m" for leg in a1.LEGS),
+    *(f"gt_contact_{leg}" for leg in a1.LEGS),
+    "true_x_m",
+    "true_y_m",
+    "true_z_m",
+    "true_vx_m_s",
+    "true_vy_m_s",
+    "true_vz_m_s",
+    "est_x_m",
+    "est_y_m",
+    "est_z_m",
+    "est_vx_m_s",
+    "est_vy_m_s",
+    "est_vz_m_s",
+    *(f"tau_{n.removesuffix('_joint')}_nm" for n in a1.JOINT_NAMES),
+    *(f"stance_{leg}" for leg in a1.LEGS),
+)
+DOUBLE_EXTRAS: tuple[str, ...] = (
+    "true_x_m",
+    "true_y_m",
+    "true_z_m",
+    "true_vx_m_s",
+    "true_vy_m_s",
+    "true_vz_m_s",
+    "est_x_m",
+    "est_y_m",
+    "est_z_m",
+    "est_vx_m_s",
+    "est_vy_m_s",
+    "est_vz_m_s",
+    *(f"tau_{n.removesuffix('_joint')}_nm" for n in a1.JOINT_NAMES),
+    *(f"stance_{leg}" for leg in a1.LEGS),
+)
+
+
+@dataclass
+class SideSpec:
+    """What a side runs.
+
+    Attributes:
+        scenario: the scenario (true terrain for the real side, derived ideal world for
+            the double).
+        backend: ``sim`` (PyBullet), ``mujoco``, ``double`` (PyBullet, ideal world).
+        imperfect: give the robot the real robot's imperfections (real side only).
+        seed: seed of the imperfections.
+        control_rate_hz: control rate.
+    """
+
+    scenario: Scenario
+    backend: str = "sim"
+    imperfect: bool = True
+    seed: int = 0
+    control_rate_hz: float = 500.0
+    controller: ControllerConfig = field(default_factory=ControllerConfig)
+
+
+def make_robot(spec: SideSpec):
+    """Build the robot of a side (a ``RobotInterface`` with ground truth where known)."""
+    from ddouble.sim.pybullet_world import PyBulletA1, SimConfig
+
+    sc = spec.scenario
+    sim_cfg = SimConfig(
+        control_rate_hz=spec.control_rate_hz,
+        start_xy_m=sc.start_xy_m,
+        start_yaw_rad=sc.start_yaw_rad,
+    )
+    if spec.backend == "double":
+        return PyBulletA1(sim_cfg, ideal_terrain(sc.terrain), Imperfections.none())
+    imp = Imperfections(seed=spec.seed) if spec.imperfect else Imperfections.none()
+    if spec.backend == "sim":
+        return PyBulletA1(sim_cfg, sc.terrain, imp)
+    if spec.backend == "mujoco":
+        try:
+            from ddouble.sim.mujoco_world import MuJoCoA1
+        except ImportError as exc:
+            raise ImportError(
+                "--real mujoco needs the MuJoCo extra: pip install 'ddouble[mujoco]'"
+            ) from exc
+        return MuJoCoA1(sim_cfg, sc.terrain, imp)
+    raise ValueError(f"unknown backend {spec.backend!r} (sim, mujoco, double)")
+
+
+class Side:
+    """A robot driven by the shared controller, stepped by the caller."""
+
+    def __init__(
+        self,
+        robot: RobotInterface,
+        extras: tuple[str, ...],
+        controller: Controller | None = None,
+        control_rate_hz: float = 500.0,
+    ) -> None:
+        self.robot = robot
+        self.extras_names = extras
+        self.controller = controller or Controller(
+            ControllerConfig(control_rate_hz=control_rate_hz)
+        )
+        self.dt_s = 1.0 / control_rate_hz
+        self.state: RobotState | None = None
+        self._prev_wall: float | None = None
+        self.fell = False
+
+    def reset(self) -> RobotState:
+        self.state = self.robot.reset()
+        self.controller.reset()
+        return self.state
+
+    def step(self, n: int, command: Command) -> P.State:
+        """Run control step n with ``command``; return the frame of step n (state X_n)."""
+        assert self.state is not None, "reset() first"
+        wall = time.monotonic()
+        measured = self.state
+        joint_cmd = self.controller.step(measured, command, n * self.dt_s)
+        extras = self._extras(measured)
+        self.state = self.robot.step(joint_cmd)
+        end = time.monotonic()
+        loop_dt = wall - self._prev_wall if self._prev_wall is not None else 0.0
+        self._prev_wall = wall
+        true = getattr(self.robot, "true_base_state", None)
+        if true is not None:
+            pos = true().position_world_m
+            tilt = max(abs(self.state.base_rpy_rad[0]), abs(self.state.base_rpy_rad[1]))
+            terrain = getattr(self.robot, "terrain", None)
+            ground = terrain.nominal_height(*pos[:2]) if terrain is not None else 0.0
+            self.fell = self.fell or pos[2] - ground < 0.15 or tilt > 1.0
+        return P.State(
+            step=n,
+            time_s=n * self.dt_s,
+            wall_time_s=wall,
+            loop_dt_s=loop_dt,
+            compute_s=end - wall,
+            vector=state_vector(measured),
+            contact=measured.foot_contact.copy(),
+            extras=extras,
+        )
+
+    def _extras(self, measured: RobotState) -> np.ndarray:
+        values: dict[str, float] = {}
+        gt = getattr(self.robot, "ground_truth", None)
+        if gt is not None and "c_gt_FL" in self.extras_names:
+            g = gt()
+            for i, leg in enumerate(a1.LEGS):
+                values[f"c_gt_{leg}"] = g.c_gt[i]
+                values[f"sinking_{leg}_m"] = g.sinking_m[i]
+                values[f"k_gt_{leg}_n_m"] = g.k_gt_n_m[i]
+                values[f"gt_contact_{leg}"] = float(g.in_contact[i])
+        true = getattr(self.robot, "true_base_state", None)
+        if true is not None:
+            tb = true()
+            for axis, p, v in zip("xyz", tb.position_world_m, tb.lin_vel_world_m_s, strict=True):
+                values[f"true_{axis}_m"], values[f"true_v{axis}_m_s"] = p, v
+        tel = self.controller.telemetry
+        if tel is not None:
+            e = tel.estimate
+            for i, axis in enumerate("xyz"):
+                values[f"est_{axis}_m"] = e.position_world_m[i]
+                values[f"est_v{axis}_m_s"] = e.lin_vel_world_m_s[i]
+            for i, leg in enumerate(a1.LEGS):
+                values[f"stance_{leg}"] = float(tel.phase.stance[i])
+        for j, name in enumerate(a1.JOINT_NAMES):
+            values[f"tau_{name.removesuffix('_joint')}_nm"] = measured.tau_measured_nm[j]
+        return np.array([float(values.get(k, 0.0)) for k in self.extras_names])
+
+    def close(self) -> None:
+        self.robot.close()
+
+
+def command_message(step: int, command: Command, source: P.CommandSource) -> P.CommandMsg:
+    return P.CommandMsg(
+        step, command.vx_m_s, command.vy_m_s, command.yaw_rate_rad_s, command.body_height_m, source
+    )
+
+
+def command_from_message(msg: P.CommandMsg) -> Command:
+    return Command(msg.vx_m_s, msg.vy_m_s, msg.yaw_rate_rad_s, msg.body_height_m)

@@ -1,0 +1,63 @@
+"""Figures of a paired run (sync quality, discrepancy, ground truth)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from ddouble.data.table_log import TableLog
+from ddouble.robot import a1_constants as a1
+
+
+def pearson(a: np.ndarray, b: np.ndarray) -> float:
+    """Pearson correlation (NaN when either signal is constant)."""
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    if a.size < 3 or a.std() == 0 or b.std() == 0:
+        return float("nan")
+    return float(np.corrcoef(a, b)[0, 1])
+
+
+def summarize_run(log: TableLog, events: list, sync: bool, lockstep: bool) -> dict[str, Any]:
+    """Sync and discrepancy figures of a paired log."""
+    if len(log) == 0:
+        return {"pairs": 0, "error": "no paired states were recorded"}
+    t = log.column("time_s")
+    steps = log.column("step")
+    lag = steps - log.column("double_step")
+    out: dict[str, Any] = {
+        "mode": "lockstep" if lockstep else ("sync" if sync else "no-sync"),
+        "pairs": len(log),
+        "simulated_s": float(t[-1]),
+        "step_lag_p99": float(np.percentile(lag, 99)),
+        "step_lag_max": int(lag.max()),
+        "double_ahead_pairs": int((lag < 0).sum()),
+        "gaps": int(np.sum(log.column("gap_before"))) if "gap_before" in log.columns() else 0,
+    }
+    for side in ("real", "double"):
+        dt = log.column(f"{side}_loop_dt_ms")
+        dt = dt[dt > 0]
+        if dt.size:
+            out[f"{side}_loop_mean_ms"] = float(dt.mean())
+        out[f"{side}_compute_median_ms"] = float(np.median(log.column(f"{side}_compute_ms")))
+    hip_q = ("real_q_FR_upper_rad", "double_q_FR_upper_rad")
+    hip_dq = ("real_dq_FR_upper_rad_s", "double_dq_FR_upper_rad_s")
+    walking = t >= 1.0
+    one_s = walking & (t < 2.0)
+    out["fr_hip_q_pearson_1s"] = pearson(log.column(hip_q[0])[one_s], log.column(hip_q[1])[one_s])
+    out["fr_hip_dq_pearson_1s"] = pearson(
+        log.column(hip_dq[0])[one_s], log.column(hip_dq[1])[one_s]
+    )
+    out["fr_hip_q_pearson_run"] = pearson(
+        log.column(hip_q[0])[walking], log.column(hip_q[1])[walking]
+    )
+    out["fr_hip_dq_pearson_run"] = pearson(
+        log.column(hip_dq[0])[walking], log.column(hip_dq[1])[walking]
+    )
+    out["yaw_discrepancy_final_rad"] = float(log.column("disc_yaw_rad")[-1])
+    for i, leg in enumerate(a1.LEGS):
+        col = f"real_c_gt_{leg}"
+        if col in log.columns():
+            out[f"c_gt_max_{a1.PAPER_LEG_NAMES[i]}"] = float(log.column(col).max())
+    out["events"] = [e[2] for e in events]
+    return out

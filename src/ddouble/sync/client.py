@@ -1,0 +1,259 @@
+"""Clients of the synchronizer: the real side's (never blocks), the double's, observers'."""
+
+from __future__ import annotations
+
+import contextlib
+import queue
+import socket
+import threading
+import time
+from dataclasses import dataclass
+
+from ddouble.sync import protocol as P
+
+
+def parse_address(text: str) -> tuple[str, int]:
+    """``"host:port"`` → (host, port), with a clear error."""
+    host, sep, port = text.rpartition(":")
+    if not sep or not port.isdigit() or not (0 < int(port) < 65536):
+        raise ValueError(f"expected HOST:PORT (e.g. 127.0.0.1:7700), got {text!r}")
+    return host or "127.0.0.1", int(port)
+
+
+class Connection:
+    """A TCP connection speaking the sync protocol (blocking socket, TCP_NODELAY)."""
+
+    def __init__(self, host: str, port: int, hello: P.Hello, timeout_s: float = 5.0) -> None:
+        try:
+            self.sock = socket.create_connection((host, port), timeout=timeout_s)
+        except OSError as exc:
+            raise ConnectionError(f"cannot reach the synchronizer at {host}:{port}: {exc}") from exc
+        self.sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        self.reader = P.FrameReader()
+        self._pending: list[P.Message] = []
+        self._send_lock = threading.Lock()
+        self.send(hello)
+
+    def send(self, msg: P.Message) -> None:
+        data = P.encode(msg)
+        with self._send_lock:
+            self.sock.sendall(data)
+
+    def recv(self, timeout_s: float | None) -> P.Message | None:
+        """Next message, or None on timeout; raises ConnectionError when closed."""
+        if self._pending:
+            return self._pending.pop(0)
+        self.sock.settimeout(timeout_s)
+        deadline = None if timeout_s is None else time.monotonic() + timeout_s
+        while True:
+            try:
+                data = self.sock.recv(65536)
+            except TimeoutError:
+                return None
+            except OSError as exc:
+                raise ConnectionError(f"synchronizer connection lost: {exc}") from exc
+            if not data:
+                raise ConnectionError("synchronizer closed the connection")
+            self._pending.extend(self.reader.feed(data))
+            if self._pending:
+                msg = self._pending.pop(0)
+                if isinstance(msg, P.Error):
+                    raise ConnectionError(f"synchronizer refused: {msg.reason}")
+                return msg
+            if deadline is not None:
+                remaining = deadline - time.monotonic()
+                if remaining <= 0:
+                    return None
+                self.sock.settimeout(remaining)
+
+    def close(self) -> None:
+        with contextlib.suppress(OSError):
+            self.send(P.Bye())
+        with contextlib.suppress(OSError):
+            self.sock.close()
+
+
+@dataclass
+class LinkStats:
+    sent: int = 0
+    dropped: int = 0
+    lost_at_step: int | None = None
+
+
+class RealLink:
+    """The real side's link: publishing never blocks the control loop.
+
+    Frames go through a bounded queue to a sender thread (the oldest frame is dropped if
+    the network cannot keep up); a receiver thread collects START and observer COMMANDs
+    (the reflex).  If the synchronizer goes away the real side carries on.
+    """
+
+    def __init__(
+        self, host: str, port: int, extras: tuple[str, ...], token: str = "", queue_size: int = 1000
+    ) -> None:
+        self.conn = Connection(host, port, P.Hello(P.Role.REAL, "a1", token, extras))
+        self.stats = LinkStats()
+        self._queue: queue.Queue[P.Message | None] = queue.Queue(maxsize=queue_size)
+        self._started = threading.Event()
+        self._closed = threading.Event()
+        self._lock = threading.Lock()
+        self._commands: list[P.CommandMsg] = []
+        self.error: str = ""
+        self._step = 0
+        self._sender = threading.Thread(target=self._send_loop, daemon=True)
+        self._receiver = threading.Thread(target=self._recv_loop, daemon=True)
+        self._sender.start()
+        self._receiver.start()
+
+    @property
+    def alive(self) -> bool:
+        return not self._closed.is_set()
+
+    def wait_start(self, timeout_s: float = 30.0) -> bool:
+        """Block (before the control loop) until START; False on timeout."""
+        return self._started.wait(timeout_s)
+
+    def publish(self, msg: P.Message, step: int) -> None:
+        """Queue a frame for sending; never blocks."""
+        self._step = step
+        if self._closed.is_set():
+            return
+        try:
+            self._queue.put_nowait(msg)
+        except queue.Full:
+            with contextlib.suppress(queue.Empty):
+                self._queue.get_nowait()
+            self.stats.dropped += 1
+            with contextlib.suppress(queue.Full):
+                self._queue.put_nowait(msg)
+
+    def take_commands(self) -> list[P.CommandMsg]:
+        """COMMANDs received from observers since the last call."""
+        with self._lock:
+            out, self._commands = self._commands, []
+        return out
+
+    def _send_loop(self) -> None:
+        while True:
+            msg = self._queue.get()
+            if msg is None:
+                return
+            try:
+                self.conn.send(msg)
+                self.stats.sent += 1
+            except OSError as exc:
+                self._lost(f"send failed: {exc}")
+                return
+
+    def _recv_loop(self) -> None:
+        while not self._closed.is_set():
+            try:
+                msg = self.conn.recv(timeout_s=0.5)
+            except ConnectionError as exc:
+                self._lost(str(exc))
+                return
+            if isinstance(msg, P.Start):
+                self._started.set()
+            elif isinstance(msg, P.CommandMsg):
+                with self._lock:
+                    self._commands.append(msg)
+            elif isinstance(msg, P.Bye):
+                self._lost("synchronizer said BYE")
+                return
+
+    def _lost(self, reason: str) -> None:
+        if not self._closed.is_set():
+            self.error = reason
+            self.stats.lost_at_step = self._step
+            self._closed.set()
+            self._started.set()
+
+    def close(self, timeout_s: float = 2.0) -> None:
+        """Flush queued frames (bounded wait), say BYE, close."""
+        deadline = time.monotonic() + timeout_s
+        while not self._queue.empty() and time.monotonic() < deadline and self.alive:
+            time.sleep(0.002)
+        with contextlib.suppress(queue.Full):
+            self._queue.put_nowait(None)
+        self._sender.join(timeout=1.0)
+        self._closed.set()
+        self.conn.close()
+
+
+class DoubleLink:
+    """The double's link: asks for steps and waits to be granted them."""
+
+    def __init__(self, host: str, port: int, extras: tuple[str, ...], token: str = "") -> None:
+        self.conn = Connection(host, port, P.Hello(P.Role.DOUBLE, "a1", token, extras))
+        self.commands: list[P.CommandMsg] = []
+        self.start_step = 0
+        self.wait_s_total = 0.0
+
+    def wait_start(self, timeout_s: float = 30.0) -> int | None:
+        """Block until START; return the start step (None on timeout)."""
+        deadline = time.monotonic() + timeout_s
+        while (remaining := deadline - time.monotonic()) > 0:
+            msg = self.conn.recv(remaining)
+            if isinstance(msg, P.Start):
+                self.start_step = msg.step
+                return msg.step
+            self._absorb(msg)
+        return None
+
+    def request(self, step: int, timeout_s: float = 5.0) -> int | None:
+        """Say READY(step); wait for a GRANT ≥ step; return it (None: real side gone)."""
+        self.conn.send(P.Ready(step))
+        t0 = time.monotonic()
+        deadline = t0 + timeout_s
+        try:
+            while (remaining := deadline - time.monotonic()) > 0:
+                msg = self.conn.recv(remaining)
+                if isinstance(msg, P.Grant) and msg.step >= step:
+                    return msg.step
+                if isinstance(msg, P.Bye):
+                    return None
+                self._absorb(msg)
+            return None
+        finally:
+            self.wait_s_total += time.monotonic() - t0
+
+    def poll(self) -> None:
+        """Absorb whatever has arrived (used when running without sync)."""
+        while (msg := self.conn.recv(0.0)) is not None:
+            self._absorb(msg)
+
+    def _absorb(self, msg: P.Message | None) -> None:
+        if isinstance(msg, P.CommandMsg):
+            self.commands.append(msg)
+
+    def command_at(self, step: int) -> P.CommandMsg | None:
+        """The latest forwarded command in force at ``step``."""
+        best = None
+        for c in self.commands:
+            if c.step <= step and (best is None or c.step >= best.step):
+                best = c
+        if len(self.commands) > 64 and best is not None:
+            self.commands = [c for c in self.commands if c.step >= best.step]
+        return best
+
+    def send_state(self, state: P.State) -> None:
+        self.conn.send(state)
+
+    def close(self) -> None:
+        self.conn.close()
+
+
+class ObserverLink:
+    """An observer: receives PAIRs, COMMANDs and EVENTs; may send COMMANDs (the reflex)."""
+
+    def __init__(self, host: str, port: int, token: str = "") -> None:
+        self.conn = Connection(host, port, P.Hello(P.Role.OBSERVER, "a1", token))
+
+    def recv(self, timeout_s: float | None = 1.0) -> P.Message | None:
+        return self.conn.recv(timeout_s)
+
+    def send_command(self, cmd: P.CommandMsg) -> None:
+        self.conn.send(cmd)
+
+    def close(self) -> None:
+        self.conn.close()

@@ -1,0 +1,358 @@
+"""The time synchronizer: one real side, one double, any number of observers.
+
+* Both sides say HELLO; once both have, a common START begins them at step 0.
+* The real side streams STATE frames at its own pace and never waits for the server.
+* The double asks with READY(n) for the next step; it is GRANTed the real robot's latest
+  step m ≥ n as soon as the real robot has reached n — so the double is never ahead of the
+  real robot, and a double that fell behind catches up in one batch.
+* The real side's COMMANDs are forwarded to the double (and observers), so that the double
+  executes the same command from the same step.  COMMANDs from observers (the reflex) go to
+  the real side, whose command multiplexer decides what is executed.
+* STATE frames of the same step are paired and published to observers every
+  ``pair_every`` steps (50 Hz at 500 Hz control).
+* Nothing here blocks on a slow peer: writes go to per-connection buffers, and a peer whose
+  buffer is over its limit loses frames (counted, reported as EVENTs) or, if it sends
+  garbage, gets an ERROR and is disconnected while the others keep being served.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import ipaddress
+import socket
+import time
+from dataclasses import dataclass, field
+
+from ddouble.sync import protocol as P
+
+#: Pending bytes in a connection's write buffer above which frames to it are dropped.
+WRITE_LIMIT_BYTES = 256 * 1024
+
+
+def is_loopback(host: str) -> bool:
+    """True for localhost / 127.0.0.0/8 / ::1."""
+    if host in ("localhost", ""):
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
+
+
+@dataclass
+class ServerConfig:
+    """Synchronizer settings.
+
+    Attributes:
+        host: bind address (loopback by default; anything else needs ``token``).
+        port: TCP port (0 picks a free one).
+        token: shared secret every HELLO must carry ("" accepts none on loopback).
+        pair_every: publish every k-th paired step to observers.
+        keep_steps: how many unpaired real states are kept waiting for the double.
+        sync: pace the double by the real robot (False: the double runs free and states
+            are paired by arrival, each real state with the double's latest — what a host
+            without step synchronization would see).
+        exit_when_done: close the server once a started session's real side has left and
+            the double too (or ``linger_s`` after the real side left).
+        linger_s: see ``exit_when_done``.
+    """
+
+    host: str = "127.0.0.1"
+    port: int = 0
+    token: str = ""
+    pair_every: int = 10
+    keep_steps: int = 5000
+    sync: bool = True
+    exit_when_done: bool = False
+    linger_s: float = 3.0
+
+    def validate(self) -> None:
+        if not is_loopback(self.host) and not self.token:
+            raise ValueError(
+                f"binding to {self.host} exposes the synchronizer beyond this machine: "
+                "give an auth token (--token) that every side must present"
+            )
+        if self.pair_every < 1:
+            raise ValueError("pair_every must be ≥ 1")
+
+
+@dataclass
+class _Peer:
+    role: P.Role
+    writer: asyncio.StreamWriter
+    hello: P.Hello
+    dropped: int = 0
+
+    def send(self, msg: P.Message) -> bool:
+        """Queue a frame without waiting; False if dropped (slow peer)."""
+        if self.writer.is_closing():
+            return False
+        if self.writer.transport.get_write_buffer_size() > WRITE_LIMIT_BYTES:
+            self.dropped += 1
+            return False
+        self.writer.write(P.encode(msg))
+        return True
+
+
+@dataclass
+class SyncStats:
+    """Counters of a session."""
+
+    real_states: int = 0
+    double_states: int = 0
+    pairs_published: int = 0
+    grants: int = 0
+    max_lag_steps: int = 0
+    protocol_errors: int = 0
+    double_ahead_violations: int = 0
+    lags: list[int] = field(default_factory=list)
+
+
+class SyncServer:
+    """Asyncio implementation of the synchronizer (see the module docstring)."""
+
+    def __init__(self, config: ServerConfig | None = None) -> None:
+        self.config = config or ServerConfig()
+        self.config.validate()
+        self.real: _Peer | None = None
+        self.double: _Peer | None = None
+        self.observers: list[_Peer] = []
+        self.started = False
+        self.real_step = -1
+        self.double_step = -1
+        self.double_wants = 0
+        self._real_states: dict[int, P.State] = {}
+        self._double_states: dict[int, P.State] = {}
+        self._granted = -1
+        self._latest_double: P.State | None = None
+        self.stats = SyncStats()
+        self._server: asyncio.base_events.Server | None = None
+        self.port = self.config.port
+        self.closed = asyncio.Event()
+
+    # -- lifecycle -----------------------------------------------------------------------
+    async def start(self) -> int:
+        """Start listening; return the bound port."""
+        self._server = await asyncio.start_server(self._handle, self.config.host, self.config.port)
+        sock = self._server.sockets[0]
+        self.port = sock.getsockname()[1]
+        return self.port
+
+    async def serve_forever(self) -> None:
+        if self._server is None:
+            await self.start()
+        assert self._server is not None
+        async with self._server:
+            await self.closed.wait()
+
+    def close(self) -> None:
+        self.closed.set()
+        if self._server is not None:
+            self._server.close()
+        for peer in [self.real, self.double, *self.observers]:
+            if peer is not None and not peer.writer.is_closing():
+                with contextlib.suppress(Exception):
+                    peer.writer.write(P.encode(P.Bye()))
+                    peer.writer.close()
+
+    # -- connections -----------------------------------------------------------------------
+    async def _handle(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
+        sock = writer.get_extra_info("socket")
+        if sock is not None:
+            sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        frames = P.FrameReader()
+        peer: _Peer | None = None
+        try:
+            while True:
+                data = await reader.read(65536)
+                if not data:
+                    break
+                for msg in frames.feed(data):
+                    if peer is None:
+                        peer = self._on_hello(msg, writer)
+                        continue
+                    self._dispatch(peer, msg)
+                    if isinstance(msg, P.Bye):
+                        raise ConnectionResetError
+        except P.ProtocolError as exc:
+            self.stats.protocol_errors += 1
+            with contextlib.suppress(Exception):
+                writer.write(P.encode(P.Error(f"protocol error: {exc}")))
+                await writer.drain()
+        except _Refused as exc:
+            with contextlib.suppress(Exception):
+                writer.write(P.encode(P.Error(str(exc))))
+                await writer.drain()
+        except (ConnectionResetError, BrokenPipeError, asyncio.IncompleteReadError):
+            pass
+        finally:
+            if peer is not None:
+                self._on_leave(peer)
+            with contextlib.suppress(Exception):
+                writer.close()
+
+    def _on_hello(self, msg: P.Message, writer: asyncio.StreamWriter) -> _Peer:
+        if not isinstance(msg, P.Hello):
+            raise P.ProtocolError(f"expected HELLO first, got {type(msg).__name__}")
+        if self.config.token and msg.token != self.config.token:
+            raise _Refused("authentication failed: wrong or missing token")
+        peer = _Peer(msg.role, writer, msg)
+        if msg.role == P.Role.REAL:
+            if self.real is not None:
+                raise _Refused("a real side is already connected to this session")
+            self.real = peer
+            self._event("real side joined")
+        elif msg.role == P.Role.DOUBLE:
+            if self.double is not None:
+                raise _Refused("a double is already connected to this session")
+            self.double = peer
+            self._event("double joined")
+            if self.started:
+                # A double joining a running session starts at the real robot's step.
+                self.double_wants = max(self.real_step, 0)
+                self._double_states.clear()
+                peer.send(P.Start(self.double_wants))
+        else:
+            self.observers.append(peer)
+        self._maybe_start()
+        return peer
+
+    def _on_leave(self, peer: _Peer) -> None:
+        if peer is self.real:
+            self.real = None
+            self._event("real side left")
+        elif peer is self.double:
+            self.double = None
+            self._granted = -1
+            self._event("double left")
+        elif peer in self.observers:
+            self.observers.remove(peer)
+        if self.config.exit_when_done and self.started and self.real is None:
+            if self.double is None:
+                asyncio.get_running_loop().call_later(0.2, self.close)
+            else:
+                asyncio.get_running_loop().call_later(self.config.linger_s, self.close)
+
+    def _maybe_start(self) -> None:
+        if not self.started and self.real is not None and self.double is not None:
+            self.started = True
+            self.real.send(P.Start(0))
+            self.double.send(P.Start(0))
+            self._event("start")
+
+    # -- messages --------------------------------------------------------------------------
+    def _dispatch(self, peer: _Peer, msg: P.Message) -> None:
+        if isinstance(msg, P.State):
+            if peer is self.real:
+                self._on_real_state(msg)
+            elif peer is self.double:
+                self._on_double_state(msg)
+            else:
+                raise P.ProtocolError("observers do not send STATE")
+        elif isinstance(msg, P.Ready):
+            if peer is not self.double:
+                raise P.ProtocolError("only the double sends READY")
+            self.double_wants = msg.step
+            if self.config.sync:
+                self._grant()
+        elif isinstance(msg, P.CommandMsg):
+            if peer is self.real:
+                if self.double is not None:
+                    self.double.send(msg)
+                for obs in self.observers:
+                    obs.send(msg)
+            elif peer in self.observers and self.real is not None:
+                self.real.send(msg)
+        elif isinstance(msg, P.Hello):
+            raise P.ProtocolError("HELLO sent twice")
+
+    def _on_real_state(self, msg: P.State) -> None:
+        self.real_step = msg.step
+        self.stats.real_states += 1
+        self._real_states[msg.step] = msg
+        if len(self._real_states) > self.config.keep_steps:
+            for step in sorted(self._real_states)[
+                : len(self._real_states) - self.config.keep_steps
+            ]:
+                del self._real_states[step]
+        if self.config.sync:
+            self._grant()
+            self._pair(msg.step)
+        elif self._latest_double is not None:
+            self._publish(msg, self._latest_double)
+
+    def _on_double_state(self, msg: P.State) -> None:
+        if msg.step > self.real_step:
+            self.stats.double_ahead_violations += 1
+        self.double_step = msg.step
+        self.stats.double_states += 1
+        lag = self.real_step - msg.step
+        self.stats.max_lag_steps = max(self.stats.max_lag_steps, lag)
+        if len(self.stats.lags) < 2_000_000:
+            self.stats.lags.append(lag)
+        if self.config.sync:
+            self._double_states[msg.step] = msg
+            self._pair(msg.step)
+        else:
+            self._latest_double = msg
+
+    def _grant(self) -> None:
+        if self.double is None or not self.started:
+            return
+        if self.real_step >= self.double_wants and self.real_step > self._granted:
+            self._granted = self.real_step
+            self.double.send(P.Grant(self.real_step))
+            self.stats.grants += 1
+
+    def _pair(self, step: int) -> None:
+        real = self._real_states.get(step)
+        double = self._double_states.get(step)
+        if real is None or double is None:
+            return
+        del self._real_states[step]
+        del self._double_states[step]
+        # Real states older than the double's progress will never be paired.
+        for old in [s for s in self._real_states if s < step]:
+            del self._real_states[old]
+        self._publish(real, double)
+
+    def _publish(self, real: P.State, double: P.State) -> None:
+        if real.step % self.config.pair_every == 0 and self.observers:
+            pair = P.Pair(real, double)
+            for obs in self.observers:
+                if obs.send(pair):
+                    self.stats.pairs_published += 1
+
+    def _event(self, text: str) -> None:
+        step = max(self.real_step, 0)
+        for obs in self.observers:
+            obs.send(P.Event(step, text))
+
+
+class _Refused(Exception):
+    """A HELLO was understood but refused (role taken, bad token)."""
+
+
+def run_server(config: ServerConfig, on_ready=None) -> SyncStats:
+    """Run a synchronizer until it is closed (blocking); return its counters.
+
+    Args:
+        config: settings.
+        on_ready: called with the bound port once listening.
+    """
+
+    async def main() -> SyncStats:
+        server = SyncServer(config)
+        port = await server.start()
+        if on_ready is not None:
+            on_ready(port, server)
+        await server.serve_forever()
+        return server.stats
+
+    return asyncio.run(main())
+
+
+def now_s() -> float:
+    """Wall clock used for timestamps on the wire (monotonic)."""
+    return time.monotonic()
