@@ -76,8 +76,11 @@ class GroundTruthTracker:
         """
         terrain = self.built.terrain
         in_contact = np.zeros(a1.N_LEGS, dtype=bool)
+        by_link: dict[int, list] = {}
+        for p in pb.getContactPoints(bodyA=robot_id, physicsClientId=client):
+            by_link.setdefault(p[3], []).append(p)
         for i, link in enumerate(foot_link_ids):
-            pts = pb.getContactPoints(bodyA=robot_id, linkIndexA=link, physicsClientId=client)
+            pts = by_link.get(link)
             if not pts:
                 self._label_hole(i, foot_positions_m[i])
                 continue

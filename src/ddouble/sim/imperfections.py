@@ -21,6 +21,7 @@ not measurements of a particular robot:
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, fields, replace
 
 import numpy as np
@@ -73,28 +74,49 @@ class SensorModel:
         self.force_offset = r.uniform(-1, 1, a1.N_LEGS) * imp.foot_force_offset_n
         self.force_gain = 1.0 + r.uniform(-1, 1, a1.N_LEGS) * imp.foot_force_gain_error
 
+        # Unit normal draws for 3 + 3 + 3 + 12 + 12 + 4 = 37 channels, a block at a time
+        # (one generator call per block instead of six per step).
+        self._noise = np.zeros((0, 37))
+        self._row = 0
+        self._scale = np.concatenate(
+            [
+                np.full(3, imp.gyro_noise_rad_s),
+                np.full(3, imp.accel_noise_m_s2),
+                np.full(3, imp.orientation_noise_rad),
+                np.full(a1.N_JOINTS, imp.joint_position_noise_rad),
+                np.full(a1.N_JOINTS, imp.joint_velocity_noise_rad_s),
+                np.full(a1.N_LEGS, imp.foot_force_noise_n),
+            ]
+        )
+
+    def _draw(self) -> np.ndarray:
+        if self._row >= self._noise.shape[0]:
+            self._noise = self.rng.standard_normal((512, 37)) * self._scale
+            self._row = 0
+        row = self._noise[self._row]
+        self._row += 1
+        return row
+
     def apply(self, state: RobotState, contact_threshold_n: float) -> RobotState:
         """A noisy copy of ``state``."""
-        imp, r = self.imp, self.rng
+        imp = self.imp
+        n = self._draw()
         s = state.copy()
-        s.gyro_rad_s = s.gyro_rad_s + self.gyro_bias + r.normal(0, imp.gyro_noise_rad_s, 3)
-        s.accel_m_s2 = s.accel_m_s2 + self.accel_bias + r.normal(0, imp.accel_noise_m_s2, 3)
+        s.gyro_rad_s = s.gyro_rad_s + self.gyro_bias + n[0:3]
+        s.accel_m_s2 = s.accel_m_s2 + self.accel_bias + n[3:6]
         if imp.orientation_noise_rad > 0:
-            s.base_quat_xyzw = _perturb_quat(
-                s.base_quat_xyzw, r.normal(0, imp.orientation_noise_rad, 3)
-            )
+            s.base_quat_xyzw = _perturb_quat(s.base_quat_xyzw, n[6:9])
             s.base_rpy_rad = quat_to_rpy(s.base_quat_xyzw)
-        s.q_rad = s.q_rad + r.normal(0, imp.joint_position_noise_rad, a1.N_JOINTS)
-        s.dq_rad_s = s.dq_rad_s + r.normal(0, imp.joint_velocity_noise_rad_s, a1.N_JOINTS)
-        force = s.foot_force_n * self.force_gain + self.force_offset
-        force = force + r.normal(0, imp.foot_force_noise_n, a1.N_LEGS)
+        s.q_rad = s.q_rad + n[9:21]
+        s.dq_rad_s = s.dq_rad_s + n[21:33]
+        force = s.foot_force_n * self.force_gain + self.force_offset + n[33:37]
         s.foot_force_n = np.maximum(force, 0.0)
         s.foot_contact = s.foot_force_n > contact_threshold_n
         return s
 
 
 def _perturb_quat(quat_xyzw: np.ndarray, rotvec: np.ndarray) -> np.ndarray:
-    angle = float(np.linalg.norm(rotvec))
+    angle = math.sqrt(float(rotvec @ rotvec))
     if angle < 1e-12:
         return quat_xyzw
     axis = rotvec / angle
@@ -109,4 +131,4 @@ def _perturb_quat(quat_xyzw: np.ndarray, rotvec: np.ndarray) -> np.ndarray:
             w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2,
         ]
     )
-    return out / np.linalg.norm(out)
+    return out / math.sqrt(float(out @ out))

@@ -89,6 +89,8 @@ CONTACT_SETTINGS: dict[str, Any] = {
     "cone": "elliptic",
     "impratio": 10.0,
     "condim": 3,
+    "solref": (0.02, 1.0),
+    "solimp": (0.9, 0.95, 0.001, 0.5, 2.0),
     "solver_iterations": 50,
 }
 
@@ -275,6 +277,8 @@ class _TerrainBuilder:
             friction=self._friction(friction),
             priority=1,
             condim=CONTACT_SETTINGS["condim"],
+            solref=list(CONTACT_SETTINGS["solref"]),
+            solimp=list(CONTACT_SETTINGS["solimp"]),
             contype=_TERRAIN_CONTYPE,
             conaffinity=_TERRAIN_CONAFFINITY,
             rgba=list(rgba),
@@ -575,6 +579,8 @@ def a1_spec(payload_kg: float = 0.0, foot_friction: float = 1.0):
             geom.contype = _ROBOT_CONTYPE
             geom.conaffinity = _ROBOT_CONAFFINITY
             geom.condim = CONTACT_SETTINGS["condim"]
+            geom.solref = list(CONTACT_SETTINGS["solref"])
+            geom.solimp = list(CONTACT_SETTINGS["solimp"])
             geom.friction = [foot_friction, *_TORSION_ROLLING]
             if body.name in foot_bodies:
                 geom.name = f"{body.name}_sphere"

@@ -93,6 +93,9 @@ class PyBulletA1:
         self.terrain = terrain or Terrain()
         self.imperfections = imperfections or Imperfections.none()
         self.built_terrain: BuiltTerrain | None = None
+        self._physics_step = 0
+        self._pose_version = 0
+        self._true_cache: tuple[tuple[int, int], TrueBaseState] | None = None
         self.control_rate_hz = self.config.control_rate_hz
         self._client: int | None = None
         self._step = 0
@@ -135,6 +138,7 @@ class PyBulletA1:
             name_to_index[info[1].decode()] = j
         self.joint_ids = [name_to_index[n] for n in a1.JOINT_NAMES]
         self.foot_link_ids = [name_to_index[f"{leg}_toe_fixed"] for leg in a1.LEGS]
+        self._foot_index = {link: i for i, link in enumerate(self.foot_link_ids)}
         # Default velocity motors would fight the torque commands.
         pb.setJointMotorControlArray(
             self.robot_id,
@@ -218,6 +222,7 @@ class PyBulletA1:
             self.robot_id, com, com_quat, physicsClientId=self.client
         )
         pb.resetBaseVelocity(self.robot_id, [0, 0, 0], [0, 0, 0], physicsClientId=self.client)
+        self._pose_version += 1
 
     # -- stepping ------------------------------------------------------------------------
     def _joint_states(self) -> tuple[np.ndarray, np.ndarray]:
@@ -265,7 +270,10 @@ class PyBulletA1:
 
     # -- sensing -------------------------------------------------------------------------
     def true_base_state(self) -> TrueBaseState:
-        """Ground-truth base pose and velocity (trunk origin)."""
+        """Ground-truth base pose and velocity (trunk origin), cached per physics step."""
+        key = (self._physics_step, self._pose_version)
+        if self._true_cache is not None and self._true_cache[0] == key:
+            return self._true_cache[1]
         c = self.client
         com, com_quat = pb.getBasePositionAndOrientation(self.robot_id, physicsClientId=c)
         v_com, w = pb.getBaseVelocity(self.robot_id, physicsClientId=c)
@@ -276,21 +284,23 @@ class PyBulletA1:
         pos = np.array(pos)
         r = np.array(com) - pos
         w = np.array(w)
-        return TrueBaseState(
+        true = TrueBaseState(
             position_world_m=pos,
             quat_xyzw=quat,
             lin_vel_world_m_s=np.array(v_com) - cross(w, r),
             ang_vel_world_rad_s=w,
         )
+        self._true_cache = (key, true)
+        return true
 
     def foot_contact_forces(self) -> np.ndarray:
         """(4,) normal force on each foot, summed over its contact points, N."""
         forces = np.zeros(a1.N_LEGS)
-        for i, link in enumerate(self.foot_link_ids):
-            pts = pb.getContactPoints(
-                bodyA=self.robot_id, linkIndexA=link, physicsClientId=self.client
-            )
-            forces[i] = sum(p[9] for p in pts)
+        index = self._foot_index
+        for p in pb.getContactPoints(bodyA=self.robot_id, physicsClientId=self.client):
+            leg = index.get(p[3])
+            if leg is not None:
+                forces[leg] += p[9]
         return forces
 
     def ground_truth(self) -> FootGroundTruth:
