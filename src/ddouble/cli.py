@@ -286,6 +286,23 @@ def _cmd_run(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_assess_sync(args: argparse.Namespace) -> int:
+    from ddouble.double.assess import AssessConfig, run_assessment
+    from ddouble.report.sync_plots import plot_assessment
+
+    cfg = AssessConfig(
+        duration_s=args.duration, real_loop_period_ms=args.real_loop_ms, seed=args.seed
+    )
+    summary, logs = run_assessment(cfg)
+    out = Path(args.out) if args.out else None
+    if out is not None:
+        for mode, log in logs.items():
+            log.write(out / f"log_{mode}.parquet")
+        plot_assessment(logs, out, cfg.window_s)
+    _emit(summary, out, args.json, "ddouble assess-sync (flat, imperfect real robot)")
+    return 0
+
+
 def _cmd_bench(args: argparse.Namespace) -> int:
     if args.what == "controller":
         from ddouble.bench.controller_bench import ControllerBenchConfig, run_controller_bench
@@ -481,6 +498,19 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--json", action="store_true")
     add_scenario_args(run)
     run.set_defaults(func=_cmd_run)
+
+    assess = sub.add_parser("assess-sync", help="sync quality with and without sync (Figs. 5-6)")
+    assess.add_argument("--duration", type=_positive_float, default=6.0, metavar="S")
+    assess.add_argument(
+        "--real-loop-ms",
+        type=_positive_float,
+        default=2.5,
+        help="wall-clock loop period of the simulated real robot (default 2.5)",
+    )
+    assess.add_argument("--seed", type=int, default=0)
+    assess.add_argument("--out", metavar="DIR")
+    assess.add_argument("--json", action="store_true")
+    assess.set_defaults(func=_cmd_assess_sync)
 
     demo = sub.add_parser("demo", help="the main job on its built-in default")
     demo.add_argument("--out", metavar="DIR", help="run folder (default runs/demo)")

@@ -25,11 +25,13 @@ class ContactConfig:
         use_sensors: False follows the planned schedule exactly.
         early_after_progress: swing progress after which a felt contact ends the swing.
         late_window: fraction of the planned stance a late foot may keep searching.
+        debounce_ticks: consecutive ticks a contact must be felt before it counts.
     """
 
     use_sensors: bool = True
     early_after_progress: float = 0.5
     late_window: float = 0.3
+    debounce_ticks: int = 2
 
 
 @dataclass
@@ -60,11 +62,15 @@ class ContactLogic:
         self._early = np.zeros(N_LEGS, dtype=bool)
         self._touched = np.ones(N_LEGS, dtype=bool)
         self._prev_planned = np.ones(N_LEGS, dtype=bool)
+        self._felt_ticks = np.zeros(N_LEGS, dtype=int)
 
     def update(self, phase: LegPhase, sensed: np.ndarray, stance_s: float) -> ContactDecision:
         """Decide the contact state from the planned phase and the sensed contacts."""
         planned = phase.stance
         cfg = self.config
+        # A contact counts once felt for a few consecutive ticks (force sensors are noisy).
+        self._felt_ticks = np.where(sensed, self._felt_ticks + 1, 0)
+        sensed = self._felt_ticks >= cfg.debounce_ticks
         if not cfg.use_sensors:
             zeros = np.zeros(N_LEGS, dtype=bool)
             return ContactDecision(planned.copy(), zeros, zeros.copy(), np.zeros(N_LEGS))

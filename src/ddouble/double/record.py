@@ -50,6 +50,8 @@ def pair_row(
         "double_loop_dt_ms": double.loop_dt_s * 1e3,
         "double_compute_ms": double.compute_s * 1e3,
         "double_minus_real_wall_ms": (double.wall_time_s - real.wall_time_s) * 1e3,
+        "real_wall_s": float(real.wall_time_s),
+        "double_wall_s": float(double.wall_time_s),
     }
     s = discrepancy(real.vector, double.vector)
     for i, name in enumerate(STATE_NAMES):
@@ -64,6 +66,17 @@ def pair_row(
     for name, value in zip(double_extras, double.extras, strict=False):
         row[f"double_{name}"] = float(value)
     return row
+
+
+def mean_period_ms(log, side: str, from_time_s: float = 0.0) -> float:
+    """Mean control period (ms) of one side: wall time over steps between logged rows."""
+    t = log.column("time_s")
+    sel = t >= from_time_s
+    wall = log.column(f"{side}_wall_s")[sel]
+    steps = log.column("step" if side == "real" else "double_step")[sel]
+    if wall.size < 2 or steps[-1] == steps[0]:
+        return float("nan")
+    return float((wall[-1] - wall[0]) / (steps[-1] - steps[0]) * 1e3)
 
 
 def discrepancy_matrix(rows: list[dict[str, Any]]) -> np.ndarray:

@@ -110,7 +110,7 @@ def run_real_side(cfg: RealSideConfig) -> dict[str, Any]:
         "dropped_frames": link.stats.dropped,
         "sync_lost_at_step": link.stats.lost_at_step,
         "sync_error": link.error,
-        "fell": side.fell,
+        "fell": bool(side.fell),
     }
 
 
@@ -178,4 +178,4 @@ def run_double_side(cfg: DoubleSideConfig) -> dict[str, Any]:
     finally:
         link.close()
         side.close()
-    return {"steps": n - start, "wait_s": link.wait_s_total, "fell": side.fell}
+    return {"steps": n - start, "wait_s": link.wait_s_total, "fell": bool(side.fell)}

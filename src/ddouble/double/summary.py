@@ -7,6 +7,7 @@ from typing import Any
 import numpy as np
 
 from ddouble.data.table_log import TableLog
+from ddouble.double.record import mean_period_ms
 from ddouble.robot import a1_constants as a1
 
 
@@ -35,10 +36,7 @@ def summarize_run(log: TableLog, events: list, sync: bool, lockstep: bool) -> di
         "gaps": int(np.sum(log.column("gap_before"))) if "gap_before" in log.columns() else 0,
     }
     for side in ("real", "double"):
-        dt = log.column(f"{side}_loop_dt_ms")
-        dt = dt[dt > 0]
-        if dt.size:
-            out[f"{side}_loop_mean_ms"] = float(dt.mean())
+        out[f"{side}_loop_mean_ms"] = mean_period_ms(log, side, 0.5)
         out[f"{side}_compute_median_ms"] = float(np.median(log.column(f"{side}_compute_ms")))
     hip_q = ("real_q_FR_upper_rad", "double_q_FR_upper_rad")
     hip_dq = ("real_dq_FR_upper_rad_s", "double_dq_FR_upper_rad_s")

@@ -27,11 +27,14 @@ Contact and solver settings (chosen so the A1 stands and trots with the shared c
 * Elliptic friction cones with ``impratio = 10`` and ``condim = 3`` (no torsional or rolling
   friction, as in PyBullet): Coulomb friction without the pyramidal cone's anisotropy, and
   stiff enough tangentially that a standing foot does not creep.
-* Default soft contacts (``solref = (0.02, 1)``, ``solimp = (0.9, 0.95, 0.001)``).  A 30 N
-  foot load penetrates ~1 mm, which the controller does not notice.
+* Soft contacts with ``solref = (0.01, 1)`` (time constant 10 physics steps, critically
+  damped; MuJoCo's default is 0.02) and the default ``solimp = (0.9, 0.95, 0.001)``.  A
+  standing foot (~31 N) penetrates 0.65 mm (2 mm with the default, which lowers the trunk by
+  as much); 0.005 s would cut it to 0.25 mm but doubles the solver's time.  Stance and trot
+  behave the same with any of the three; a fall onto a pit floor penetrates a few cm.
 * Friction: a terrain geom has priority 1 and friction ``μ_element · μ_foot``, so a foot
   contact uses the product of the two coefficients, as PyBullet does (MuJoCo would take the
-  larger of the two otherwise).  The trunk and leg links get the same friction as the feet.
+  larger of the two otherwise).  Trunk and leg links touching the terrain get the same.
 
 The terrain mirrors :func:`ddouble.sim.terrain.build_terrain`: a plane (or, with holes, 0.5 m
 slabs around them), boxes, inclines (ramp + plateau), soft tiles as bodies on a vertical slide
@@ -76,7 +79,9 @@ __all__ = [
     "MuJoCoTerrain",
     "MuJoCoTile",
     "TerrainLayout",
+    "a1_spec",
     "add_terrain",
+    "configure_options",
     "import_mujoco",
 ]
 
@@ -89,7 +94,7 @@ CONTACT_SETTINGS: dict[str, Any] = {
     "cone": "elliptic",
     "impratio": 10.0,
     "condim": 3,
-    "solref": (0.02, 1.0),
+    "solref": (0.01, 1.0),
     "solimp": (0.9, 0.95, 0.001, 0.5, 2.0),
     "solver_iterations": 50,
 }
@@ -98,6 +103,8 @@ CONTACT_SETTINGS: dict[str, Any] = {
 _TERRAIN_CONTYPE, _TERRAIN_CONAFFINITY = 1, 0
 _ROBOT_CONTYPE, _ROBOT_CONAFFINITY = 0, 1
 _TORSION_ROLLING = (0.0, 0.0)  # unused with condim 3, kept explicit
+# Geom groups: terrain 0, robot 1, grass 2 (e.g. to cast rays at the terrain only).
+_ROBOT_GROUP = 1
 
 
 def import_mujoco():
@@ -576,6 +583,7 @@ def a1_spec(payload_kg: float = 0.0, foot_friction: float = 1.0):
         if body.name == "world":
             continue
         for geom in body.geoms:
+            geom.group = _ROBOT_GROUP
             geom.contype = _ROBOT_CONTYPE
             geom.conaffinity = _ROBOT_CONAFFINITY
             geom.condim = CONTACT_SETTINGS["condim"]
@@ -643,6 +651,7 @@ class MuJoCoA1:
         self._leg_of_geom = {g: i for i, g in enumerate(self.foot_geom_ids)}
         self._geom_is_foot = np.zeros(model.ngeom, dtype=bool)
         self._geom_is_foot[self.foot_geom_ids] = True
+        self._elliptic = model.opt.cone == mj.mjtCone.mjCONE_ELLIPTIC
         self._contacts_cache: tuple[int, np.ndarray, list[int | None]] | None = None
 
     @property
@@ -773,8 +782,16 @@ class MuJoCoA1:
             contact = d.contact
             geoms = contact.geom[:n]
             adr = contact.efc_address[:n]
-            # Elliptic cones: the first row of a contact is its normal force.
-            normal = np.where(adr >= 0, d.efc_force[np.maximum(adr, 0)], 0.0)
+            if self._elliptic:
+                # Elliptic cones: the first row of a contact is its normal force.
+                normal = np.where(adr >= 0, d.efc_force[np.maximum(adr, 0)], 0.0)
+            else:
+                wrench = np.zeros(6)
+                normal = np.zeros(n)
+                for k in range(n):
+                    if adr[k] >= 0:
+                        self._mj.mj_contactForce(self.model, d, k, wrench)
+                        normal[k] = wrench[0]
             for k in range(n):
                 g1, g2 = int(geoms[k, 0]), int(geoms[k, 1])
                 if self._geom_is_foot[g1]:

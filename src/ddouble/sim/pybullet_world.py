@@ -34,7 +34,8 @@ class SimConfig:
         start_xy_m: initial base position on the ground plane.
         start_yaw_rad: initial heading.
         start_joint_angles_rad: (12,) initial joints; the base is placed so feet touch down.
-        contact_threshold_n: foot force above which the contact flag is set.
+        contact_threshold_n: foot force above which the contact flag is set (15 N: above
+            the foot sensors' noise and offsets, below a landing foot's load).
     """
 
     physics_rate_hz: float = 1000.0
@@ -45,7 +46,7 @@ class SimConfig:
     start_joint_angles_rad: np.ndarray = field(
         default_factory=lambda: a1.STAND_JOINT_ANGLES_RAD.copy()
     )
-    contact_threshold_n: float = 5.0
+    contact_threshold_n: float = 15.0
 
     def __post_init__(self) -> None:
         if self.physics_rate_hz <= 0 or self.control_rate_hz <= 0:

@@ -48,7 +48,7 @@ class Connection:
         while True:
             try:
                 data = self.sock.recv(65536)
-            except TimeoutError:
+            except (TimeoutError, BlockingIOError):
                 return None
             except OSError as exc:
                 raise ConnectionError(f"synchronizer connection lost: {exc}") from exc
