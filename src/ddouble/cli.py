@@ -321,6 +321,9 @@ def _cmd_bench(args: argparse.Namespace) -> int:
 def _cmd_demo(args: argparse.Namespace) -> int:
     # Until the full digital-double demo lands, the demo is the A1 trotting.
     ns = argparse.Namespace(
+        scenario=None,
+        set=[],
+        snapshots=None,
         vx=1.0,
         vy=0.0,
         yaw_rate=0.0,

@@ -140,14 +140,15 @@ class Side:
         wall = time.monotonic()
         measured = self.state
         joint_cmd = self.controller.step(measured, command, n * self.dt_s)
-        extras = self._extras(measured)
+        true_fn = getattr(self.robot, "true_base_state", None)
+        true = true_fn() if true_fn is not None else None
+        extras = self._extras(measured, true)
         self.state = self.robot.step(joint_cmd)
         end = time.monotonic()
         loop_dt = wall - self._prev_wall if self._prev_wall is not None else 0.0
         self._prev_wall = wall
-        true = getattr(self.robot, "true_base_state", None)
         if true is not None:
-            pos = true().position_world_m
+            pos = true.position_world_m
             tilt = max(abs(self.state.base_rpy_rad[0]), abs(self.state.base_rpy_rad[1]))
             terrain = getattr(self.robot, "terrain", None)
             ground = terrain.nominal_height(*pos[:2]) if terrain is not None else 0.0
@@ -163,7 +164,7 @@ class Side:
             extras=extras,
         )
 
-    def _extras(self, measured: RobotState) -> np.ndarray:
+    def _extras(self, measured: RobotState, true) -> np.ndarray:
         values: dict[str, float] = {}
         gt = getattr(self.robot, "ground_truth", None)
         if gt is not None and "c_gt_FL" in self.extras_names:
@@ -173,9 +174,8 @@ class Side:
                 values[f"sinking_{leg}_m"] = g.sinking_m[i]
                 values[f"k_gt_{leg}_n_m"] = g.k_gt_n_m[i]
                 values[f"gt_contact_{leg}"] = float(g.in_contact[i])
-        true = getattr(self.robot, "true_base_state", None)
         if true is not None:
-            tb = true()
+            tb = true
             for axis, p, v in zip("xyz", tb.position_world_m, tb.lin_vel_world_m_s, strict=True):
                 values[f"true_{axis}_m"], values[f"true_v{axis}_m_s"] = p, v
         tel = self.controller.telemetry

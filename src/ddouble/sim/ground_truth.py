@@ -128,7 +128,8 @@ class GroundTruthTracker:
                 continue
             depth = terrain.nominal_height(x, y) - bottom
             if depth > _HOLE_MARGIN_M:
+                same = self._element[leg] == idx
                 self._element[leg] = idx
-                self._sinking[leg] = max(self._sinking[leg], depth)
-                self._k[leg] = 0.0
+                self._sinking[leg] = max(self._sinking[leg], depth) if same else depth
+                self._k[leg] = element.stiffness_n_m if isinstance(element, SoftTile) else 0.0
             return

@@ -432,7 +432,11 @@ class _TerrainBuilder:
         body_name = self._name("tile")
         body = self.spec.worldbody.add_body(
             name=body_name,
-            pos=[e.center_xy_m[0], e.center_xy_m[1], e.surface_height_m - e.thickness_m / 2],
+            pos=[
+                e.center_xy_m[0],
+                e.center_xy_m[1],
+                e.surface_height_m - e.thickness_m / 2 / max(math.cos(a), 1e-6),
+            ],
         )
         # The tile's inertia is that of its box (only the vertical motion is free anyway).
         hx, hy, hz = half

@@ -95,8 +95,6 @@ class PyBulletA1:
         self.imperfections = imperfections or Imperfections.none()
         self.built_terrain: BuiltTerrain | None = None
         self._physics_step = 0
-        self._pose_version = 0
-        self._true_cache: tuple[tuple[int, int], TrueBaseState] | None = None
         self.control_rate_hz = self.config.control_rate_hz
         self._client: int | None = None
         self._step = 0
@@ -223,7 +221,6 @@ class PyBulletA1:
             self.robot_id, com, com_quat, physicsClientId=self.client
         )
         pb.resetBaseVelocity(self.robot_id, [0, 0, 0], [0, 0, 0], physicsClientId=self.client)
-        self._pose_version += 1
 
     # -- stepping ------------------------------------------------------------------------
     def _joint_states(self) -> tuple[np.ndarray, np.ndarray]:
@@ -271,10 +268,7 @@ class PyBulletA1:
 
     # -- sensing -------------------------------------------------------------------------
     def true_base_state(self) -> TrueBaseState:
-        """Ground-truth base pose and velocity (trunk origin), cached per physics step."""
-        key = (self._physics_step, self._pose_version)
-        if self._true_cache is not None and self._true_cache[0] == key:
-            return self._true_cache[1]
+        """Ground-truth base pose and velocity (trunk origin)."""
         c = self.client
         com, com_quat = pb.getBasePositionAndOrientation(self.robot_id, physicsClientId=c)
         v_com, w = pb.getBaseVelocity(self.robot_id, physicsClientId=c)
@@ -285,14 +279,12 @@ class PyBulletA1:
         pos = np.array(pos)
         r = np.array(com) - pos
         w = np.array(w)
-        true = TrueBaseState(
+        return TrueBaseState(
             position_world_m=pos,
             quat_xyzw=quat,
             lin_vel_world_m_s=np.array(v_com) - cross(w, r),
             ang_vel_world_rad_s=w,
         )
-        self._true_cache = (key, true)
-        return true
 
     def foot_contact_forces(self) -> np.ndarray:
         """(4,) normal force on each foot, summed over its contact points, N."""

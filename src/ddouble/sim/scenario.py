@@ -153,6 +153,7 @@ def apply_override(data: dict[str, Any], item: str) -> None:
     for i, part in enumerate(parts[:-1]):
         trail.append(part)
         if part == "elements" and trail[:-1] == ["terrain"]:
+            node = node.setdefault("elements", [])
             continue
         if isinstance(node, list):
             node = _list_item(node, part, ".".join(trail))
@@ -161,8 +162,10 @@ def apply_override(data: dict[str, Any], item: str) -> None:
                 node = _named_element(data, part)
                 continue
             if part not in node:
-                if part == "cover" and isinstance(node, dict) and node.get("type") == "pit":
+                if part == "cover" and node.get("type") == "pit":
                     node[part] = {}
+                elif i == 0 and part in ("robot", "terrain"):
+                    node[part] = {}  # a known section the file leaves at its defaults
                 else:
                     raise ScenarioError(f"unknown key {'.'.join(trail)!r} in override {item!r}")
             node = node[part]

@@ -1,8 +1,9 @@
 """Terrain elements composable into a world: rigid ground, steps, inclines, soft tiles, pits.
 
 A *soft tile* is a rigid tile on a vertical prismatic joint whose spring-damper force
-``F = preload + k·x_sink − c·ẋ`` (bounded below by 0, never pulling the foot down) is applied
-explicitly every physics step; a stiff end stop holds it at ``travel_limit_m``.  This models
+``F_up = preload + k·x + c·ẋ`` (x the sinking, positive down) is applied explicitly to the
+tile every physics step; stiff end stops hold it between its rest surface and
+``travel_limit_m``.  This models
 soft ground faithfully, where PyBullet's soft contacts do not (DESIGN: contact stiffness
 scales with the number of contact points).  A tile is *flush* (its rest surface at ground
 level, sinking into a recess cut in the ground) or *raised* (a soft step or a mat on a
@@ -32,7 +33,9 @@ RIGID_STIFFNESS_N_M = 10_000.0
 _GROUND_EXTENT_M = 60.0
 _SLAB_THICKNESS_M = 0.5
 _STOP_STIFFNESS_N_M = 2.0e5
-_STOP_DAMPING_N_S_M = 2.0e3
+# Explicit stop forces on a 0.5 kg tile at 1 kHz stay stable while k·dt²/m and c·dt/m are
+# well below 1 (here 0.4 and 0.4).
+_STOP_DAMPING_N_S_M = 2.0e2
 
 
 @dataclass(frozen=True)
@@ -523,7 +526,12 @@ def _soft_tile(e: SoftTile, client: int) -> TileBody:
     vis = pb.createVisualShape(
         pb.GEOM_BOX, halfExtents=half, rgbaColor=(0.45, 0.6, 0.3, 1), physicsClientId=client
     )
-    anchor = [e.center_xy_m[0], e.center_xy_m[1], e.surface_height_m - e.thickness_m / 2]
+    # The top face's centre at the rest surface (a tilted tile is thicker vertically).
+    anchor = [
+        e.center_xy_m[0],
+        e.center_xy_m[1],
+        e.surface_height_m - e.thickness_m / 2 / max(math.cos(a), 1e-6),
+    ]
     bid = pb.createMultiBody(
         baseMass=0,
         baseCollisionShapeIndex=-1,
