@@ -25,13 +25,16 @@ class ContactConfig:
         use_sensors: False follows the planned schedule exactly.
         early_after_progress: swing progress after which a felt contact ends the swing.
         late_window: fraction of the planned stance a late foot may keep searching.
-        debounce_ticks: consecutive ticks a contact must be felt before it counts.
+        debounce_ticks: consecutive ticks an early contact must be felt before it counts.
+        grace: fraction of the planned stance during which an unfelt foot is still assumed
+            down (it usually lands a few milliseconds off the schedule).
     """
 
     use_sensors: bool = True
     early_after_progress: float = 0.5
     late_window: float = 0.3
     debounce_ticks: int = 2
+    grace: float = 0.1
 
 
 @dataclass
@@ -68,21 +71,25 @@ class ContactLogic:
         """Decide the contact state from the planned phase and the sensed contacts."""
         planned = phase.stance
         cfg = self.config
-        # A contact counts once felt for a few consecutive ticks (force sensors are noisy).
-        self._felt_ticks = np.where(sensed, self._felt_ticks + 1, 0)
-        sensed = self._felt_ticks >= cfg.debounce_ticks
         if not cfg.use_sensors:
             zeros = np.zeros(N_LEGS, dtype=bool)
             return ContactDecision(planned.copy(), zeros, zeros.copy(), np.zeros(N_LEGS))
+        # An early contact must be felt for a few consecutive ticks (force sensors are noisy);
+        # any touch confirms a planned one.
+        self._felt_ticks = np.where(sensed, self._felt_ticks + 1, 0)
+        felt = self._felt_ticks >= cfg.debounce_ticks
         # A new planned swing clears the touchdown memory of that leg.
         lifted = self._prev_planned & ~planned
         self._touched[lifted] = False
         self._early[planned] = False
-        self._early |= ~planned & (phase.progress >= cfg.early_after_progress) & sensed
+        self._early |= ~planned & (phase.progress >= cfg.early_after_progress) & felt
         self._touched |= (planned | self._early) & sensed
-        searching = planned & ~self._touched & (phase.progress < cfg.late_window)
+        # A planned foot is assumed down during a short grace period (it lands within a few
+        # milliseconds of the schedule); only then does a foot that felt nothing search.
+        overdue = planned & (phase.progress >= cfg.grace) & (phase.progress < cfg.late_window)
+        searching = overdue & ~self._touched
         self._touched |= planned & (phase.progress >= cfg.late_window)
         self._prev_planned = planned.copy()
         stance = (planned & ~searching) | self._early
-        late_s = np.where(searching, phase.progress * stance_s, 0.0)
+        late_s = np.where(searching, (phase.progress - cfg.grace) * stance_s, 0.0)
         return ContactDecision(stance, self._early.copy(), searching, late_s)

@@ -25,7 +25,7 @@ from ddouble.control.swing import (
 )
 from ddouble.control.wbc import WBCConfig, WBCTargets, WholeBodyController
 from ddouble.robot import a1_constants as a1
-from ddouble.robot.fastmath import clamp, cross, solve_small, wrap_angle
+from ddouble.robot.fastmath import clamp, cross, moment_sum, solve_small, wrap_angle
 from ddouble.robot.model import A1Model, leg_inverse_kinematics
 from ddouble.robot.types import Command, JointCommand, RobotState, quat_to_matrix
 
@@ -267,8 +267,10 @@ class Controller:
         p_des[:2] = p[:2] + np.clip(
             p_des[:2] - p[:2], -cfg.max_position_error_m, cfg.max_position_error_m
         )
-        if np.any(stance & self._prev_stance):
-            ground = float(np.mean(feet[stance, 2])) - a1.FOOT_RADIUS_M
+        down = [i for i in range(a1.N_LEGS) if stance[i] and self._prev_stance[i]]
+        if down:
+            heights = feet[:, 2].tolist()
+            ground = sum(heights[i] for i in down) / len(down) - a1.FOOT_RADIUS_M
             self._ground_z += 0.02 * (ground - self._ground_z)
         p_des[2] = self._ground_z + cmd.body_height_m
         self._p_des = p_des
@@ -338,7 +340,7 @@ class Controller:
         com = snap.com_offset_world_m
         f_sum = self._forces.sum(axis=0)
         lin_acc = f_sum / mass + np.array([0.0, 0.0, -a1.GRAVITY_M_S2])
-        torque = cross(feet - (p + com), self._forces).sum(axis=0)
+        torque = moment_sum(feet - (p + com), self._forces)
         ang_acc = rot @ (self._inv_inertia_base @ (rot.T @ torque))
         kp, kd = np.asarray(cfg.base_kp), np.asarray(cfg.base_kd)
         omega_world = rot @ state.gyro_rad_s

@@ -77,7 +77,9 @@ class StateEstimator:
         self._rows = np.array(
             [[*range(3 * i, 3 * i + 3), *range(12 + 3 * i, 15 + 3 * i)] for i in range(N_LEGS)]
         )
-        self._diag = np.diag_indices(n)
+        self._meas_noise = np.array(
+            [self.config.foot_pos_meas_noise, self.config.foot_vel_meas_noise]
+        )
         self._q_diag = np.empty(n)
         self._q_diag[0:3] = dt_s / 20.0 * self.config.accel_noise
         self._q_diag[3:6] = dt_s * GRAVITY_M_S2 / 20.0 * self.config.accel_vel_noise
@@ -128,37 +130,32 @@ class StateEstimator:
         x[0:3] += dt * x[3:6] + (0.5 * dt * dt) * acc_world
         x[3:6] += dt * acc_world
 
-        w = cfg.trust_window
-        trust = np.where(
-            stance,
-            np.clip(np.minimum(stance_progress, 1.0 - stance_progress) / max(w, 1e-6), 0.0, 1.0),
-            0.0,
-        )
-        inflate = 1.0 + (1.0 - trust) * cfg.swing_inflation
+        w = max(cfg.trust_window, 1e-6)
+        trust = [
+            min(max(min(p, 1.0 - p) / w, 0.0), 1.0) if st else 0.0
+            for st, p in zip(stance.tolist(), stance_progress.tolist(), strict=True)
+        ]
+        inflate = 1.0 + (1.0 - np.array(trust)) * cfg.swing_inflation
 
         q_diag = self._q_diag
-        q_diag[6:] = np.repeat(dt * cfg.foot_noise * inflate, 3)
+        q_diag[6:].reshape(N_LEGS, 3)[:] = (dt * cfg.foot_noise * inflate)[:, None]
         # P ← A P Aᵀ + Q with A = [[I, dt I], [0, I]] on the base block, identity elsewhere.
         P = self.P
         P[0:3] += dt * P[3:6]
         P[:, 0:3] += dt * P[:, 3:6]
-        P[self._diag] += q_diag
+        P.flat[:: self.N + 1] += q_diag
 
         # Only legs with some trust are measured: the others would carry no information.
-        legs = np.flatnonzero(trust > 0.0)
-        if legs.size:
+        legs = [i for i, tr in enumerate(trust) if tr > 0.0]
+        if legs:
             rows = self._rows[legs].ravel()
             y_all = np.concatenate([foot_offset_world_m.ravel(), -foot_rel_vel_world_m_s.ravel()])
-            r_all = np.concatenate(
-                [
-                    np.repeat(cfg.foot_pos_meas_noise * inflate, 3),
-                    np.repeat(cfg.foot_vel_meas_noise * inflate, 3),
-                ]
-            )
+            # Per measured leg: 3 offset rows then 3 velocity rows (the order of _rows).
+            r_rows = np.repeat(self._meas_noise[None, :] * inflate[legs][:, None], 3, axis=1)
             C = self.C[rows]
             PCt = P @ C.T
             S = C @ PCt
-            S[np.diag_indices(rows.size)] += r_all[rows]
+            S.flat[:: rows.size + 1] += r_rows.ravel()
             K = solve_spd(S, PCt.T).T
             x = x + K @ (y_all[rows] - C @ x)
             P = P - K @ PCt.T

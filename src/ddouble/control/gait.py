@@ -8,6 +8,10 @@ import numpy as np
 
 from ddouble.robot.a1_constants import N_LEGS
 
+_ALL_DOWN = np.ones(N_LEGS, dtype=bool)
+_HALF = np.full(N_LEGS, 0.5)
+_NEVER = np.full(N_LEGS, np.inf)
+
 
 @dataclass(frozen=True)
 class Gait:
@@ -109,8 +113,7 @@ class GaitScheduler:
         g = self.gait
         if g.duty >= 1.0:
             # A stand is "mid-stance" forever: fully trusted contacts, no lift-off ahead.
-            ones = np.ones(N_LEGS, dtype=bool)
-            return LegPhase(ones, np.full(N_LEGS, 0.5), np.full(N_LEGS, np.inf))
+            return LegPhase(_ALL_DOWN.copy(), _HALF.copy(), _NEVER.copy())
         phi = self._cycle_phase(t_s)
         stance = phi < g.duty
         progress = np.where(stance, phi / g.duty, (phi - g.duty) / (1.0 - g.duty))

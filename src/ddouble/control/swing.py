@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -47,6 +48,9 @@ def nominal_foot_offsets_base() -> np.ndarray:
     return off
 
 
+_NOMINAL_XY = [tuple(map(float, row[:2])) for row in nominal_foot_offsets_base()]
+
+
 def raibert_foothold(
     leg: int,
     base_pos_world_m: np.ndarray,
@@ -66,24 +70,22 @@ def raibert_foothold(
     is the nominal foot position under the thigh, moved with the desired motion until
     touchdown and rotated by the desired yaw over half the next stance.
     """
+    # Scalar arithmetic: this runs for every swinging leg at 500 Hz.
     yaw_future = yaw_rad + des_yaw_rate_rad_s * (time_to_touchdown_s + 0.5 * stance_s)
-    c, s = np.cos(yaw_future), np.sin(yaw_future)
-    off = nominal_foot_offsets_base()[leg]
-    hip = base_pos_world_m + np.array([c * off[0] - s * off[1], s * off[0] + c * off[1], 0.0])
-    hip = hip + des_vel_world_m_s * time_to_touchdown_s
-    v = base_vel_world_m_s
-    step = des_vel_world_m_s * (0.5 * stance_s) + config.velocity_gain * (v - des_vel_world_m_s)
-    omega = np.array([0.0, 0.0, des_yaw_rate_rad_s])
-    step = step + 0.5 * body_height_m / a1.GRAVITY_M_S2 * np.array(
-        [v[1] * omega[2], -v[0] * omega[2], 0.0]
-    )
-    step[2] = 0.0
-    norm = np.linalg.norm(step[:2])
+    c, s = math.cos(yaw_future), math.sin(yaw_future)
+    ox, oy = _NOMINAL_XY[leg]
+    vdx, vdy = float(des_vel_world_m_s[0]), float(des_vel_world_m_s[1])
+    vx, vy = float(base_vel_world_m_s[0]), float(base_vel_world_m_s[1])
+    hx = float(base_pos_world_m[0]) + c * ox - s * oy + vdx * time_to_touchdown_s
+    hy = float(base_pos_world_m[1]) + s * ox + c * oy + vdy * time_to_touchdown_s
+    k, half = config.velocity_gain, 0.5 * stance_s
+    centrifugal = 0.5 * body_height_m / a1.GRAVITY_M_S2 * des_yaw_rate_rad_s
+    sx = vdx * half + k * (vx - vdx) + centrifugal * vy
+    sy = vdy * half + k * (vy - vdy) - centrifugal * vx
+    norm = math.hypot(sx, sy)
     if norm > config.max_step_offset_m:
-        step *= config.max_step_offset_m / norm
-    target = hip + step
-    target[2] = ground_z_m + a1.FOOT_RADIUS_M
-    return target
+        sx, sy = sx * config.max_step_offset_m / norm, sy * config.max_step_offset_m / norm
+    return np.array([hx + sx, hy + sy, ground_z_m + a1.FOOT_RADIUS_M])
 
 
 def swing_trajectory(

@@ -24,6 +24,12 @@ def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return out
 
 
+def moment_sum(r: np.ndarray, f: np.ndarray) -> np.ndarray:
+    """Σ r_i × f_i (3,) of (n, 3) lever arms and forces, via one 3×3 product."""
+    m = r.T @ f
+    return np.array([m[1, 2] - m[2, 1], m[2, 0] - m[0, 2], m[0, 1] - m[1, 0]])
+
+
 def clamp(x: float, lo: float, hi: float) -> float:
     """``x`` limited to [lo, hi] (scalar)."""
     return lo if x < lo else hi if x > hi else x

@@ -76,16 +76,18 @@ class RobotState:
         """True when every numeric field is finite (no NaN / inf from a sensor)."""
         # A sum is NaN/inf iff an element is (or the values are absurdly large): one
         # reduction per array is much cheaper than elementwise checks at 500 Hz.
-        total = (
-            float(self.base_quat_xyzw.sum())
-            + float(self.base_rpy_rad.sum())
-            + float(self.gyro_rad_s.sum())
-            + float(self.accel_m_s2.sum())
-            + float(self.q_rad.sum())
-            + float(self.dq_rad_s.sum())
-            + float(self.foot_force_n.sum())
-        )
-        return math.isfinite(total) and math.isfinite(self.time_s)
+        total = np.concatenate(
+            (
+                self.base_quat_xyzw,
+                self.base_rpy_rad,
+                self.gyro_rad_s,
+                self.accel_m_s2,
+                self.q_rad,
+                self.dq_rad_s,
+                self.foot_force_n,
+            )
+        ).sum()
+        return math.isfinite(float(total)) and math.isfinite(self.time_s)
 
     def copy(self) -> RobotState:
         """Deep copy (arrays are copied)."""

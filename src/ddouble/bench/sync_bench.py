@@ -1,0 +1,328 @@
+"""``ddouble bench sync``: the synchronizer's round trip, a networked session's loop rates,
+and the in-process lockstep's throughput.
+
+1. Round trip per control step on loopback: the synchronizer runs as its own process (as
+   in ``ddouble run``); a fake real side publishes STATE n and a fake double that said
+   READY n waits for GRANT n.  Timed from the real side's publish (encode + send) to the
+   double's receipt of the grant.  The double then sends its STATE n and an observer is
+   attached, so the server pairs and publishes as in a session.  Measured with raw
+   sockets (the synchronizer alone) and with the runtime's client classes (``RealLink``'s
+   sender thread, ``DoubleLink.request``).
+2. A real ``run_session`` on the flat scenario: did both sides sustain 500 Hz (mean
+   period from the logged wall clocks, loop periods of the logged steps, overruns)?
+3. Lockstep throughput: simulated seconds per wall second of ``run_lockstep`` (both robots
+   and both controllers in one process).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import glob
+import json
+import os
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ddouble.sync import protocol as P
+
+TARGETS = {
+    "round_trip_median_us": 100.0,
+    "control_rate_hz": 500.0,
+    # Two robots and two controllers per step: half the controller bench's 3× real time.
+    "lockstep_sim_s_per_wall_s": 1.5,
+}
+#: A side "sustains" the rate when its mean period is within this fraction of nominal.
+PERIOD_TOLERANCE = 0.02
+PARTS = ("round_trip", "session", "lockstep")
+
+
+# -- 1. round trip ---------------------------------------------------------------------------
+class _Sock:
+    """A blocking raw-socket peer (no threads: nothing competes with the timed path)."""
+
+    def __init__(self, port: int, hello: P.Hello) -> None:
+        self.sock = socket.create_connection(("127.0.0.1", port), timeout=10)
+        self.sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        self.reader = P.FrameReader()
+        self.pending: list[P.Message] = []
+        self.sock.sendall(P.encode(hello))
+
+    def next(self) -> P.Message:
+        while not self.pending:
+            data = self.sock.recv(1 << 16)
+            if not data:
+                raise ConnectionError("synchronizer closed the connection")
+            self.pending += self.reader.feed(data)
+        msg = self.pending.pop(0)
+        if isinstance(msg, P.Error):
+            raise ConnectionError(f"synchronizer refused: {msg.reason}")
+        return msg
+
+    def expect(self, cls: type) -> Any:
+        while not isinstance(msg := self.next(), cls):
+            pass
+        return msg
+
+    def drain(self) -> None:
+        """Discard whatever has arrived, without waiting."""
+        with contextlib.suppress(BlockingIOError):
+            while self.sock.recv(1 << 16, socket.MSG_DONTWAIT):
+                pass
+
+    def close(self) -> None:
+        with contextlib.suppress(OSError):
+            self.sock.sendall(P.encode(P.Bye()))
+        self.sock.close()
+
+
+def _start_server(tmp: Path, pair_every: int) -> tuple[subprocess.Popen, int]:
+    port_file = tmp / "port"
+    env = {**os.environ, "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"}
+    args = [sys.executable, "-m", "ddouble.cli", "sync-server", "--port", "0"]
+    args += ["--port-file", str(port_file), "--exit-when-done", "--pair-every", str(pair_every)]
+    proc = subprocess.Popen(args, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    deadline = time.monotonic() + 30
+    while not (port_file.exists() and port_file.read_text().strip()):
+        if proc.poll() is not None or time.monotonic() > deadline:
+            proc.kill()
+            raise RuntimeError(f"synchronizer did not start: {proc.stderr.read().decode()}")
+        time.sleep(0.01)
+    return proc, int(port_file.read_text())
+
+
+def _frames(n: int, n_extras: int, side: float) -> list[P.State]:
+    rng = np.random.default_rng(int(side))
+    vec, extras = rng.normal(size=P.STATE_DIM), rng.normal(size=n_extras)
+    contact = np.array([True, False, False, True])
+    return [P.State(k, k * 0.002, 0.0, 0.002, 0.001, vec, contact, extras) for k in range(n)]
+
+
+def _percentiles_us(t_s: np.ndarray, prefix: str) -> dict[str, float]:
+    us = np.asarray(t_s) * 1e6
+    return {
+        f"{prefix}_median_us": float(np.median(us)),
+        f"{prefix}_p90_us": float(np.percentile(us, 90)),
+        f"{prefix}_p99_us": float(np.percentile(us, 99)),
+        f"{prefix}_max_us": float(us.max()),
+    }
+
+
+def _round_trip_raw(port: int, steps: int, warmup: int) -> np.ndarray:
+    from ddouble.double.sides import DOUBLE_EXTRAS, REAL_EXTRAS
+
+    real = _Sock(port, P.Hello(P.Role.REAL, "a1", "", REAL_EXTRAS))
+    double = _Sock(port, P.Hello(P.Role.DOUBLE, "a1", "", DOUBLE_EXTRAS))
+    observer = _Sock(port, P.Hello(P.Role.OBSERVER))
+    real.expect(P.Start)
+    double.expect(P.Start)
+    n_total = warmup + steps
+    real_frames = _frames(n_total, len(REAL_EXTRAS), 1.0)
+    double_frames = [P.encode(s) for s in _frames(n_total, len(DOUBLE_EXTRAS), 2.0)]
+    out = np.zeros(n_total)
+    try:
+        for n in range(n_total):
+            double.sock.sendall(P.encode(P.Ready(n)))
+            frame = real_frames[n]
+            t0 = time.perf_counter()
+            real.sock.sendall(P.encode(frame))  # the real side's publish
+            while True:
+                msg = double.next()
+                if isinstance(msg, P.Grant) and msg.step >= n:
+                    break
+            out[n] = time.perf_counter() - t0
+            double.sock.sendall(double_frames[n])
+            observer.drain()
+    finally:
+        for s in (observer, double, real):
+            s.close()
+    return out[warmup:]
+
+
+def _round_trip_clients(port: int, steps: int, warmup: int) -> np.ndarray:
+    from ddouble.double.sides import DOUBLE_EXTRAS, REAL_EXTRAS
+    from ddouble.sync.client import DoubleLink, RealLink
+
+    real = RealLink("127.0.0.1", port, REAL_EXTRAS)
+    double = DoubleLink("127.0.0.1", port, DOUBLE_EXTRAS)
+    if not real.wait_start(10) or double.wait_start(10) is None:
+        raise RuntimeError("no START from the synchronizer")
+    n_total = warmup + steps
+    real_frames = _frames(n_total, len(REAL_EXTRAS), 1.0)
+    double_frames = _frames(n_total, len(DOUBLE_EXTRAS), 2.0)
+    out = np.zeros(n_total)
+    granted = -1
+    try:
+        for n in range(n_total):
+            t0 = time.perf_counter()
+            real.publish(real_frames[n], n)  # queued; RealLink's thread sends it
+            if n > granted:
+                got = double.request(n)
+                if got is None:
+                    raise RuntimeError(f"no GRANT for step {n}")
+                granted = got
+            out[n] = time.perf_counter() - t0
+            double.send_state(double_frames[n])
+    finally:
+        real.close()
+        double.close()
+    return out[warmup:]
+
+
+def bench_round_trip(steps: int = 5000, warmup: int = 300, client_steps: int = 2000) -> dict:
+    """Synchronizer round trip per control step (µs), raw sockets and client classes."""
+    with tempfile.TemporaryDirectory(prefix="ddouble-bench-") as tmp:
+        proc, port = _start_server(Path(tmp), pair_every=10)
+        try:
+            raw = _round_trip_raw(port, steps, warmup)
+        finally:
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                proc.wait(timeout=10)
+            if proc.poll() is None:
+                proc.kill()
+        proc, port = _start_server(Path(tmp), pair_every=10)
+        try:
+            clients = _round_trip_clients(port, client_steps, warmup) if client_steps else None
+        finally:
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                proc.wait(timeout=10)
+            if proc.poll() is None:
+                proc.kill()
+    out: dict[str, Any] = {"round_trip_steps": int(raw.size)}
+    out.update(_percentiles_us(raw, "round_trip"))
+    if clients is not None:
+        out["round_trip_clients_steps"] = int(clients.size)
+        out.update(_percentiles_us(clients, "round_trip_clients"))
+    target = TARGETS["round_trip_median_us"]
+    out["target_round_trip_median_us"] = target
+    out["ratio_round_trip_median_vs_target"] = out["round_trip_median_us"] / target
+    out["meets_round_trip_median"] = out["round_trip_median_us"] <= target
+    return out
+
+
+# -- 2. networked session ------------------------------------------------------------------
+def _child_figures(run_dirs: set[str], name: str) -> dict[str, Any]:
+    """The JSON figures a child of ``run_session`` printed (its log in the run's temp dir)."""
+    for d in run_dirs:
+        path = Path(d) / f"{name}.log"
+        if path.exists():
+            for line in reversed(path.read_text().splitlines()):
+                if line.startswith("{"):
+                    with contextlib.suppress(json.JSONDecodeError):
+                        return json.loads(line)
+    return {}
+
+
+def bench_session(duration_s: float = 4.0, scenario: str = "flat") -> dict:
+    """Did both sides of a real ``run_session`` sustain the control rate?"""
+    from ddouble.double.record import mean_period_ms
+    from ddouble.double.session import SessionConfig, run_session
+
+    pattern = os.path.join(tempfile.gettempdir(), "ddouble-run-*")
+    before = set(glob.glob(pattern))
+    res = run_session(SessionConfig(scenario, duration_s=duration_s))
+    new_dirs = set(glob.glob(pattern)) - before
+    log = res.log
+    rate = TARGETS["control_rate_hz"]
+    period_ms = 1e3 / rate
+    out: dict[str, Any] = {
+        "session_scenario": scenario,
+        "session_duration_s": duration_s,
+        "session_wall_s": res.wall_s,
+        "session_pairs": len(log),
+        "session_exit_codes": ",".join(f"{k}={v}" for k, v in res.exit_codes.items()),
+    }
+    if len(log) < 3:
+        out["session_error"] = "no paired states were recorded"
+        return out
+    lag = log.column("step") - log.column("double_step")
+    out["session_step_lag_max"] = int(lag.max())
+    out["session_double_ahead_pairs"] = int((lag < 0).sum())
+    settled = log.column("time_s") >= 0.5
+    for side in ("real", "double"):
+        mean = mean_period_ms(log, side, 0.5)
+        dt = log.column(f"{side}_loop_dt_ms")[settled]
+        out[f"{side}_period_mean_ms"] = mean
+        out[f"{side}_rate_hz"] = 1e3 / mean
+        out[f"{side}_loop_dt_p99_ms"] = float(np.percentile(dt, 99))
+        out[f"{side}_loop_dt_max_ms"] = float(dt.max())
+        out[f"{side}_compute_median_ms"] = float(
+            np.median(log.column(f"{side}_compute_ms")[settled])
+        )
+        # A logged step that began more than half a period late.
+        out[f"{side}_sampled_overrun_fraction"] = float(np.mean(dt > 1.5 * period_ms))
+        out[f"{side}_sustains_rate"] = bool(abs(mean - period_ms) <= PERIOD_TOLERANCE * period_ms)
+    out["double_behind_real_median_ms"] = float(
+        np.median(log.column("double_minus_real_wall_ms")[settled])
+    )
+    real = _child_figures(new_dirs, "real")
+    double = _child_figures(new_dirs, "double")
+    out["real_side_overruns"] = real.get("overruns")
+    out["real_side_dropped_frames"] = real.get("dropped_frames")
+    out["double_wait_for_grants_s"] = double.get("wait_s")
+    out["target_period_ms"] = period_ms
+    out["ratio_real_period_vs_target"] = out["real_period_mean_ms"] / period_ms
+    out["ratio_double_period_vs_target"] = out["double_period_mean_ms"] / period_ms
+    out["both_sides_sustain_500hz"] = out["real_sustains_rate"] and out["double_sustains_rate"]
+    return out
+
+
+# -- 3. lockstep -------------------------------------------------------------------------------
+def bench_lockstep(duration_s: float = 4.0, scenario: str = "flat") -> dict:
+    """Simulated seconds per wall second of the in-process lockstep."""
+    from ddouble.double.lockstep import LockstepConfig, run_lockstep
+    from ddouble.sim.scenario import load_scenario
+
+    cfg = LockstepConfig(load_scenario(scenario), duration_s=duration_s)
+    t0 = time.perf_counter()
+    res = run_lockstep(cfg)
+    wall = time.perf_counter() - t0
+    sim_s = res.steps / cfg.control_rate_hz
+    target = TARGETS["lockstep_sim_s_per_wall_s"]
+    speed = sim_s / wall
+    return {
+        "lockstep_sim_s": sim_s,
+        "lockstep_wall_s": wall,
+        "lockstep_sim_s_per_wall_s": speed,
+        "lockstep_step_pair_ms": wall / res.steps * 1e3,
+        "target_lockstep_sim_s_per_wall_s": target,
+        "ratio_lockstep_vs_target": speed / target,
+        "meets_lockstep_throughput": speed >= target,
+    }
+
+
+def run_sync_bench(
+    steps: int = 5000,
+    session_duration_s: float = 4.0,
+    lockstep_duration_s: float = 4.0,
+    parts: tuple[str, ...] = PARTS,
+    client_steps: int = 2000,
+) -> dict[str, Any]:
+    """Measure and return the figures (unit-suffixed keys, ratios against the targets).
+
+    Args:
+        steps: timed round trips with raw sockets (after 300 warm-up steps).
+        session_duration_s: simulated time of the networked session.
+        lockstep_duration_s: simulated time of the lockstep run.
+        parts: which of ``round_trip``, ``session``, ``lockstep`` to run.
+        client_steps: timed round trips through RealLink / DoubleLink (0: skip).
+    """
+    unknown = set(parts) - set(PARTS)
+    if unknown:
+        raise ValueError(f"unknown parts {sorted(unknown)} (choose from {PARTS})")
+    out: dict[str, Any] = {}
+    if "round_trip" in parts:
+        out.update(bench_round_trip(steps, client_steps=client_steps))
+    if "session" in parts:
+        out.update(bench_session(session_duration_s))
+    if "lockstep" in parts:
+        out.update(bench_lockstep(lockstep_duration_s))
+    out["cpu_count"] = os.cpu_count()
+    out["blas_threads"] = os.environ.get("OPENBLAS_NUM_THREADS", "default")
+    return out
