@@ -303,12 +303,62 @@ def _cmd_assess_sync(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_collect(args: argparse.Namespace) -> int:
+    from ddouble.data.collect import CollectConfig, DatasetError, collect
+
+    cfg = CollectConfig(args.protocol, args.out, args.trials, args.workers, args.seed, args.ray)
+    try:
+        if args.json:
+            manifest = collect(cfg)
+        else:
+            from rich.progress import (
+                BarColumn,
+                MofNCompleteColumn,
+                Progress,
+                TextColumn,
+                TimeElapsedColumn,
+            )
+
+            with Progress(
+                TextColumn("[bold]collecting"),
+                BarColumn(),
+                MofNCompleteColumn(),
+                TimeElapsedColumn(),
+                TextColumn("{task.description}"),
+            ) as progress:
+                task = progress.add_task("", total=None)
+
+                def update(done: int, total: int, text: str) -> None:
+                    progress.update(task, completed=done, total=total, description=text)
+
+                manifest = collect(cfg, update)
+    except (DatasetError, ValueError, ImportError) as exc:
+        print(f"ddouble collect: error: {exc}", file=sys.stderr)
+        return 2
+    ok = [e for e in manifest["trials"] if e["status"] == "ok"]
+    summary = {
+        "protocol": args.protocol,
+        "trials_ok": len(ok),
+        "trials_failed": len(manifest["failed"]),
+        "failed": manifest["failed"],
+        "rows": int(sum(e["rows"] for e in ok)),
+        "collect_wall_s": manifest["collect_wall_s"],
+        "dataset": str(Path(args.out) / "manifest.json"),
+    }
+    _emit(summary, Path(args.out), args.json, "ddouble collect")
+    return 0 if not manifest["failed"] else 1
+
+
 def _cmd_bench(args: argparse.Namespace) -> int:
     if args.what == "controller":
         from ddouble.bench.controller_bench import ControllerBenchConfig, run_controller_bench
 
         summary = run_controller_bench(ControllerBenchConfig(duration_s=args.duration))
         title = "ddouble bench controller (one run, one core)"
+    elif args.what == "sync":
+        from ddouble.bench.sync_bench import run_sync_bench
+
+        summary, title = run_sync_bench(), "ddouble bench sync (loopback synchronizer)"
     else:
         from ddouble.bench.qp_bench import run_qp_bench
 
@@ -412,7 +462,7 @@ def build_parser() -> argparse.ArgumentParser:
     scen.set_defaults(func=_cmd_scenarios)
 
     bench = sub.add_parser("bench", help="measure speed against the reference figures")
-    bench.add_argument("what", choices=["controller", "qp"], help="what to measure")
+    bench.add_argument("what", choices=["controller", "qp", "sync"], help="what to measure")
     bench.add_argument(
         "--duration",
         type=_positive_float,
@@ -514,6 +564,33 @@ def build_parser() -> argparse.ArgumentParser:
     assess.add_argument("--out", metavar="DIR")
     assess.add_argument("--json", action="store_true")
     assess.set_defaults(func=_cmd_assess_sync)
+
+    col = sub.add_parser("collect", help="collect a lockstep dataset (parallel, resumable)")
+    col.add_argument("--protocol", choices=["paper", "randomized"], default="paper")
+    col.add_argument("--out", required=True, metavar="DIR")
+    col.add_argument(
+        "--trials",
+        type=int,
+        default=None,
+        metavar="N",
+        help="number of trials (randomized default 200; paper: first N of 40)",
+    )
+    col.add_argument(
+        "--workers",
+        type=int,
+        default=0,
+        metavar="N",
+        help="worker processes (default: one per core)",
+    )
+    col.add_argument("--seed", type=int, default=0)
+    col.add_argument(
+        "--ray",
+        default=None,
+        metavar="ADDRESS",
+        help="run the trials on a Ray cluster ('auto' starts a local one)",
+    )
+    col.add_argument("--json", action="store_true")
+    col.set_defaults(func=_cmd_collect)
 
     demo = sub.add_parser("demo", help="the main job on its built-in default")
     demo.add_argument("--out", metavar="DIR", help="run folder (default runs/demo)")

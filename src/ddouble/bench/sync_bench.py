@@ -72,7 +72,7 @@ class _Sock:
 
     def drain(self) -> None:
         """Discard whatever has arrived, without waiting."""
-        with contextlib.suppress(BlockingIOError):
+        with contextlib.suppress(BlockingIOError, TimeoutError):
             while self.sock.recv(1 << 16, socket.MSG_DONTWAIT):
                 pass
 

@@ -1,0 +1,286 @@
+"""``ddouble collect``: run a protocol's trials in lockstep, in parallel, into a dataset.
+
+Dataset layout (``DIR``)::
+
+    manifest.json            config, package versions, one entry per trial (spec, file,
+                             sha256, rows, status)
+    trials/<trial_id>.parquet   50 Hz rows of the lockstep log (both states, discrepancy,
+                             C_gt / k_gt / sinking / contacts per foot, commands)
+
+Collection is resumable (a trial whose file matches its manifest checksum is skipped), a
+failed trial is retried once and then reported (never silently dropped), and loading
+verifies every checksum and refuses a corrupt or mismatched dataset with a clear message.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import multiprocessing as mp
+import platform
+import time
+import traceback
+from collections.abc import Callable
+from dataclasses import dataclass
+from importlib import metadata
+from pathlib import Path
+from typing import Any
+
+import pyarrow.parquet as pq
+
+from ddouble.data.protocols import TrialSpec, make_protocol
+
+MANIFEST = "manifest.json"
+FORMAT_VERSION = 1
+
+
+class DatasetError(ValueError):
+    """A dataset is missing, corrupt or inconsistent; the message says what and where."""
+
+
+def sha256_file(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def _versions() -> dict[str, str]:
+    out = {"python": platform.python_version()}
+    for pkg in ("ddouble", "numpy", "pybullet", "pin", "daqp", "pyarrow", "torch"):
+        try:
+            out[pkg] = metadata.version(pkg)
+        except metadata.PackageNotFoundError:
+            out[pkg] = "absent"
+    return out
+
+
+def run_trial(spec_dict: dict[str, Any], out_dir: str) -> dict[str, Any]:
+    """Run one trial (in a worker) and write its Parquet file; return its manifest entry."""
+    from ddouble.double.lockstep import LockstepConfig, run_lockstep
+
+    spec = TrialSpec(**spec_dict)
+    t0 = time.monotonic()
+    result = run_lockstep(LockstepConfig(spec.build(), "sim", True, spec.seed, spec.duration_s))
+    path = Path(out_dir) / "trials" / f"{spec.trial_id}.parquet"
+    meta = {"trial": json.dumps(spec.to_dict()), "format_version": str(FORMAT_VERSION)}
+    tmp = path.with_suffix(".tmp")
+    result.log.write(tmp, meta)
+    tmp.replace(path)
+    return {
+        "trial_id": spec.trial_id,
+        "file": f"trials/{spec.trial_id}.parquet",
+        "sha256": sha256_file(path),
+        "rows": len(result.log),
+        "real_fell": result.real_fell,
+        "wall_s": time.monotonic() - t0,
+        "status": "ok",
+        "spec": spec.to_dict(),
+    }
+
+
+def _run_safely(args: tuple[dict[str, Any], str]) -> dict[str, Any]:
+    spec, out = args
+    for attempt in (1, 2):
+        try:
+            entry = run_trial(spec, out)
+            entry["attempts"] = attempt
+            return entry
+        except Exception:  # a trial must never take the collection down
+            error = traceback.format_exc(limit=5)
+    return {
+        "trial_id": spec["trial_id"],
+        "status": "failed",
+        "error": error,
+        "attempts": 2,
+        "spec": spec,
+    }
+
+
+@dataclass
+class CollectConfig:
+    """Collection settings.
+
+    Attributes:
+        protocol: ``paper`` or ``randomized``.
+        out_dir: dataset folder.
+        trials: number of trials (randomized; the paper protocol has 40).
+        workers: parallel worker processes (0: all cores).
+        seed: protocol seed.
+        ray_address: hand the trials to a Ray cluster ("auto" starts a local one).
+    """
+
+    protocol: str = "paper"
+    out_dir: str = "data/paper"
+    trials: int | None = None
+    workers: int = 0
+    seed: int = 0
+    ray_address: str | None = None
+
+
+def collect(
+    cfg: CollectConfig, on_progress: Callable[[int, int, str], None] | None = None
+) -> dict[str, Any]:
+    """Collect (or resume) a dataset; return the manifest."""
+    out = Path(cfg.out_dir)
+    (out / "trials").mkdir(parents=True, exist_ok=True)
+    specs = make_protocol(cfg.protocol, cfg.trials, cfg.seed)
+    manifest_path = out / MANIFEST
+    previous: dict[str, Any] = {}
+    if manifest_path.exists():
+        try:
+            previous = json.loads(manifest_path.read_text())
+        except json.JSONDecodeError as exc:
+            raise DatasetError(
+                f"{manifest_path} is not valid JSON ({exc}); remove it to recollect"
+            ) from exc
+        if previous.get("config", {}).get("protocol") not in (None, cfg.protocol) or previous.get(
+            "config", {}
+        ).get("seed") not in (None, cfg.seed):
+            raise DatasetError(
+                f"{out} holds a different collection ({previous.get('config')}); "
+                "use another --out folder"
+            )
+    done = {}
+    for entry in previous.get("trials", []):
+        path = out / entry.get("file", "")
+        if entry.get("status") == "ok" and path.is_file() and sha256_file(path) == entry["sha256"]:
+            done[entry["trial_id"]] = entry
+    todo = [s for s in specs if s.trial_id not in done]
+    entries = dict(done)
+    t0 = time.monotonic()
+    if on_progress:
+        on_progress(len(done), len(specs), "resumed" if done else "")
+    jobs = [(s.to_dict(), str(out)) for s in todo]
+    for entry in _execute(jobs, cfg):
+        entries[entry["trial_id"]] = entry
+        _write_manifest(manifest_path, cfg, specs, entries, time.monotonic() - t0)
+        if on_progress:
+            on_progress(len(entries), len(specs), f"{entry['trial_id']}: {entry['status']}")
+    return _write_manifest(manifest_path, cfg, specs, entries, time.monotonic() - t0)
+
+
+def _execute(jobs: list[tuple[dict[str, Any], str]], cfg: CollectConfig):
+    if not jobs:
+        return
+    if cfg.ray_address:
+        yield from _execute_ray(jobs, cfg.ray_address)
+        return
+    workers = cfg.workers or mp.cpu_count()
+    if workers <= 1:
+        for job in jobs:
+            yield _run_safely(job)
+        return
+    ctx = mp.get_context("spawn")
+    with ctx.Pool(min(workers, len(jobs)), maxtasksperchild=20) as pool:
+        yield from pool.imap_unordered(_run_safely, jobs)
+
+
+def _execute_ray(jobs, address: str):
+    try:
+        import ray
+    except ImportError as exc:
+        raise ImportError("--ray needs the Ray extra: pip install 'ddouble[ray]'") from exc
+    ray.init(
+        address=None if address == "auto" else address,
+        ignore_reinit_error=True,
+        include_dashboard=False,
+        log_to_driver=False,
+    )
+    remote = ray.remote(_run_safely)
+    pending = [remote.remote(job) for job in jobs]
+    try:
+        while pending:
+            ready, pending = ray.wait(pending, num_returns=1)
+            yield ray.get(ready[0])
+    finally:
+        ray.shutdown()
+
+
+def _write_manifest(
+    path: Path, cfg: CollectConfig, specs: list[TrialSpec], entries: dict[str, Any], wall_s: float
+) -> dict[str, Any]:
+    ordered = [entries[s.trial_id] for s in specs if s.trial_id in entries]
+    manifest = {
+        "format_version": FORMAT_VERSION,
+        "config": {"protocol": cfg.protocol, "trials": len(specs), "seed": cfg.seed},
+        "versions": _versions(),
+        "collect_wall_s": wall_s,
+        "complete": len(ordered) == len(specs) and all(e["status"] == "ok" for e in ordered),
+        "failed": [e["trial_id"] for e in ordered if e["status"] != "ok"],
+        "trials": ordered,
+    }
+    tmp = path.with_suffix(".tmp")
+    tmp.write_text(json.dumps(manifest, indent=1))
+    tmp.replace(path)
+    return manifest
+
+
+def manifest_checksum(manifest: dict[str, Any]) -> str:
+    """A checksum of a dataset: its trial files' checksums, in order."""
+    h = hashlib.sha256()
+    for e in manifest["trials"]:
+        h.update(f"{e['trial_id']}:{e.get('sha256', '')}\n".encode())
+    return h.hexdigest()
+
+
+@dataclass
+class Dataset:
+    """A verified dataset: its manifest and the path of each trial file."""
+
+    root: Path
+    manifest: dict[str, Any]
+
+    @property
+    def trials(self) -> list[dict[str, Any]]:
+        return [e for e in self.manifest["trials"] if e["status"] == "ok"]
+
+    def table(self, trial_id: str):
+        entry = next((e for e in self.trials if e["trial_id"] == trial_id), None)
+        if entry is None:
+            raise DatasetError(f"no trial {trial_id!r} in {self.root}")
+        return pq.read_table(self.root / entry["file"])
+
+    @property
+    def checksum(self) -> str:
+        return manifest_checksum(self.manifest)
+
+
+def load_dataset(root: str | Path, verify: bool = True) -> Dataset:
+    """Open a dataset, verifying its manifest and every file's checksum.
+
+    Raises:
+        DatasetError: missing folder/manifest, bad JSON, missing or corrupt trial file.
+    """
+    root = Path(root)
+    path = root / MANIFEST
+    if not path.is_file():
+        raise DatasetError(
+            f"{root} is not a dataset: {MANIFEST} not found "
+            "(collect one with `ddouble collect --out DIR`)"
+        )
+    try:
+        manifest = json.loads(path.read_text())
+    except json.JSONDecodeError as exc:
+        raise DatasetError(f"{path} is corrupt (not JSON: {exc})") from exc
+    if manifest.get("format_version") != FORMAT_VERSION:
+        raise DatasetError(
+            f"{path}: format version {manifest.get('format_version')} "
+            f"(this ddouble reads {FORMAT_VERSION})"
+        )
+    ok = [e for e in manifest.get("trials", []) if e.get("status") == "ok"]
+    if not ok:
+        raise DatasetError(f"{root} holds no successfully collected trial")
+    if verify:
+        for e in ok:
+            f = root / e["file"]
+            if not f.is_file():
+                raise DatasetError(f"{root}: trial file {e['file']} is missing")
+            if sha256_file(f) != e["sha256"]:
+                raise DatasetError(
+                    f"{root}: trial file {e['file']} is corrupt or was modified "
+                    "(checksum mismatch); recollect it (`ddouble collect` "
+                    "resumes and redoes it)"
+                )
+    return Dataset(root, manifest)

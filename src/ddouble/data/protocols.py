@@ -1,0 +1,344 @@
+"""Data-collection protocols: lists of trials, each a scenario built from parameters.
+
+* ``paper`` — the paper's 40 trials: for each leg (FL, FR, BL, BR) entering a movable tile
+  first, 5 semi-collapsible trials of 8 s and 5 collapsible trials of 4 s, trotting at
+  1.5 m/s.  A front leg leads when the robot walks forwards onto a tile on that leg's side,
+  a hind leg when it walks backwards.  Stiffness varies over the 5 repetitions
+  (semi 2500–8000 N/m, collapsible 200–500 N/m).
+* ``randomized`` — the same layout families plus sideways entry, grass-hidden pits,
+  soft steps, inclines and rigid-only trials (20 %), with stiffness, damping, tile size and
+  placement, speed (0.3–1.5 m/s), heading and the real robot's imperfections drawn per trial
+  from the ranges below, reproducibly from one seed.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import numpy as np
+
+from ddouble.sim.scenario import Scenario, build_scenario
+
+LEADS = ("FL", "FR", "BL", "BR")
+#: Lateral centre of a tile under one side's feet (feet at ±0.13 m), m.
+SIDE_Y_M = 0.19
+
+RANDOM_RANGES = {
+    "semi_stiffness_n_m": (1500.0, 10000.0),
+    "collapsible_stiffness_n_m": (150.0, 600.0),
+    "damping_n_s_m": (10.0, 80.0),
+    "tile_length_m": (0.3, 0.8),
+    "tile_width_m": (0.2, 0.35),
+    "placement_jitter_m": (-0.08, 0.08),
+    "speed_m_s": (0.3, 1.5),
+    "incline_deg": (0.0, 7.0),
+    "pit_depth_semi_m": (0.03, 0.08),
+    "pit_depth_collapsible_m": (0.15, 0.35),
+}
+
+
+@dataclass
+class TrialSpec:
+    """One trial of a protocol.
+
+    Attributes:
+        trial_id: unique name (the file name of its data).
+        protocol: protocol it belongs to.
+        family: layout family (``tile``, ``side_tile``, ``pit``, ``soft_step``, ``rigid``).
+        kind: ``semi``, ``collapsible`` or ``rigid``.
+        lead: paper name of the leg that enters first (``FL``…; "" for rigid/pits).
+        duration_s: simulated time.
+        seed: seed of the real robot's imperfections.
+        scenario: raw scenario data (the same schema as the TOML files).
+    """
+
+    trial_id: str
+    protocol: str
+    family: str
+    kind: str
+    lead: str
+    duration_s: float
+    seed: int
+    scenario: dict[str, Any] = field(default_factory=dict)
+
+    def build(self) -> Scenario:
+        return build_scenario(self.scenario)
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+def _walk(vx: float, vy: float = 0.0, start: float = 0.5) -> list[dict[str, float]]:
+    return [{"t_s": 0.0}, {"t_s": start, "vx_m_s": vx, "vy_m_s": vy}]
+
+
+def _tile_trial(
+    trial_id,
+    protocol,
+    kind,
+    lead,
+    k,
+    c,
+    duration,
+    seed,
+    speed=1.5,
+    length=0.6,
+    width=0.22,
+    jitter=0.0,
+    incline_deg=0.0,
+) -> TrialSpec:
+    forward = lead.startswith("F")
+    side = 1.0 if lead.endswith("L") else -1.0
+    sign = 1.0 if forward else -1.0
+    # Far enough to reach full speed before the tile (0.5 s stand, 2 m/s² ramp).
+    x = sign * (0.6 + speed * 0.9 + length / 2) + jitter
+    elements: list[dict[str, Any]] = []
+    if incline_deg > 0:
+        rise_start = sign * 0.4
+        elements.append(
+            {
+                "type": "incline",
+                "name": "ramp",
+                "start_xy_m": [rise_start, 0.0],
+                "angle_deg": incline_deg,
+                "length_m": 8.0,
+                "width_m": 3.0,
+                "plateau_m": 0.5,
+                "yaw_rad": 0.0 if forward else math.pi,
+            }
+        )
+        run = abs(x - rise_start)
+        height = run * math.tan(math.radians(incline_deg))
+        elements.append(
+            {
+                "type": "soft_tile",
+                "name": "tile",
+                "flush": False,
+                "center_xy_m": [x, side * SIDE_Y_M],
+                "size_xy_m": [length, width],
+                "surface_height_m": height + 0.04,
+                "thickness_m": 0.03,
+                "tilt_deg": -sign * incline_deg,
+                "stiffness_n_m": k,
+                "damping_n_s_m": c,
+                "travel_limit_m": 0.035,
+            }
+        )
+    else:
+        elements.append(
+            {
+                "type": "soft_tile",
+                "name": "tile",
+                "center_xy_m": [x, side * SIDE_Y_M],
+                "size_xy_m": [length, width],
+                "stiffness_n_m": k,
+                "damping_n_s_m": c,
+                "travel_limit_m": 0.25,
+            }
+        )
+    data = {
+        "name": trial_id,
+        "description": f"{kind} tile, {lead} first",
+        "duration_s": duration,
+        "commands": _walk(sign * speed),
+        "terrain": {"elements": elements},
+    }
+    return TrialSpec(trial_id, protocol, "tile", kind, lead, duration, seed, data)
+
+
+def paper_protocol(seed: int = 0) -> list[TrialSpec]:
+    """The paper's 40 trials (see the module docstring)."""
+    trials = []
+    semi_k = np.linspace(2500.0, 8000.0, 5)
+    col_k = np.linspace(200.0, 500.0, 5)
+    for lead in LEADS:
+        for r in range(5):
+            trials.append(
+                _tile_trial(
+                    f"paper_{lead}_semi_{r}",
+                    "paper",
+                    "semi",
+                    lead,
+                    float(semi_k[r]),
+                    50.0,
+                    8.0,
+                    seed + r,
+                )
+            )
+        for r in range(5):
+            trials.append(
+                _tile_trial(
+                    f"paper_{lead}_collapsible_{r}",
+                    "paper",
+                    "collapsible",
+                    lead,
+                    float(col_k[r]),
+                    20.0,
+                    4.0,
+                    seed + 10 + r,
+                )
+            )
+    return trials
+
+
+def randomized_protocol(n_trials: int, seed: int = 0) -> list[TrialSpec]:
+    """``n_trials`` randomized trials (see the module docstring), reproducible for ``seed``."""
+    rng = np.random.default_rng(seed)
+    R = RANDOM_RANGES
+
+    def u(name: str) -> float:
+        lo, hi = R[name]
+        return float(rng.uniform(lo, hi))
+
+    trials = []
+    for i in range(n_trials):
+        tid = f"rand_{i:05d}"
+        trial_seed = int(rng.integers(0, 2**31 - 1))
+        family = rng.choice(
+            ["tile", "side_tile", "pit", "soft_step", "rigid"], p=[0.4, 0.15, 0.15, 0.1, 0.2]
+        )
+        speed = u("speed_m_s")
+        kind = "collapsible" if rng.random() < 0.35 else "semi"
+        k = u(f"{kind}_stiffness_n_m")
+        c = u("damping_n_s_m")
+        duration = 8.0 if kind == "semi" else 5.0
+        if family == "tile":
+            lead = str(rng.choice(LEADS))
+            incline = u("incline_deg") if rng.random() < 0.25 else 0.0
+            trials.append(
+                _tile_trial(
+                    tid,
+                    "randomized",
+                    kind,
+                    lead,
+                    k,
+                    c,
+                    duration,
+                    trial_seed,
+                    speed=speed,
+                    length=u("tile_length_m"),
+                    width=u("tile_width_m"),
+                    jitter=u("placement_jitter_m"),
+                    incline_deg=incline,
+                )
+            )
+        elif family == "side_tile":
+            side = -1.0 if rng.random() < 0.5 else 1.0
+            vy = side * min(speed, 0.5)
+            y = side * (0.6 + abs(vy) * 0.9 + 0.4)
+            data = {
+                "name": tid,
+                "duration_s": duration,
+                "commands": _walk(0.0, vy),
+                "terrain": {
+                    "elements": [
+                        {
+                            "type": "soft_tile",
+                            "name": "tile",
+                            "center_xy_m": [u("placement_jitter_m"), y],
+                            "size_xy_m": [1.0, 0.8],
+                            "stiffness_n_m": k,
+                            "damping_n_s_m": c,
+                            "travel_limit_m": 0.25,
+                        }
+                    ]
+                },
+            }
+            lead = "FL" if side > 0 else "FR"
+            trials.append(
+                TrialSpec(tid, "randomized", "side_tile", kind, lead, duration, trial_seed, data)
+            )
+        elif family == "pit":
+            depth = u("pit_depth_semi_m") if kind == "semi" else u("pit_depth_collapsible_m")
+            x = 0.6 + speed * 0.9 + 0.4
+            data = {
+                "name": tid,
+                "duration_s": duration,
+                "commands": _walk(speed),
+                "terrain": {
+                    "elements": [
+                        {
+                            "type": "pit",
+                            "name": "pit",
+                            "center_xy_m": [x, u("placement_jitter_m")],
+                            "size_xy_m": [0.6, 1.2],
+                            "depth_m": depth,
+                            "grass": True,
+                        }
+                    ]
+                },
+            }
+            trials.append(TrialSpec(tid, "randomized", "pit", kind, "", duration, trial_seed, data))
+        elif family == "soft_step":
+            lead = str(rng.choice(("FL", "FR")))
+            side = 1.0 if lead.endswith("L") else -1.0
+            x = 0.6 + min(speed, 0.8) * 0.9 + 0.2
+            data = {
+                "name": tid,
+                "duration_s": 8.0,
+                "commands": _walk(min(speed, 0.8)),
+                "terrain": {
+                    "elements": [
+                        {
+                            "type": "soft_tile",
+                            "name": "step",
+                            "flush": False,
+                            "center_xy_m": [x, side * 0.13],
+                            "size_xy_m": [0.3, 0.3],
+                            "surface_height_m": 0.06,
+                            "thickness_m": 0.03,
+                            "stiffness_n_m": u("semi_stiffness_n_m"),
+                            "damping_n_s_m": c,
+                            "travel_limit_m": 0.03,
+                        }
+                    ]
+                },
+            }
+            trials.append(
+                TrialSpec(tid, "randomized", "soft_step", "semi", lead, 8.0, trial_seed, data)
+            )
+        else:
+            layout = rng.choice(["flat", "incline", "step"])
+            elements: list[dict[str, Any]] = []
+            if layout == "incline":
+                elements.append(
+                    {
+                        "type": "incline",
+                        "name": "ramp",
+                        "start_xy_m": [0.8, 0.0],
+                        "angle_deg": max(u("incline_deg"), 2.0),
+                        "length_m": 6.0,
+                        "width_m": 3.0,
+                        "plateau_m": 1.0,
+                    }
+                )
+            elif layout == "step":
+                elements.append(
+                    {
+                        "type": "box",
+                        "name": "step",
+                        "center_xy_m": [1.2, float(rng.choice([-0.13, 0.13]))],
+                        "size_m": [0.3, 0.3, 0.06],
+                    }
+                )
+            vx = min(speed, 0.8) if layout != "flat" else speed * float(rng.choice([1, -1]))
+            data = {
+                "name": tid,
+                "duration_s": 6.0,
+                "commands": _walk(vx),
+                "terrain": {"elements": elements},
+            }
+            trials.append(TrialSpec(tid, "randomized", "rigid", "rigid", "", 6.0, trial_seed, data))
+    return trials
+
+
+def make_protocol(name: str, n_trials: int | None = None, seed: int = 0) -> list[TrialSpec]:
+    """Trials of a named protocol (``paper``: 40; ``randomized``: ``n_trials``, default 200)."""
+    if name == "paper":
+        trials = paper_protocol(seed)
+        return trials[:n_trials] if n_trials else trials
+    if name == "randomized":
+        return randomized_protocol(n_trials or 200, seed)
+    raise ValueError(f"unknown protocol {name!r} (paper, randomized)")
