@@ -9,23 +9,9 @@ import numpy as np
 from ddouble.double.discrepancy import STATE_NAMES, discrepancy
 from ddouble.robot import a1_constants as a1
 from ddouble.sync import protocol as P
+from ddouble.sync.client import CommandHistory
 
-
-class CommandHistory:
-    """Commands in force from given steps (as forwarded by the real side)."""
-
-    def __init__(self) -> None:
-        self._items: list[P.CommandMsg] = []
-
-    def add(self, msg: P.CommandMsg) -> None:
-        self._items.append(msg)
-
-    def at(self, step: int) -> P.CommandMsg | None:
-        best = None
-        for c in self._items:
-            if c.step <= step and (best is None or c.step >= best.step):
-                best = c
-        return best
+__all__ = ["CommandHistory", "mean_period_ms", "pair_row"]
 
 
 def pair_row(

@@ -167,7 +167,7 @@ def run_double_side(cfg: DoubleSideConfig) -> dict[str, Any]:
             else:
                 _sleep_until(t0 + (n - start) * period)
                 link.poll()
-                msg = link.command_at(10**12)
+                msg = link.commands.latest()
             if msg is not None:
                 command = command_from_message(msg)
             frame = side.step(n, command)

@@ -23,43 +23,32 @@ from ddouble.sim.scenario import Scenario
 from ddouble.sim.terrain import ideal_terrain
 from ddouble.sync import protocol as P
 
-#: Extra values in the real side's frames (ground truth where known, true and estimated base).
+#: Extra values every side reports: true and estimated base, joint torques, planned stance.
+_BASE_EXTRAS: tuple[str, ...] = (
+    "true_x_m",
+    "true_y_m",
+    "true_z_m",
+    "true_vx_m_s",
+    "true_vy_m_s",
+    "true_vz_m_s",
+    "est_x_m",
+    "est_y_m",
+    "est_z_m",
+    "est_vx_m_s",
+    "est_vy_m_s",
+    "est_vz_m_s",
+    *(f"tau_{n.removesuffix('_joint')}_nm" for n in a1.JOINT_NAMES),
+    *(f"stance_{leg}" for leg in a1.LEGS),
+)
+#: The real side adds the ground truth where it is known.
 REAL_EXTRAS: tuple[str, ...] = (
     *(f"c_gt_{leg}" for leg in a1.LEGS),
     *(f"sinking_{leg}_m" for leg in a1.LEGS),
     *(f"k_gt_{leg}_n_m" for leg in a1.LEGS),
     *(f"gt_contact_{leg}" for leg in a1.LEGS),
-    "true_x_m",
-    "true_y_m",
-    "true_z_m",
-    "true_vx_m_s",
-    "true_vy_m_s",
-    "true_vz_m_s",
-    "est_x_m",
-    "est_y_m",
-    "est_z_m",
-    "est_vx_m_s",
-    "est_vy_m_s",
-    "est_vz_m_s",
-    *(f"tau_{n.removesuffix('_joint')}_nm" for n in a1.JOINT_NAMES),
-    *(f"stance_{leg}" for leg in a1.LEGS),
+    *_BASE_EXTRAS,
 )
-DOUBLE_EXTRAS: tuple[str, ...] = (
-    "true_x_m",
-    "true_y_m",
-    "true_z_m",
-    "true_vx_m_s",
-    "true_vy_m_s",
-    "true_vz_m_s",
-    "est_x_m",
-    "est_y_m",
-    "est_z_m",
-    "est_vx_m_s",
-    "est_vy_m_s",
-    "est_vz_m_s",
-    *(f"tau_{n.removesuffix('_joint')}_nm" for n in a1.JOINT_NAMES),
-    *(f"stance_{leg}" for leg in a1.LEGS),
-)
+DOUBLE_EXTRAS: tuple[str, ...] = _BASE_EXTRAS
 
 
 @dataclass

@@ -54,6 +54,16 @@ class FootGroundTruth:
     k_gt_n_m: np.ndarray
 
 
+@dataclass(frozen=True)
+class FootContact:
+    """What one foot touches: an element index (−1 ground plane, −2 something that is not
+    terrain) and, for a tile, its sinking and stiffness."""
+
+    element: int
+    tile_sinking_m: float | None = None
+    tile_stiffness_n_m: float | None = None
+
+
 class GroundTruthTracker:
     """Labels each foot from the contacts of a PyBullet world (with sample-and-hold)."""
 
@@ -74,32 +84,52 @@ class GroundTruthTracker:
             foot_link_ids: (4,) link indices of the feet, in the code base's leg order.
             foot_positions_m: (4, 3) foot-centre positions, world frame.
         """
-        terrain = self.built.terrain
-        in_contact = np.zeros(a1.N_LEGS, dtype=bool)
         by_link: dict[int, list] = {}
         for p in pb.getContactPoints(bodyA=robot_id, physicsClientId=client):
             by_link.setdefault(p[3], []).append(p)
-        for i, link in enumerate(foot_link_ids):
+        contacts: list[FootContact | None] = []
+        for link in foot_link_ids:
             pts = by_link.get(link)
             if not pts:
-                self._label_hole(i, foot_positions_m[i])
+                contacts.append(None)
                 continue
             # The contact carrying the largest normal force decides what the foot is on.
-            best = max(pts, key=lambda p: p[9])
-            body = best[2]
+            body = max(pts, key=lambda p: p[9])[2]
             if body not in self.built.element_of_body:
+                contacts.append(FootContact(NOTHING))
+                continue
+            tile = self.built.tiles.get(body)
+            contacts.append(
+                FootContact(
+                    self.built.element_of_body[body],
+                    None if tile is None else tile.sinking(client)[0],
+                    None if tile is None else tile.spec.stiffness_n_m,
+                )
+            )
+        return self.label(contacts, foot_positions_m)
+
+    def label(
+        self, contacts: list[FootContact | None], foot_positions_m: np.ndarray
+    ) -> FootGroundTruth:
+        """Engine-independent labelling from what each foot touches (None: nothing)."""
+        terrain = self.built.terrain
+        in_contact = np.zeros(a1.N_LEGS, dtype=bool)
+        for i, contact in enumerate(contacts):
+            if contact is None:
+                self._label_hole(i, foot_positions_m[i])
+                continue
+            idx = contact.element
+            if idx == NOTHING:
                 continue
             in_contact[i] = True
-            idx = self.built.element_of_body[body]
             self._element[i] = idx
             if idx < 0:
                 self._sinking[i], self._k[i] = 0.0, RIGID_STIFFNESS_N_M
                 continue
             element = terrain.elements[idx]
-            tile = self.built.tiles.get(body)
-            if tile is not None:
-                self._sinking[i] = max(tile.sinking(client)[0], 0.0)
-                self._k[i] = tile.spec.stiffness_n_m
+            if contact.tile_sinking_m is not None:
+                self._sinking[i] = max(contact.tile_sinking_m, 0.0)
+                self._k[i] = float(contact.tile_stiffness_n_m)
             elif isinstance(element, Pit | SoftTile):
                 # On a pit's (or a tile recess') floor: depth below the nominal surface.
                 nominal = terrain.nominal_height(*foot_positions_m[i, :2])

@@ -53,17 +53,22 @@ import numpy as np
 
 from ddouble.robot import a1_constants as a1
 from ddouble.robot.model import leg_forward_kinematics
-from ddouble.robot.types import JointCommand, RobotState, quat_to_matrix, quat_to_rpy
-from ddouble.sim.ground_truth import GROUND, FootGroundTruth, GroundTruthTracker
+from ddouble.robot.types import JointCommand, RobotState, quat_to_matrix
+from ddouble.sim.ground_truth import (
+    GROUND,
+    NOTHING,
+    FootContact,
+    FootGroundTruth,
+    GroundTruthTracker,
+)
 from ddouble.sim.imperfections import Imperfections, SensorModel
 from ddouble.sim.pybullet_world import SimConfig, TrueBaseState
+from ddouble.sim.sensing import measure_state
 from ddouble.sim.terrain import (
     _GROUND_EXTENT_M,
     _SLAB_THICKNESS_M,
     _STOP_DAMPING_N_S_M,
     _STOP_STIFFNESS_N_M,
-    RIGID_STIFFNESS_N_M,
-    X_MAX_M,
     Box,
     Incline,
     Pit,
@@ -529,39 +534,22 @@ class _MuJoCoGroundTruthTracker(GroundTruthTracker):
         """Label the feet from the geom carrying the largest normal force on each foot
         (``None``: the foot touches nothing)."""
         built = self.mj_built
-        terrain = built.terrain
-        in_contact = np.zeros(a1.N_LEGS, dtype=bool)
-        for i, geom in enumerate(best_geom):
+        contacts: list[FootContact | None] = []
+        for geom in best_geom:
             if geom is None:
-                self._label_hole(i, foot_positions_m[i])
-                continue
-            if geom not in built.element_of_geom:
-                continue
-            in_contact[i] = True
-            idx = built.element_of_geom[geom]
-            self._element[i] = idx
-            if idx < 0:
-                self._sinking[i], self._k[i] = 0.0, RIGID_STIFFNESS_N_M
-                continue
-            element = terrain.elements[idx]
-            tile = built.tiles.get(geom)
-            if tile is not None:
-                self._sinking[i] = max(tile.sinking(data)[0], 0.0)
-                self._k[i] = tile.spec.stiffness_n_m
-            elif isinstance(element, Pit | SoftTile):
-                nominal = terrain.nominal_height(*foot_positions_m[i, :2])
-                bottom = foot_positions_m[i, 2] - a1.FOOT_RADIUS_M
-                self._sinking[i] = max(nominal - bottom, 0.0)
-                self._k[i] = 0.0
+                contacts.append(None)
+            elif geom not in built.element_of_geom:
+                contacts.append(FootContact(NOTHING))
             else:
-                self._sinking[i], self._k[i] = 0.0, RIGID_STIFFNESS_N_M
-        return FootGroundTruth(
-            in_contact=in_contact,
-            element=self._element.copy(),
-            sinking_m=self._sinking.copy(),
-            c_gt=np.clip(self._sinking / X_MAX_M, 0.0, 1.0),
-            k_gt_n_m=self._k.copy(),
-        )
+                tile = built.tiles.get(geom)
+                contacts.append(
+                    FootContact(
+                        built.element_of_geom[geom],
+                        None if tile is None else tile.sinking(data)[0],
+                        None if tile is None else tile.spec.stiffness_n_m,
+                    )
+                )
+        return self.label(contacts, foot_positions_m)
 
 
 # -- the robot ----------------------------------------------------------------------------
@@ -846,34 +834,26 @@ class MuJoCoA1:
         return np.array(self.data.geom_xpos[self.foot_geom_ids])
 
     def read_state(self) -> RobotState:
-        """Sensor readings: IMU, encoders, foot forces (noise-free in this world)."""
+        """Sensor readings: IMU, encoders, foot forces (with the imperfections' noise)."""
         true = self.true_base_state()
-        rot = quat_to_matrix(true.quat_xyzw)
-        dt = 1.0 / self.config.control_rate_hz
-        if self._prev_vel_world is None:
-            acc_world = np.zeros(3)
-        else:
-            acc_world = (true.lin_vel_world_m_s - self._prev_vel_world) / dt
-        self._prev_vel_world = true.lin_vel_world_m_s
-        specific_force = rot.T @ (acc_world + np.array([0.0, 0.0, a1.GRAVITY_M_S2]))
         q, dq = self._joint_states()
-        forces = self.foot_contact_forces()
-        state = RobotState(
+        state = measure_state(
+            true_quat_xyzw=true.quat_xyzw,
+            true_ang_vel_world_rad_s=true.ang_vel_world_rad_s,
+            true_lin_vel_world_m_s=true.lin_vel_world_m_s,
+            prev_lin_vel_world_m_s=self._prev_vel_world,
+            dt_s=1.0 / self.config.control_rate_hz,
+            q_rad=q,
+            dq_rad_s=dq,
+            foot_force_n=self.foot_contact_forces(),
+            tau_applied_nm=self._last_tau,
+            tau_commanded_nm=self._last_cmd.tau_ff_nm,
             time_s=self.time_s,
             step=self._step,
-            base_quat_xyzw=true.quat_xyzw,
-            base_rpy_rad=quat_to_rpy(true.quat_xyzw),
-            gyro_rad_s=rot.T @ true.ang_vel_world_rad_s,
-            accel_m_s2=specific_force,
-            q_rad=q.copy(),
-            dq_rad_s=dq.copy(),
-            tau_measured_nm=self._last_tau.copy(),
-            tau_commanded_nm=self._last_cmd.tau_ff_nm.copy(),
-            foot_force_n=forces,
-            foot_contact=forces > self.config.contact_threshold_n,
+            contact_threshold_n=self.config.contact_threshold_n,
+            sensors=self._sensors,
         )
-        if self._sensors is not None:
-            state = self._sensors.apply(state, self.config.contact_threshold_n)
+        self._prev_vel_world = true.lin_vel_world_m_s
         return state
 
     def close(self) -> None:

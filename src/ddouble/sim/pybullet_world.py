@@ -17,9 +17,10 @@ import pybullet as pb
 from ddouble.robot import a1_constants as a1
 from ddouble.robot.fastmath import cross
 from ddouble.robot.model import leg_forward_kinematics
-from ddouble.robot.types import JointCommand, RobotState, quat_to_matrix, quat_to_rpy
+from ddouble.robot.types import JointCommand, RobotState
 from ddouble.sim.ground_truth import FootGroundTruth, GroundTruthTracker
 from ddouble.sim.imperfections import Imperfections, SensorModel
+from ddouble.sim.sensing import measure_state
 from ddouble.sim.terrain import BuiltTerrain, Terrain, build_terrain
 
 
@@ -313,34 +314,26 @@ class PyBulletA1:
         return np.array([s[4] for s in states])
 
     def read_state(self) -> RobotState:
-        """Sensor readings: IMU, encoders, foot forces (noise-free in this world)."""
+        """Sensor readings: IMU, encoders, foot forces (with the imperfections' noise)."""
         true = self.true_base_state()
-        rot = quat_to_matrix(true.quat_xyzw)
-        dt = 1.0 / self.config.control_rate_hz
-        if self._prev_vel_world is None:
-            acc_world = np.zeros(3)
-        else:
-            acc_world = (true.lin_vel_world_m_s - self._prev_vel_world) / dt
-        self._prev_vel_world = true.lin_vel_world_m_s
-        specific_force = rot.T @ (acc_world + np.array([0.0, 0.0, a1.GRAVITY_M_S2]))
         q, dq = self._joint_states()
-        forces = self.foot_contact_forces()
-        state = RobotState(
-            time_s=self.time_s,
-            step=self._step,
-            base_quat_xyzw=true.quat_xyzw,
-            base_rpy_rad=quat_to_rpy(true.quat_xyzw),
-            gyro_rad_s=rot.T @ true.ang_vel_world_rad_s,
-            accel_m_s2=specific_force,
+        state = measure_state(
+            true_quat_xyzw=true.quat_xyzw,
+            true_ang_vel_world_rad_s=true.ang_vel_world_rad_s,
+            true_lin_vel_world_m_s=true.lin_vel_world_m_s,
+            prev_lin_vel_world_m_s=self._prev_vel_world,
+            dt_s=1.0 / self.config.control_rate_hz,
             q_rad=q,
             dq_rad_s=dq,
-            tau_measured_nm=self._last_tau.copy(),
-            tau_commanded_nm=self._last_cmd.tau_ff_nm.copy(),
-            foot_force_n=forces,
-            foot_contact=forces > self.config.contact_threshold_n,
+            foot_force_n=self.foot_contact_forces(),
+            tau_applied_nm=self._last_tau,
+            tau_commanded_nm=self._last_cmd.tau_ff_nm,
+            time_s=self.time_s,
+            step=self._step,
+            contact_threshold_n=self.config.contact_threshold_n,
+            sensors=self._sensors,
         )
-        if self._sensors is not None:
-            state = self._sensors.apply(state, self.config.contact_threshold_n)
+        self._prev_vel_world = true.lin_vel_world_m_s
         return state
 
     def close(self) -> None:

@@ -20,6 +20,29 @@ def parse_address(text: str) -> tuple[str, int]:
     return host or "127.0.0.1", int(port)
 
 
+class CommandHistory:
+    """Commands in force from given steps (as forwarded by the real side)."""
+
+    def __init__(self) -> None:
+        self._items: list[P.CommandMsg] = []
+
+    def add(self, msg: P.CommandMsg) -> None:
+        self._items.append(msg)
+        if len(self._items) > 256:
+            self._items = self._items[-128:]
+
+    def at(self, step: int) -> P.CommandMsg | None:
+        """The latest command whose step is ≤ ``step``."""
+        best = None
+        for c in self._items:
+            if c.step <= step and (best is None or c.step >= best.step):
+                best = c
+        return best
+
+    def latest(self) -> P.CommandMsg | None:
+        return self._items[-1] if self._items else None
+
+
 class Connection:
     """A TCP connection speaking the sync protocol (blocking socket, TCP_NODELAY)."""
 
@@ -185,7 +208,7 @@ class DoubleLink:
 
     def __init__(self, host: str, port: int, extras: tuple[str, ...], token: str = "") -> None:
         self.conn = Connection(host, port, P.Hello(P.Role.DOUBLE, "a1", token, extras))
-        self.commands: list[P.CommandMsg] = []
+        self.commands = CommandHistory()
         self.start_step = 0
         self.wait_s_total = 0.0
 
@@ -224,17 +247,11 @@ class DoubleLink:
 
     def _absorb(self, msg: P.Message | None) -> None:
         if isinstance(msg, P.CommandMsg):
-            self.commands.append(msg)
+            self.commands.add(msg)
 
     def command_at(self, step: int) -> P.CommandMsg | None:
         """The latest forwarded command in force at ``step``."""
-        best = None
-        for c in self.commands:
-            if c.step <= step and (best is None or c.step >= best.step):
-                best = c
-        if len(self.commands) > 64 and best is not None:
-            self.commands = [c for c in self.commands if c.step >= best.step]
-        return best
+        return self.commands.at(step)
 
     def send_state(self, state: P.State) -> None:
         self.conn.send(state)

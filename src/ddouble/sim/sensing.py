@@ -1,0 +1,58 @@
+"""The simulated robot's sensors, shared by every physics back-end."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ddouble.robot import a1_constants as a1
+from ddouble.robot.types import RobotState, quat_to_matrix, quat_to_rpy
+from ddouble.sim.imperfections import SensorModel
+
+_GRAVITY = np.array([0.0, 0.0, a1.GRAVITY_M_S2])
+
+
+def measure_state(
+    *,
+    true_quat_xyzw: np.ndarray,
+    true_ang_vel_world_rad_s: np.ndarray,
+    true_lin_vel_world_m_s: np.ndarray,
+    prev_lin_vel_world_m_s: np.ndarray | None,
+    dt_s: float,
+    q_rad: np.ndarray,
+    dq_rad_s: np.ndarray,
+    foot_force_n: np.ndarray,
+    tau_applied_nm: np.ndarray,
+    tau_commanded_nm: np.ndarray,
+    time_s: float,
+    step: int,
+    contact_threshold_n: float,
+    sensors: SensorModel | None,
+) -> RobotState:
+    """What the robot's IMU, encoders and foot sensors report.
+
+    The accelerometer's specific force is the finite difference of the true base velocity
+    over the control period, minus gravity, in the base frame; the gyro is the base angular
+    velocity in the base frame; ``sensors`` adds noise and biases (None: ideal).
+    """
+    rot = quat_to_matrix(true_quat_xyzw)
+    if prev_lin_vel_world_m_s is None:
+        acc_world = np.zeros(3)
+    else:
+        acc_world = (true_lin_vel_world_m_s - prev_lin_vel_world_m_s) / dt_s
+    state = RobotState(
+        time_s=time_s,
+        step=step,
+        base_quat_xyzw=np.asarray(true_quat_xyzw, float),
+        base_rpy_rad=quat_to_rpy(true_quat_xyzw),
+        gyro_rad_s=rot.T @ true_ang_vel_world_rad_s,
+        accel_m_s2=rot.T @ (acc_world + _GRAVITY),
+        q_rad=np.array(q_rad, float),
+        dq_rad_s=np.array(dq_rad_s, float),
+        tau_measured_nm=np.array(tau_applied_nm, float),
+        tau_commanded_nm=np.array(tau_commanded_nm, float),
+        foot_force_n=foot_force_n,
+        foot_contact=foot_force_n > contact_threshold_n,
+    )
+    if sensors is not None:
+        state = sensors.apply(state, contact_threshold_n)
+    return state
