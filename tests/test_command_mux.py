@@ -1,0 +1,66 @@
+"""The command multiplexer: priorities, timeouts, clamps, the reflex."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from ddouble.control.command_mux import CommandMux, MuxConfig
+from ddouble.robot.types import Command
+
+
+def test_highest_priority_fresh_source_wins_and_times_out() -> None:
+    mux = CommandMux()
+    mux.submit("script", Command(0.5), 0.0)
+    assert mux.select(0.1).source == "script"
+    mux.submit("operator", Command(-0.3), 0.2)
+    out = mux.select(0.3)
+    assert out.source == "operator" and out.command.vx_m_s == pytest.approx(-0.3)
+    # The operator's command expires after its timeout: the script takes over again.
+    out = mux.select(0.2 + MuxConfig().timeouts_s["operator"] + 0.01)
+    assert out.source == "script" and out.command.vx_m_s == pytest.approx(0.5)
+
+
+def test_commands_are_clamped_and_non_finite_ones_become_a_stop() -> None:
+    mux = CommandMux()
+    mux.submit("script", Command(9.0, -9.0, 9.0), 0.0)
+    out = mux.select(0.0)
+    cfg = mux.config
+    assert out.command.vx_m_s == cfg.max_vx_m_s
+    assert out.command.vy_m_s == -cfg.max_vy_m_s
+    assert out.command.yaw_rate_rad_s == cfg.max_yaw_rate_rad_s
+    mux.submit("operator", Command(math.nan), 0.1)
+    out = mux.select(0.1)
+    assert out.source == "safety" and out.command.is_zero()
+
+
+def test_reflex_reverses_the_motion_for_its_hold_time_then_hands_back() -> None:
+    mux = CommandMux(MuxConfig(reflex_gain=2.5, reflex_hold_s=1.0))
+    mux.submit("script", Command(0.4, 0.0), 0.0)
+    mux.select(0.0)
+    assert not mux.observe_collapsibility(np.array([0.0, 0.19, 0.0, 0.0]), 0.5)
+    assert mux.observe_collapsibility(np.array([0.0, 0.25, 0.0, 0.0]), 0.6)
+    out = mux.select(0.7)
+    assert out.reflex_active and out.source == "reflex"
+    assert out.command.vx_m_s == pytest.approx(-1.0)  # opposite, 2.5× the 0.4 m/s motion
+    # Estimates during the hold do not re-trigger it.
+    assert not mux.observe_collapsibility(np.ones(4), 1.0)
+    assert mux.select(1.61).source == "script"
+    assert mux.reflex_count == 1
+
+
+def test_sideways_reflex_steps_back_sideways() -> None:
+    mux = CommandMux()
+    mux.submit("operator", Command(0.0, -0.3), 0.0)
+    mux.select(0.0)
+    assert mux.observe_collapsibility(np.array([0.0, 0.3, 0.0, 0.3]), 0.1)
+    out = mux.select(0.2)
+    assert out.command.vx_m_s == pytest.approx(0.0)
+    assert out.command.vy_m_s == pytest.approx(0.75)
+
+
+def test_unknown_source_is_refused() -> None:
+    with pytest.raises(ValueError, match="unknown command source"):
+        CommandMux().submit("joystick2", Command(), 0.0)
