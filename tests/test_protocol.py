@@ -3,6 +3,7 @@ answers bad input with :class:`ProtocolError` (property tests with hypothesis)."
 
 from __future__ import annotations
 
+import itertools
 import math
 import struct
 
@@ -79,6 +80,7 @@ ALL_MESSAGES: list[P.Message] = [
     P.Event(0, ""),
     P.Error("authentication failed: wrong or missing token"),
     P.Bye(),
+    P.Estimate(250, np.array([0.0, 0.25, 1.0, 0.05]), 0.0012),
 ]
 
 
@@ -108,8 +110,9 @@ def test_state_contact_and_extras_round_trip_exactly() -> None:
         assert back.extras.shape == (0,)
     special = np.array([np.finfo(float).max, np.finfo(float).tiny, -0.0, 5e-324])
     s = make_state(n_extras=4)
-    s = P.State(s.step, s.time_s, s.wall_time_s, s.loop_dt_s, s.compute_s, s.vector, s.contact,
-                special)
+    s = P.State(
+        s.step, s.time_s, s.wall_time_s, s.loop_dt_s, s.compute_s, s.vector, s.contact, special
+    )
     (back,) = feed_all(P.encode(s))
     assert back.extras.tobytes() == special.tobytes()
 
@@ -143,9 +146,17 @@ def test_header_layout_and_type_codes() -> None:
     assert P.encode(P.Bye()) == b"DD\x01\x0a\x00\x00\x00\x00"
     assert P.encode(P.Grant(1)) == b"DD\x01\x04\x08\x00\x00\x00" + struct.pack("<Q", 1)
     codes = {
-        P.MsgType.HELLO: 1, P.MsgType.READY: 2, P.MsgType.START: 3, P.MsgType.GRANT: 4,
-        P.MsgType.STATE: 5, P.MsgType.COMMAND: 6, P.MsgType.PAIR: 7, P.MsgType.EVENT: 8,
-        P.MsgType.ERROR: 9, P.MsgType.BYE: 10,
+        P.MsgType.HELLO: 1,
+        P.MsgType.READY: 2,
+        P.MsgType.START: 3,
+        P.MsgType.GRANT: 4,
+        P.MsgType.STATE: 5,
+        P.MsgType.COMMAND: 6,
+        P.MsgType.PAIR: 7,
+        P.MsgType.EVENT: 8,
+        P.MsgType.ERROR: 9,
+        P.MsgType.BYE: 10,
+        P.MsgType.ESTIMATE: 11,
     }
     assert {k: int(k) for k in P.MsgType} == codes
 
@@ -263,8 +274,10 @@ NON_FINITE = st.sampled_from([math.nan, math.inf, -math.inf, float("-nan")])
 
 def state_payload(values: list[float], extras: list[float], step: int = 1) -> bytes:
     head = struct.pack("<QddddBH", step, *values[:4], 0b0101, len(extras))
-    return head + struct.pack(f"<{P.STATE_DIM}d", *values[4:]) + struct.pack(
-        f"<{len(extras)}d", *extras
+    return (
+        head
+        + struct.pack(f"<{P.STATE_DIM}d", *values[4:])
+        + struct.pack(f"<{len(extras)}d", *extras)
     )
 
 
@@ -340,26 +353,30 @@ def test_encoder_refuses_what_the_decoder_would_refuse() -> None:
     assert err.reason == "x" * P.MAX_TEXT
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="src/ddouble/sync/protocol.py encode(): Error reasons are cut to MAX_TEXT "
-    "*characters* (msg.reason[:MAX_TEXT]) but the limit is in UTF-8 *bytes*, so a long "
-    "non-ASCII reason raises ProtocolError instead of being truncated",
-)
 def test_long_non_ascii_error_reason_is_truncated_not_refused() -> None:
     (err,) = feed_all(P.encode(P.Error("é" * 2000)))
     assert len(err.reason.encode()) <= P.MAX_TEXT
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="src/ddouble/sync/protocol.py parse_header(): HEADER.unpack_from on fewer than "
-    "8 bytes raises struct.error, not ProtocolError (FrameReader never calls it that way)",
-)
 @pytest.mark.parametrize("n", [0, 3, 7])
 def test_parse_header_of_short_input_is_a_protocol_error(n: int) -> None:
     with pytest.raises(P.ProtocolError):
         P.parse_header(P.encode(P.Bye())[:n])
+
+
+@pytest.mark.parametrize(
+    ("c_hat", "latency"),
+    [([0.1, 0.2, 0.3], 0.0), ([0.1, math.nan, 0.3, 0.4], 0.0), ([0.0] * 4, math.inf)],
+)
+def test_estimate_with_wrong_shape_or_non_finite_values_is_refused(c_hat, latency) -> None:
+    with pytest.raises(P.ProtocolError, match="ESTIMATE"):
+        P.encode(P.Estimate(1, np.array(c_hat), latency))
+    if len(c_hat) == 4:  # the same bytes from a peer are refused on decode too
+        payload = struct.pack("<Q4dd", 1, *c_hat, latency)
+        with pytest.raises(P.ProtocolError, match="non-finite"):
+            P.decode_payload(P.MsgType.ESTIMATE, payload)
+    with pytest.raises(P.ProtocolError, match="ESTIMATE"):
+        P.decode_payload(P.MsgType.ESTIMATE, struct.pack("<Q4d", 1, 0, 0, 0, 0))
 
 
 # -- stream splitting ------------------------------------------------------------------------
@@ -391,7 +408,7 @@ def test_frame_reader_any_chunking(cuts: list[int]) -> None:
     bounds = [0, *sorted(cuts), len(STREAM)]
     reader = P.FrameReader()
     got: list[P.Message] = []
-    for a, b in zip(bounds, bounds[1:], strict=False):
+    for a, b in itertools.pairwise(bounds):
         got += reader.feed(STREAM[a:b])
     assert len(got) == len(ALL_MESSAGES)
 

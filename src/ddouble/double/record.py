@@ -20,12 +20,17 @@ def pair_row(
     real_extras: tuple[str, ...],
     double_extras: tuple[str, ...],
     command: P.CommandMsg | None,
+    gap_before: bool = False,
 ) -> dict[str, Any]:
-    """One log row for a paired step (both states, discrepancy, command, timing, extras)."""
+    """One log row for a paired step (both states, discrepancy, command, timing, extras).
+
+    ``gap_before`` marks a row whose predecessor is missing (pairs lost while the double
+    was away or the network dropped frames; never set in lockstep runs)."""
     row: dict[str, Any] = {
         "step": int(real.step),
         "double_step": int(double.step),
         "time_s": float(real.time_s),
+        "gap_before": bool(gap_before),
         "cmd_vx_m_s": command.vx_m_s if command else 0.0,
         "cmd_vy_m_s": command.vy_m_s if command else 0.0,
         "cmd_yaw_rate_rad_s": command.yaw_rate_rad_s if command else 0.0,

@@ -69,8 +69,9 @@ def _cli(*args: str) -> list[str]:
 class Recorder(threading.Thread):
     """Observer thread turning published pairs into log rows."""
 
-    def __init__(self, host: str, port: int) -> None:
+    def __init__(self, host: str, port: int, pair_every: int = 10) -> None:
         super().__init__(daemon=True)
+        self.pair_every = pair_every
         self.link = ObserverLink(host, port)
         self.log = TableLog()
         self.events: list[tuple[int, float, str]] = []
@@ -86,11 +87,16 @@ class Recorder(threading.Thread):
             except ConnectionError:
                 return
             if isinstance(msg, P.Pair):
-                row = pair_row(
-                    msg.real, msg.double, REAL_EXTRAS, DOUBLE_EXTRAS, self.commands.at(msg.step)
+                gap = self._last_step is not None and (
+                    msg.step - self._last_step > 1.5 * self.pair_every
                 )
-                row["gap_before"] = bool(
-                    self._last_step is not None and msg.step - self._last_step > 10 * 1.5
+                row = pair_row(
+                    msg.real,
+                    msg.double,
+                    REAL_EXTRAS,
+                    DOUBLE_EXTRAS,
+                    self.commands.at(msg.step),
+                    gap_before=gap,
                 )
                 self._last_step = msg.step
                 self.log.append(row)
@@ -144,7 +150,7 @@ def run_session(
             time.sleep(0.02)
         port = int(port_file.read_text())
         address = f"127.0.0.1:{port}"
-        recorder = Recorder("127.0.0.1", port)
+        recorder = Recorder("127.0.0.1", port, cfg.pair_every)
         recorder.start()
         scen = ["--scenario", cfg.scenario]
         for o in cfg.overrides:

@@ -63,9 +63,10 @@ class Connection:
             self.sock.sendall(data)
 
     def recv(self, timeout_s: float | None) -> P.Message | None:
-        """Next message, or None on timeout; raises ConnectionError when closed."""
+        """Next message, or None on timeout; raises ConnectionError when closed or refused
+        (an ERROR from the synchronizer, wherever it sits in the stream)."""
         if self._pending:
-            return self._pending.pop(0)
+            return self._checked(self._pending.pop(0))
         self.sock.settimeout(timeout_s)
         deadline = None if timeout_s is None else time.monotonic() + timeout_s
         while True:
@@ -79,15 +80,18 @@ class Connection:
                 raise ConnectionError("synchronizer closed the connection")
             self._pending.extend(self.reader.feed(data))
             if self._pending:
-                msg = self._pending.pop(0)
-                if isinstance(msg, P.Error):
-                    raise ConnectionError(f"synchronizer refused: {msg.reason}")
-                return msg
+                return self._checked(self._pending.pop(0))
             if deadline is not None:
                 remaining = deadline - time.monotonic()
                 if remaining <= 0:
                     return None
                 self.sock.settimeout(remaining)
+
+    @staticmethod
+    def _checked(msg: P.Message) -> P.Message:
+        if isinstance(msg, P.Error):
+            raise ConnectionError(f"synchronizer refused: {msg.reason}")
+        return msg
 
     def close(self) -> None:
         with contextlib.suppress(OSError):
@@ -117,10 +121,12 @@ class RealLink:
         self.conn = Connection(host, port, P.Hello(P.Role.REAL, "a1", token, extras))
         self.stats = LinkStats()
         self._queue: queue.Queue[P.Message | None] = queue.Queue(maxsize=queue_size)
-        self._started = threading.Event()
+        self._started = threading.Event()  # START received, or the link was lost
+        self._got_start = False
         self._closed = threading.Event()
         self._lock = threading.Lock()
         self._commands: list[P.CommandMsg] = []
+        self._estimates: list[P.Estimate] = []
         self.error: str = ""
         self._step = 0
         self._sender = threading.Thread(target=self._send_loop, daemon=True)
@@ -133,8 +139,15 @@ class RealLink:
         return not self._closed.is_set()
 
     def wait_start(self, timeout_s: float = 30.0) -> bool:
-        """Block (before the control loop) until START; False on timeout."""
-        return self._started.wait(timeout_s)
+        """Block (before the control loop) until START; False on timeout.
+
+        Raises:
+            ConnectionError: the synchronizer refused this side or went away before START.
+        """
+        started = self._started.wait(timeout_s)
+        if started and not self._got_start:
+            raise ConnectionError(self.error or "synchronizer went away before START")
+        return started
 
     def publish(self, msg: P.Message, step: int) -> None:
         """Queue a frame for sending; never blocks."""
@@ -149,6 +162,12 @@ class RealLink:
             self.stats.dropped += 1
             with contextlib.suppress(queue.Full):
                 self._queue.put_nowait(msg)
+
+    def take_estimates(self) -> list[P.Estimate]:
+        """ESTIMATEs received from observers since the last call."""
+        with self._lock:
+            out, self._estimates = self._estimates, []
+        return out
 
     def take_commands(self) -> list[P.CommandMsg]:
         """COMMANDs received from observers since the last call."""
@@ -176,10 +195,14 @@ class RealLink:
                 self._lost(str(exc))
                 return
             if isinstance(msg, P.Start):
+                self._got_start = True
                 self._started.set()
             elif isinstance(msg, P.CommandMsg):
                 with self._lock:
                     self._commands.append(msg)
+            elif isinstance(msg, P.Estimate):
+                with self._lock:
+                    self._estimates.append(msg)
             elif isinstance(msg, P.Bye):
                 self._lost("synchronizer said BYE")
                 return
@@ -271,6 +294,9 @@ class ObserverLink:
 
     def send_command(self, cmd: P.CommandMsg) -> None:
         self.conn.send(cmd)
+
+    def send_estimate(self, estimate: P.Estimate) -> None:
+        self.conn.send(estimate)
 
     def close(self) -> None:
         self.conn.close()

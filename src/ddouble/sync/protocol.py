@@ -20,6 +20,8 @@ Messages:
   observer such as the reflex sends one to the real side, whose multiplexer decides).
 * PAIR (server → observers): the real and double STATE of the same step.
 * EVENT (server → observers): a sync event (a side joined or left, frames dropped).
+* ESTIMATE (observer → server → real side and observers): per-foot collapsibility computed
+  from a pair, for the real side's command multiplexer (the reflex) and the logs.
 * ERROR (reason) and BYE.
 """
 
@@ -56,6 +58,7 @@ class MsgType(IntEnum):
     EVENT = 8
     ERROR = 9
     BYE = 10
+    ESTIMATE = 11
 
 
 class Role(IntEnum):
@@ -130,6 +133,21 @@ class CommandMsg:
 
 
 @dataclass(frozen=True)
+class Estimate:
+    """Per-foot collapsibility estimated from the pair of step ``step`` (observer → real).
+
+    Attributes:
+        step: the paired step the estimate was computed from.
+        c_hat: (4,) Ĉ per foot, code leg order.
+        latency_s: wall time from the real state's measurement to the estimate.
+    """
+
+    step: int
+    c_hat: np.ndarray
+    latency_s: float
+
+
+@dataclass(frozen=True)
 class Pair:
     real: State
     double: State
@@ -155,12 +173,13 @@ class Bye:
     pass
 
 
-Message = Hello | Ready | Start | Grant | State | CommandMsg | Pair | Event | Error | Bye
+Message = Hello | Ready | Start | Grant | State | CommandMsg | Pair | Event | Error | Bye | Estimate
 
 _STATE_HEAD = struct.Struct("<QddddBH")  # step, time, wall, loop_dt, compute, contact, n_extra
 _VEC = struct.Struct(f"<{STATE_DIM}d")
 _CMD = struct.Struct("<QddddB")
 _STEP = struct.Struct("<Q")
+_ESTIMATE = struct.Struct("<Q4dd")
 
 
 def _text(s: str) -> bytes:
@@ -247,9 +266,17 @@ def encode(msg: Message) -> bytes:
     elif isinstance(msg, Event):
         payload, kind = _STEP.pack(msg.step) + _text(msg.text), MsgType.EVENT
     elif isinstance(msg, Error):
-        payload, kind = _text(msg.reason[:MAX_TEXT]), MsgType.ERROR
+        # An error must always get through: cut its reason to the limit (in UTF-8 bytes,
+        # never inside a character) rather than refuse it.
+        reason = msg.reason.encode("utf-8")[:MAX_TEXT].decode("utf-8", errors="ignore")
+        payload, kind = _text(reason), MsgType.ERROR
     elif isinstance(msg, Bye):
         payload, kind = b"", MsgType.BYE
+    elif isinstance(msg, Estimate):
+        c = np.asarray(msg.c_hat, dtype=float).ravel()
+        if c.shape != (4,) or not (np.isfinite(c).all() and math.isfinite(msg.latency_s)):
+            raise ProtocolError("ESTIMATE needs 4 finite values and a finite latency")
+        payload, kind = _ESTIMATE.pack(msg.step, *c, msg.latency_s), MsgType.ESTIMATE
     else:
         raise ProtocolError(f"cannot encode {type(msg).__name__}")
     if len(payload) > MAX_PAYLOAD:
@@ -259,6 +286,8 @@ def encode(msg: Message) -> bytes:
 
 def parse_header(data: bytes | memoryview) -> tuple[MsgType, int]:
     """Validate a frame header; return (type, payload length)."""
+    if len(data) < HEADER.size:
+        raise ProtocolError(f"truncated header: {len(data)} of {HEADER.size} bytes")
     magic, version, kind, length = HEADER.unpack_from(data, 0)
     if magic != MAGIC:
         raise ProtocolError(f"bad magic {bytes(magic)!r} (not a ddouble sync frame)")
@@ -338,6 +367,13 @@ def decode_payload(kind: MsgType, payload: bytes | memoryview) -> Message:
         if kind == MsgType.BYE:
             _exact(buf, 0, "BYE")
             return Bye()
+        if kind == MsgType.ESTIMATE:
+            _exact(buf, _ESTIMATE.size, "ESTIMATE")
+            step, c0, c1, c2, c3, latency = _ESTIMATE.unpack_from(buf, 0)
+            values = (c0, c1, c2, c3, latency)
+            if not all(math.isfinite(v) for v in values):
+                raise ProtocolError("ESTIMATE contains a non-finite number")
+            return Estimate(step, np.array([c0, c1, c2, c3]), latency)
     except struct.error as exc:
         raise ProtocolError(f"truncated {kind.name}: {exc}") from None
     raise ProtocolError(f"unknown message type {kind}")

@@ -20,6 +20,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import ipaddress
+import math
 import socket
 import time
 from dataclasses import dataclass, field
@@ -106,6 +107,7 @@ class SyncStats:
     max_lag_steps: int = 0
     protocol_errors: int = 0
     double_ahead_violations: int = 0
+    frames_dropped: int = 0
     lags: list[int] = field(default_factory=list)
 
 
@@ -201,6 +203,13 @@ class SyncServer:
         if msg.role == P.Role.REAL:
             if self.real is not None:
                 raise _Refused("a real side is already connected to this session")
+            if self.started:
+                # Its step count restarts from 0 while the double is far ahead: refuse
+                # rather than pair unrelated steps.
+                raise _Refused(
+                    "this session has already started (its real side left): start a new "
+                    "synchronizer for a new run"
+                )
             self.real = peer
             self._event("real side joined")
         elif msg.role == P.Role.DOUBLE:
@@ -261,9 +270,17 @@ class SyncServer:
                 if self.double is not None:
                     self.double.send(msg)
                 for obs in self.observers:
-                    obs.send(msg)
+                    self._offer(obs, msg)
             elif peer in self.observers and self.real is not None:
                 self.real.send(msg)
+        elif isinstance(msg, P.Estimate):
+            if peer not in self.observers:
+                raise P.ProtocolError("only observers send ESTIMATE")
+            if self.real is not None:
+                self.real.send(msg)
+            for obs in self.observers:
+                if obs is not peer:
+                    self._offer(obs, msg)
         elif isinstance(msg, P.Hello):
             raise P.ProtocolError("HELLO sent twice")
 
@@ -321,8 +338,21 @@ class SyncServer:
         if real.step % self.config.pair_every == 0 and self.observers:
             pair = P.Pair(real, double)
             for obs in self.observers:
-                if obs.send(pair):
+                if self._offer(obs, pair):
                     self.stats.pairs_published += 1
+
+    def _offer(self, peer: _Peer, msg: P.Message) -> bool:
+        """Send to a peer that may be slow; count drops and report them as EVENTs (at the
+        1st, 10th, 100th, … drop for that peer, so that reporting cannot flood anyone)."""
+        if peer.send(msg):
+            return True
+        self.stats.frames_dropped += 1
+        if peer.dropped > 0 and math.log10(peer.dropped).is_integer():
+            self._event(
+                f"dropped {peer.dropped} frames for a slow {peer.role.name.lower()} "
+                f"(its write buffer is over {WRITE_LIMIT_BYTES} bytes)"
+            )
+        return False
 
     def _event(self, text: str) -> None:
         step = max(self.real_step, 0)

@@ -1,0 +1,1 @@
+"""Single-robot runs (``ddouble walk``)."""

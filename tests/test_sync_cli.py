@@ -1,0 +1,49 @@
+"""The synchronizer-related commands reject bad input with exit code 2 and a clear message."""
+
+from __future__ import annotations
+
+import pytest
+
+from ddouble.cli import build_parser, main
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["run", "--real", "bogus"], "ddouble run: error: --real must be sim, mujoco or replay"),
+        (["run", "--scenario", "nonexistent"], "ddouble run: error: unknown scenario 'nonexist"),
+        (["run", "--set", "nope"], "ddouble run: error: override 'nope' must look like key="),
+        (["double", "--connect", "nonsense"], "ddouble double: error: expected HOST:PORT"),
+        (["double", "--connect", "h:99999"], "ddouble double: error: expected HOST:PORT"),
+        (["double", "--connect", "127.0.0.1:7700", "--scenario", "nonexistent"], "unknown scen"),
+        (["real-side", "--connect", "nonsense"], "ddouble real-side: error: expected HOST:PORT"),
+        (["real-side", "--connect", "127.0.0.1:7700", "--real", "a1"], "not implemented yet"),
+        (["sync-server", "--host", "0.0.0.0"], "ddouble sync-server: error: binding to 0.0.0.0"),
+        (["sync-server", "--pair-every", "0"], "pair_every must be"),
+    ],
+)
+def test_bad_input_exits_2_with_a_clear_message(
+    argv: list[str], message: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert message in err, err
+    assert "Traceback" not in err
+
+
+def test_double_without_a_synchronizer(capsys: pytest.CaptureFixture[str]) -> None:
+    # Port 1 on loopback: nothing listens there.
+    assert main(["double", "--connect", "127.0.0.1:1"]) == 2
+    err = capsys.readouterr().err
+    assert "ddouble double: error: cannot reach the synchronizer at 127.0.0.1:1" in err
+
+
+def test_argparse_errors_exit_2(capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(SystemExit) as exc:
+        main(["double"])  # --connect is required
+    assert exc.value.code == 2
+    assert "--connect" in capsys.readouterr().err
+
+
+def test_bench_accepts_sync() -> None:
+    assert build_parser().parse_args(["bench", "sync"]).what == "sync"
