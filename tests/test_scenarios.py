@@ -247,15 +247,31 @@ def test_cli_lists_scenarios(capsys):
     assert {r["name"] for r in rows} >= SHIPPED
 
 
-def test_cli_demo_reaches_the_run(monkeypatch):
-    import ddouble.runs.walk as walk
+def test_cli_demo_without_a_model_says_how_to_get_one(monkeypatch, tmp_path, capsys):
+    monkeypatch.setenv("DDOUBLE_MODEL", str(tmp_path / "absent.safetensors"))
+    assert cli.main(["demo", "--json"]) == 2
+    err = capsys.readouterr().err
+    assert "absent.safetensors" in err and "make model" in err
+
+
+def test_cli_demo_reaches_the_main_job_on_the_demo_scenario(monkeypatch, tmp_path):
+    import ddouble.perception.train as train
+    import ddouble.runs.perceive as perceive
 
     class Reached(Exception):
         pass
 
-    def fake_run_walk(config, on_progress=None):
+    seen = {}
+
+    def fake_run(cfg, on_progress=None):
+        seen["cfg"] = cfg
         raise Reached
 
-    monkeypatch.setattr(walk, "run_walk", fake_run_walk)
+    model = tmp_path / "m.safetensors"
+    model.write_bytes(b"x")
+    monkeypatch.setenv("DDOUBLE_MODEL", str(model))
+    monkeypatch.setattr(train, "load_model", lambda path: None)
+    monkeypatch.setattr(perceive, "run_perceive", fake_run)
     with pytest.raises(Reached):
         cli.main(["demo", "--json"])
+    assert seen["cfg"].scenario == "demo" and seen["cfg"].reflex

@@ -27,14 +27,26 @@ def _positive_float(text: str) -> float:
     return value
 
 
-def _emit(summary: dict[str, Any], out: Path | None, as_json: bool, title: str) -> None:
-    """Print figures for a person (or JSON) and write summary.json into ``out``."""
+def _emit(
+    summary: dict[str, Any],
+    out: Path | None,
+    as_json: bool,
+    title: str,
+    keys: list[str] | None = None,
+) -> None:
+    """Print figures for a person (or JSON) and write summary.json into ``out``.
+
+    ``keys`` limits what the person sees (summary.json and --json always get everything);
+    non-finite numbers are written as null."""
+    summary = _jsonable(summary)
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
         (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     if as_json:
         print(json.dumps(summary, indent=2))
         return
+    if keys is not None:
+        summary = {k: summary[k] for k in keys if k in summary}
     from rich.console import Console
     from rich.table import Table
 
@@ -206,19 +218,27 @@ def _cmd_real_side(args: argparse.Namespace) -> int:
             return 2
         print(json.dumps(out), flush=True)
         return 0
-    if args.real == "a1":
-        print(
-            "ddouble real-side: error: the A1 hardware link is not implemented yet "
-            "(use --real sim, mujoco or replay:PATH)",
-            file=sys.stderr,
-        )
-        return 2
     scenario = _scenario_or_exit(args, "real-side")
+    if args.real == "a1":
+        import logging
+
+        logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(message)s")
     duration = args.duration if args.duration is not None else scenario.duration_s
-    spec = SideSpec(scenario, args.real, not args.no_imperfections, args.seed)
+    spec = SideSpec(
+        scenario,
+        args.real,
+        not args.no_imperfections,
+        args.seed,
+        a1_address=args.a1_address,
+        a1_confirm=args.a1_confirm,
+    )
     period = args.loop_period_ms / 1e3 if args.loop_period_ms else None
     try:
-        out = run_real_side(RealSideConfig(spec, host, port, args.token, duration, period))
+        out = run_real_side(
+            RealSideConfig(
+                spec, host, port, args.token, duration, period, reflex=not args.no_reflex
+            )
+        )
     except (ValueError, ImportError, ConnectionError, TimeoutError) as exc:
         print(f"ddouble real-side: error: {exc}", file=sys.stderr)
         return 2
@@ -226,13 +246,49 @@ def _cmd_real_side(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_estimator(args: argparse.Namespace) -> int:
+    from ddouble.perception.online import default_model_path, run_estimator
+    from ddouble.perception.train import ModelLoadError, load_model
+    from ddouble.sync.client import parse_address
+
+    try:
+        host, port = parse_address(args.connect)
+        model = Path(args.model) if args.model else default_model_path()
+        load_model(model)  # fail here, clearly, rather than inside the loop
+    except (ValueError, ModelLoadError, FileNotFoundError) as exc:
+        print(f"ddouble estimator: error: {exc}", file=sys.stderr)
+        return 2
+    ready = Path(args.ready_file) if args.ready_file else None
+
+    def connected() -> None:
+        if ready is not None:
+            ready.write_text("ok")
+
+    try:
+        stats = run_estimator(
+            host, port, model, args.token, args.pair_every, on_connected=connected
+        )
+    except ConnectionError as exc:
+        print(f"ddouble estimator: error: {exc}", file=sys.stderr)
+        return 2
+    print(json.dumps(stats.summary()), flush=True)
+    return 0
+
+
 def _cmd_run(args: argparse.Namespace) -> int:
     from ddouble.double.session import SessionConfig, run_session
 
     _scenario_or_exit(args, "run")  # validate before starting processes
-    if args.real not in ("sim", "mujoco") and not args.real.startswith("replay:"):
+    if args.real not in ("sim", "mujoco", "a1") and not args.real.startswith("replay:"):
         print(
-            f"ddouble run: error: --real must be sim, mujoco or replay:PATH, got {args.real!r}",
+            f"ddouble run: error: --real must be sim, mujoco, a1 or replay:PATH, got {args.real!r}",
+            file=sys.stderr,
+        )
+        return 2
+    if args.real == "a1" and (args.lockstep or not args.a1_address):
+        print(
+            "ddouble run: error: --real a1 needs --a1-address HOST:PORT and runs networked "
+            "(no --lockstep)",
             file=sys.stderr,
         )
         return 2
@@ -272,6 +328,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
             args.seed,
             not args.no_imperfections,
         )
+        cfg.a1_address, cfg.a1_confirm = args.a1_address, args.a1_confirm
         res = run_session(cfg)
         log, events = res.log, res.events
     from ddouble.double.summary import summarize_run
@@ -349,6 +406,53 @@ def _cmd_collect(args: argparse.Namespace) -> int:
     return 0 if not manifest["failed"] else 1
 
 
+def _add_a1_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--a1-address",
+        default="",
+        metavar="HOST:PORT",
+        help="with --real a1: the A1 (192.168.123.10:8007) or `ddouble a1-emulator`",
+    )
+    p.add_argument(
+        "--a1-confirm",
+        action="store_true",
+        help="with --real a1: allow torque to a non-loopback (real) A1",
+    )
+
+
+def _cmd_a1_emulator(args: argparse.Namespace) -> int:
+    import logging
+
+    from ddouble.hardware.emulator import A1Emulator, EmulatorConfig
+
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(message)s")
+    scenario = _scenario_or_exit(args, "a1-emulator")
+    cfg = EmulatorConfig(
+        host=args.host,
+        port=args.port,
+        scenario=scenario,
+        imperfect=args.imperfect,
+        seed=args.seed,
+        start_pose=args.start_pose,
+    )
+    try:
+        emulator = A1Emulator(cfg)
+    except OSError as exc:
+        print(f"ddouble a1-emulator: error: {exc}", file=sys.stderr)
+        return 2
+    print(f"A1 emulator listening on {emulator.address_text}", flush=True)
+    if args.port_file:
+        Path(args.port_file).write_text(str(emulator.address[1]))
+    try:
+        emulator.serve(args.duration)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        emulator.close()
+    print(json.dumps(emulator.stats.as_dict()), flush=True)
+    return 0
+
+
 def _cmd_bench(args: argparse.Namespace) -> int:
     if args.what == "controller":
         from ddouble.bench.controller_bench import ControllerBenchConfig, run_controller_bench
@@ -359,6 +463,16 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         from ddouble.bench.sync_bench import run_sync_bench
 
         summary, title = run_sync_bench(), "ddouble bench sync (loopback synchronizer)"
+    elif args.what == "a1-link":
+        from ddouble.bench.a1_link_bench import run_a1_link_bench
+
+        summary = run_a1_link_bench()
+        title = "ddouble bench a1-link (LowCmd → LowState round trip on loopback)"
+    elif args.what == "perception":
+        from ddouble.bench.perception_bench import PerceptionBenchConfig, run_perception_bench
+
+        summary = run_perception_bench(PerceptionBenchConfig(models=args.model or []))
+        title = "ddouble bench perception (one estimate, all four feet, one thread)"
     else:
         from ddouble.bench.qp_bench import run_qp_bench
 
@@ -368,22 +482,138 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     return 0
 
 
-def _cmd_demo(args: argparse.Namespace) -> int:
-    # Until the full digital-double demo lands, the demo is the A1 trotting.
-    ns = argparse.Namespace(
-        scenario=None,
-        set=[],
-        snapshots=None,
-        vx=1.0,
-        vy=0.0,
-        yaw_rate=0.0,
-        body_height=0.28,
-        duration=10.0,
-        seed=0,
-        out=args.out or "runs/demo",
-        json=args.json,
+def _cmd_train(args: argparse.Namespace) -> int:
+    from ddouble.data.collect import DatasetError
+    from ddouble.perception.train import TrainConfig, train_summary, train_with_progress
+    from ddouble.perception.windows import WindowError
+
+    cfg = TrainConfig(
+        model=args.model,
+        data=args.data,
+        out=args.out,
+        epochs=args.epochs,
+        lr=args.lr,
+        seed=args.seed,
+        batch_size=args.batch_size,
+        patience=args.patience,
+        val_fraction=args.val_fraction,
+        threads=args.threads,
+        loss=args.loss,
     )
-    return _cmd_walk(ns)
+    try:
+        est, path = train_with_progress(cfg, quiet=args.json)
+    except (DatasetError, WindowError, ValueError) as exc:
+        print(f"ddouble train: error: {exc}", file=sys.stderr)
+        return 2
+    _emit(train_summary(est, path), None, args.json, f"ddouble train {args.model}")
+    return 0
+
+
+def _cmd_evaluate(args: argparse.Namespace) -> int:
+    from ddouble.data.collect import DatasetError
+    from ddouble.perception.evaluate import EvalConfig, EvaluationError, evaluate, print_report
+    from ddouble.perception.train import ModelLoadError
+
+    cfg = EvalConfig(
+        models=args.model,
+        data=args.data,
+        out=args.out,
+        split=args.split,
+        timing_repeats=args.timing_repeats,
+        figures=not args.no_figures,
+    )
+    try:
+        summary = evaluate(cfg)
+    except (DatasetError, ModelLoadError, EvaluationError) as exc:
+        print(f"ddouble evaluate: error: {exc}", file=sys.stderr)
+        return 2
+    if args.json:
+        print((Path(args.out) / "summary.json").read_text())
+    else:
+        print_report(summary)
+        print(f"wrote {Path(args.out) / 'table.md'} and summary.json")
+    return 0
+
+
+def _cmd_demo(args: argparse.Namespace) -> int:
+    from ddouble.runs.perceive import DEMO_SCENARIO, PerceiveConfig
+
+    cfg = PerceiveConfig(
+        scenario=DEMO_SCENARIO,
+        real=args.real,
+        model=args.model,
+        reflex=not args.no_reflex,
+        seed=args.seed,
+    )
+    return _perceive(cfg, Path(args.out or "runs/demo"), args.json, "ddouble demo")
+
+
+def _perceive(cfg, out: Path | None, as_json: bool, title: str) -> int:
+    """Run the main job (estimator + reflex over the synchronizer), show it live, report."""
+    from ddouble.perception.online import default_model_path
+    from ddouble.perception.train import ModelLoadError, load_model
+    from ddouble.runs import perceive
+
+    try:
+        if cfg.model is None and not default_model_path().is_file():
+            raise ModelLoadError(
+                f"the shipped model {default_model_path()} is missing: run `make model` "
+                "(collects the data and trains it) or pass --model PATH"
+            )
+        load_model(cfg.model or default_model_path())
+    except (ModelLoadError, FileNotFoundError) as exc:
+        print(f"{title}: error: {exc}", file=sys.stderr)
+        return 2
+    if as_json:
+        result = perceive.run_perceive(cfg)
+    else:
+        result = _live(lambda cb: perceive.run_perceive(cfg, cb), title)
+    if out is not None:
+        perceive.write_run_folder(result, cfg, out)
+    _emit(result.summary, out, as_json, title, perceive.HEADLINE_KEYS)
+    if out is not None and not as_json:
+        print(f"run folder: {out}  (log.parquet, plots, report.html, summary.json)")
+    return 0
+
+
+def _jsonable(x):
+    if isinstance(x, dict):
+        return {k: _jsonable(v) for k, v in x.items()}
+    if isinstance(x, list | tuple):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    if hasattr(x, "item"):
+        return x.item()
+    return x
+
+
+def _live(fn, title: str):
+    """Run ``fn(on_progress)`` with a live terminal view (per-foot Ĉ, source, sync lag)."""
+    from rich.live import Live
+    from rich.table import Table
+
+    from ddouble.robot import a1_constants as a1
+
+    def view(p: dict | None) -> Table:
+        table = Table(title=title, show_header=True)
+        for name in ("sim time", *a1.PAPER_LEG_NAMES, "command", "lag", "est. latency"):
+            table.add_column(name, justify="right")
+        if p:
+            c = p.get("c_hat") or [float("nan")] * 4
+            cells = [f"[bold red]{v:.2f}[/]" if v >= 0.2 else f"{v:.2f}" for v in c]
+            lat = p.get("estimate_latency_ms")
+            table.add_row(
+                f"{p['sim_time_s']:.1f} s",
+                *cells,
+                p.get("source", ""),
+                f"{p.get('step_lag', 0)} steps",
+                f"{lat:.1f} ms" if lat is not None else "-",
+            )
+        return table
+
+    with Live(view(None), refresh_per_second=8, transient=False) as live:
+        return fn(lambda p: live.update(view(p)))
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -462,7 +692,17 @@ def build_parser() -> argparse.ArgumentParser:
     scen.set_defaults(func=_cmd_scenarios)
 
     bench = sub.add_parser("bench", help="measure speed against the reference figures")
-    bench.add_argument("what", choices=["controller", "qp", "sync"], help="what to measure")
+    bench.add_argument(
+        "what",
+        choices=["controller", "qp", "sync", "perception", "a1-link"],
+        help="what to measure",
+    )
+    bench.add_argument(
+        "--model",
+        action="append",
+        metavar="PATH",
+        help="`perception`: a checkpoint to time (repeatable; default: every model, untrained)",
+    )
     bench.add_argument(
         "--duration",
         type=_positive_float,
@@ -520,6 +760,7 @@ def build_parser() -> argparse.ArgumentParser:
     real.add_argument("--connect", required=True, metavar="HOST:PORT")
     real.add_argument("--token", default="")
     real.add_argument("--real", default="sim", help="sim | mujoco | replay:PATH | a1")
+    _add_a1_args(real)
     real.add_argument("--duration", type=_positive_float, default=None, metavar="S")
     real.add_argument("--seed", type=int, default=0)
     real.add_argument(
@@ -533,11 +774,27 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help="wall-clock control period (default: 1000 / control rate)",
     )
+    real.add_argument(
+        "--no-reflex",
+        action="store_true",
+        help="record the estimator's ESTIMATEs but never act on them",
+    )
     add_scenario_args(real)
     real.set_defaults(func=_cmd_real_side)
 
+    est = sub.add_parser(
+        "estimator", help="the online collapsibility estimator (an observer of a synchronizer)"
+    )
+    est.add_argument("--connect", required=True, metavar="HOST:PORT")
+    est.add_argument("--token", default="")
+    est.add_argument("--model", default=None, metavar="PATH", help="default: the shipped model")
+    est.add_argument("--pair-every", type=int, default=10, metavar="K")
+    est.add_argument("--ready-file", default=None, help=argparse.SUPPRESS)
+    est.set_defaults(func=_cmd_estimator)
+
     run = sub.add_parser("run", help="real side + double + synchronizer on localhost")
-    run.add_argument("--real", default="sim", help="sim | mujoco | replay:PATH (default sim)")
+    run.add_argument("--real", default="sim", help="sim | mujoco | replay:PATH | a1 (default sim)")
+    _add_a1_args(run)
     run.add_argument("--no-sync", action="store_true", help="do not pace the double")
     run.add_argument(
         "--lockstep",
@@ -592,9 +849,87 @@ def build_parser() -> argparse.ArgumentParser:
     col.add_argument("--json", action="store_true")
     col.set_defaults(func=_cmd_collect)
 
-    demo = sub.add_parser("demo", help="the main job on its built-in default")
+    trn = sub.add_parser("train", help="train a collapsibility model on collected datasets")
+    trn.add_argument("--model", choices=["cnn", "gru", "rnn", "tcn"], default="cnn")
+    trn.add_argument(
+        "--data",
+        required=True,
+        action="extend",
+        nargs="+",
+        metavar="DIR",
+        help="dataset folder(s) (`ddouble collect --out`); each is split by trial on its own",
+    )
+    trn.add_argument(
+        "--out",
+        required=True,
+        metavar="PATH",
+        help="checkpoint: a folder (model.safetensors/.json/.md) or STEM.safetensors",
+    )
+    trn.add_argument("--epochs", type=int, default=100, help="maximum epochs (default 100)")
+    trn.add_argument("--lr", type=_positive_float, default=1e-4, help="Adam learning rate")
+    trn.add_argument("--seed", type=int, default=0)
+    trn.add_argument("--batch-size", type=int, default=64)
+    trn.add_argument(
+        "--patience",
+        type=int,
+        default=0,
+        help="early stopping on held-out validation trials after N epochs without gain (0 off)",
+    )
+    trn.add_argument(
+        "--val-fraction",
+        type=float,
+        default=0.15,
+        help="share of training trials held out for early stopping (with --patience)",
+    )
+    trn.add_argument("--threads", type=int, default=1, help="torch CPU threads (default 1)")
+    trn.add_argument("--loss", choices=["mse", "l1", "huber"], default="mse")
+    trn.add_argument("--json", action="store_true", help="no progress bar; print JSON")
+    trn.set_defaults(func=_cmd_train)
+
+    evl = sub.add_parser("evaluate", help="the paper's Table 1 (and more) for trained models")
+    evl.add_argument(
+        "--model", required=True, action="append", metavar="PATH", help="checkpoint (repeatable)"
+    )
+    evl.add_argument("--data", required=True, metavar="DIR", help="dataset folder")
+    evl.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    evl.add_argument(
+        "--split",
+        choices=["auto", "test", "all"],
+        default="auto",
+        help="trials to score: the models' test split of this dataset (auto/test) or all",
+    )
+    evl.add_argument("--timing-repeats", type=int, default=2000, metavar="N")
+    evl.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    evl.add_argument("--json", action="store_true", help="print summary.json")
+    evl.set_defaults(func=_cmd_evaluate)
+
+    emu = sub.add_parser("a1-emulator", help="an emulated A1 on UDP (PyBullet, true terrain)")
+    emu.add_argument("--host", default="127.0.0.1", help="bind address (default 127.0.0.1)")
+    emu.add_argument("--port", type=int, default=8007, help="UDP port (default 8007; 0: any)")
+    emu.add_argument("--imperfect", action="store_true", help="the real robot's imperfections")
+    emu.add_argument("--seed", type=int, default=0)
+    emu.add_argument("--start-pose", choices=["lying", "standing"], default="lying")
+    emu.add_argument(
+        "--duration",
+        type=_positive_float,
+        default=None,
+        metavar="S",
+        help="stop after S wall seconds (default: until Ctrl-C)",
+    )
+    emu.add_argument("--port-file", help=argparse.SUPPRESS)
+    add_scenario_args(emu)
+    emu.set_defaults(func=_cmd_a1_emulator)
+
+    demo = sub.add_parser(
+        "demo",
+        help="the main job: a soft patch and a hidden pit, the online estimator and the reflex",
+    )
     demo.add_argument("--out", metavar="DIR", help="run folder (default runs/demo)")
     demo.add_argument("--json", action="store_true", help="print the summary as JSON")
+    demo.add_argument("--real", default="sim", help="sim | mujoco (default sim)")
+    demo.add_argument("--model", default=None, metavar="PATH", help="default: the shipped model")
+    demo.add_argument("--no-reflex", action="store_true", help="estimate but never react")
+    demo.add_argument("--seed", type=int, default=0)
     demo.set_defaults(func=_cmd_demo)
     return parser
 

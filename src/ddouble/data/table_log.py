@@ -38,6 +38,13 @@ class TableLog:
     def columns(self) -> list[str]:
         return list(self._columns)
 
+    def add_column(self, name: str, values: Any) -> None:
+        """Add (or replace) a whole column of ``len(self)`` values."""
+        values = list(values)
+        if len(values) != self._rows:
+            raise ValueError(f"column {name!r} has {len(values)} values for {self._rows} rows")
+        self._columns[name] = values
+
     def to_arrow(self, metadata: dict[str, str] | None = None) -> pa.Table:
         table = pa.table({k: pa.array(v) for k, v in self._columns.items()})
         if metadata:

@@ -1,7 +1,10 @@
 """The networked runtimes: the real side and the double, each in its own process.
 
 * :func:`run_real_side` paces the real robot by the wall clock (its own control period),
-  publishes every step's state and every command change, and never waits for the host.
+  publishes every step's state and every change of the executed command, and never waits
+  for the host.  Its velocity command comes from a :class:`CommandMux`: the scenario's
+  script, operator COMMANDs from observers, and the collapsibility reflex fed by the
+  estimator's ESTIMATEs; the executed command is the one forwarded to the double.
 * :func:`run_double_side` runs the double on the scenario's derived ideal world with the
   same controller; with sync it computes step n only once granted (the real robot has
   reached n) and executes the command the real side executed at n; without sync it paces
@@ -12,9 +15,10 @@ from __future__ import annotations
 
 import signal
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
+from ddouble.control.command_mux import CommandMux, MuxConfig
 from ddouble.double.sides import (
     DOUBLE_EXTRAS,
     REAL_EXTRAS,
@@ -41,6 +45,9 @@ class RealSideConfig:
         loop_period_s: wall-clock period of the control loop (the controller always
             assumes 1 / control_rate: a real robot whose loop runs late keeps stepping by
             the nominal period, as the paper's A1 did at 2.5 ms).
+        reflex: act on estimates (False: estimates are only recorded; for runs that
+            measure what happens without the reflex).
+        mux: multiplexer settings (reflex threshold, gain, hold, clamps, timeouts).
     """
 
     spec: SideSpec
@@ -49,6 +56,8 @@ class RealSideConfig:
     token: str = ""
     duration_s: float = 8.0
     loop_period_s: float | None = None
+    reflex: bool = True
+    mux: MuxConfig = field(default_factory=MuxConfig)
 
 
 class _Stop:
@@ -84,8 +93,11 @@ def run_real_side(cfg: RealSideConfig) -> dict[str, Any]:
         side.close()
         raise TimeoutError("no START from the synchronizer within 60 s (is a double connected?)")
     n_steps = round(cfg.duration_s * rate)
-    last_cmd: Command | None = None
+    mux = CommandMux(cfg.mux)
+    last: tuple[Command, P.CommandSource] | None = None
     overruns = 0
+    estimates = 0
+    reflexes: list[dict[str, Any]] = []
     t0 = time.monotonic()
     n = 0
     try:
@@ -95,11 +107,23 @@ def run_real_side(cfg: RealSideConfig) -> dict[str, Any]:
             _sleep_until(t0 + n * period)
             if time.monotonic() - (t0 + n * period) > period:
                 overruns += 1
-            command = cfg.spec.scenario.command_at(n / rate)
-            if command != last_cmd:
-                link.publish(command_message(n, command, P.CommandSource.SCRIPT), n)
-                last_cmd = command
-            frame = side.step(n, command)
+            t = n / rate
+            mux.submit("script", cfg.spec.scenario.command_at(t), t)
+            for msg in link.take_commands():
+                if msg.source == P.CommandSource.OPERATOR:
+                    mux.submit("operator", command_from_message(msg), t)
+            for est in link.take_estimates():
+                estimates += 1
+                if cfg.reflex and mux.observe_collapsibility(est.c_hat, t):
+                    reflexes.append(
+                        {"step": n, "estimate_step": est.step, "c_hat": est.c_hat.tolist()}
+                    )
+            out = mux.select(t)
+            source = _SOURCES.get(out.source, P.CommandSource.SCRIPT)
+            if last != (out.command, source):
+                link.publish(command_message(n, out.command, source), n)
+                last = (out.command, source)
+            frame = side.step(n, out.command)
             link.publish(frame, n)
     finally:
         link.close()
@@ -111,7 +135,16 @@ def run_real_side(cfg: RealSideConfig) -> dict[str, Any]:
         "sync_lost_at_step": link.stats.lost_at_step,
         "sync_error": link.error,
         "fell": bool(side.fell),
+        "estimates_received": estimates,
+        "reflexes": reflexes,
     }
+
+
+_SOURCES = {
+    "script": P.CommandSource.SCRIPT,
+    "operator": P.CommandSource.OPERATOR,
+    "reflex": P.CommandSource.REFLEX,
+}
 
 
 @dataclass

@@ -20,9 +20,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from ddouble.data.table_log import TableLog
 from ddouble.double.record import CommandHistory, pair_row
 from ddouble.double.sides import DOUBLE_EXTRAS, REAL_EXTRAS
+from ddouble.robot import a1_constants as a1
 from ddouble.sync import protocol as P
 from ddouble.sync.client import ObserverLink
 
@@ -41,6 +44,11 @@ class SessionConfig:
         imperfect: give the simulated real robot its imperfections.
         real_loop_period_ms: wall-clock period of the real control loop (None: nominal).
         pair_every: log every k-th step.
+        model: path of the collapsibility model; runs the online estimator (None: no
+            estimator).
+        reflex: let the real side act on the estimates (the collapsibility reflex).
+        a1_address: ``HOST:PORT`` of the A1 or its emulator (``real == "a1"``).
+        a1_confirm: allow torque to a non-loopback A1.
     """
 
     scenario: str
@@ -52,14 +60,30 @@ class SessionConfig:
     imperfect: bool = True
     real_loop_period_ms: float | None = None
     pair_every: int = 10
+    model: str | None = None
+    reflex: bool = True
+    a1_address: str = ""
+    a1_confirm: bool = False
 
 
 @dataclass
 class SessionResult:
+    """A finished networked run.
+
+    Attributes:
+        log: one row per recorded pair (with ``c_hat_*`` / ``estimate_latency_ms``
+            columns when the estimator ran; NaN where a pair got no estimate).
+        events: (step, monotonic time, text) sync events.
+        exit_codes: per process.
+        wall_s: wall time of the run.
+        side_figures: the last JSON line each child printed (its figures), by name.
+    """
+
     log: TableLog
     events: list[tuple[int, float, str]]
     exit_codes: dict[str, int | None]
     wall_s: float
+    side_figures: dict[str, dict[str, Any]] = field(default_factory=dict)
 
 
 def _cli(*args: str) -> list[str]:
@@ -76,6 +100,9 @@ class Recorder(threading.Thread):
         self.log = TableLog()
         self.events: list[tuple[int, float, str]] = []
         self.commands = CommandHistory()
+        self.estimates: dict[int, P.Estimate] = {}
+        self.latest_estimate: P.Estimate | None = None
+        self.latest_source = P.CommandSource.SCRIPT
         self.pairs = 0
         self._halt = threading.Event()
         self._last_step: int | None = None
@@ -103,10 +130,44 @@ class Recorder(threading.Thread):
                 self.pairs += 1
             elif isinstance(msg, P.CommandMsg):
                 self.commands.add(msg)
+                self.latest_source = msg.source
+            elif isinstance(msg, P.Estimate):
+                self.estimates[msg.step] = msg
+                self.latest_estimate = msg
             elif isinstance(msg, P.Event):
                 self.events.append((msg.step, time.monotonic(), msg.text))
             elif isinstance(msg, P.Bye):
                 return
+
+    def merge_estimates(self) -> None:
+        """Add the estimates to the rows of the pairs they were computed from."""
+        if not len(self.log):
+            return
+        steps = self.log.column("step")
+        for i, leg in enumerate(a1.LEGS):
+            self.log.add_column(
+                f"c_hat_{leg}",
+                [float(e.c_hat[i]) if (e := self.estimates.get(int(s))) else np.nan for s in steps],
+            )
+        self.log.add_column(
+            "estimate_latency_ms",
+            [e.latency_s * 1e3 if (e := self.estimates.get(int(s))) else np.nan for s in steps],
+        )
+
+    def progress(self) -> dict[str, Any]:
+        """What a live view shows: simulated time, pairs, latest Ĉ, command source, lag."""
+        log = self.log
+        est = self.latest_estimate
+        return {
+            "pairs": self.pairs,
+            "sim_time_s": float(log.column("time_s")[-1]) if len(log) else 0.0,
+            "step_lag": int(log.column("step")[-1] - log.column("double_step")[-1])
+            if len(log)
+            else 0,
+            "c_hat": est.c_hat.tolist() if est is not None else None,
+            "estimate_latency_ms": est.latency_s * 1e3 if est is not None else None,
+            "source": self.latest_source.name.lower(),
+        }
 
     def stop(self) -> None:
         self._halt.set()
@@ -135,7 +196,8 @@ def run_session(
         server_args.append("--no-sync")
     procs: dict[str, subprocess.Popen] = {}
     env = {**os.environ, "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"}
-    logs = {name: open(tmp / f"{name}.log", "w") for name in ("server", "double", "real")}
+    names = ("server", "double", "real") + (("estimator",) if cfg.model else ())
+    logs = {name: open(tmp / f"{name}.log", "w") for name in names}
     recorder: Recorder | None = None
     try:
         procs["server"] = subprocess.Popen(
@@ -152,6 +214,25 @@ def run_session(
         address = f"127.0.0.1:{port}"
         recorder = Recorder("127.0.0.1", port, cfg.pair_every)
         recorder.start()
+        if cfg.model:
+            ready = tmp / "estimator.ready"
+            procs["estimator"] = subprocess.Popen(
+                _cli(
+                    "estimator",
+                    "--connect",
+                    address,
+                    "--model",
+                    cfg.model,
+                    "--pair-every",
+                    str(cfg.pair_every),
+                    "--ready-file",
+                    str(ready),
+                ),
+                env=env,
+                stdout=logs["estimator"],
+                stderr=subprocess.STDOUT,
+            )
+            _wait_for(ready, procs["estimator"], tmp / "estimator.log", "the estimator")
         scen = ["--scenario", cfg.scenario]
         for o in cfg.overrides:
             scen += ["--set", o]
@@ -177,26 +258,26 @@ def run_session(
             real_args.append("--no-imperfections")
         if cfg.real_loop_period_ms is not None:
             real_args += ["--loop-period-ms", str(cfg.real_loop_period_ms)]
+        if not cfg.reflex:
+            real_args.append("--no-reflex")
+        if cfg.a1_address:
+            real_args += ["--a1-address", cfg.a1_address]
+        if cfg.a1_confirm:
+            real_args.append("--a1-confirm")
         procs["real"] = subprocess.Popen(
             _cli(*real_args), env=env, stdout=logs["real"], stderr=subprocess.STDOUT
         )
         while procs["real"].poll() is None:
             time.sleep(0.1)
             if on_progress is not None:
-                on_progress(
-                    {
-                        "pairs": recorder.pairs,
-                        "sim_time_s": recorder.log.column("time_s")[-1]
-                        if len(recorder.log)
-                        else 0.0,
-                    }
-                )
+                on_progress(recorder.progress())
             if procs["double"].poll() is not None and procs["double"].returncode not in (0, None):
                 # The double died: the real side carries on (the log marks the gap).
                 pass
-        for name in ("double", "server"):
-            with contextlib.suppress(subprocess.TimeoutExpired):
-                procs[name].wait(timeout=10)
+        for name in ("double", "server", "estimator"):
+            if name in procs:
+                with contextlib.suppress(subprocess.TimeoutExpired):
+                    procs[name].wait(timeout=10)
     except KeyboardInterrupt:
         for proc in procs.values():
             if proc.poll() is None:
@@ -222,4 +303,28 @@ def run_session(
         )
         raise RuntimeError(f"run failed ({failed}):\n{details}")
     assert recorder is not None
-    return SessionResult(recorder.log, recorder.events, codes, time.monotonic() - t_start)
+    recorder.merge_estimates()
+    figures = {name: _last_json(tmp / f"{name}.log") for name in procs}
+    return SessionResult(
+        recorder.log, recorder.events, codes, time.monotonic() - t_start, figures
+    )
+
+
+def _wait_for(path: Path, proc: subprocess.Popen, log_path: Path, what: str) -> None:
+    deadline = time.monotonic() + 60
+    while not path.exists():
+        if proc.poll() is not None or time.monotonic() > deadline:
+            raise RuntimeError(f"{what} did not start: {log_path.read_text()[-2000:]}")
+        time.sleep(0.02)
+
+
+def _last_json(path: Path) -> dict[str, Any]:
+    """The last line of a child's output that is a JSON object (its figures)."""
+    import json
+
+    with contextlib.suppress(OSError):
+        for line in reversed(path.read_text().splitlines()):
+            if line.startswith("{"):
+                with contextlib.suppress(ValueError):
+                    return json.loads(line)
+    return {}

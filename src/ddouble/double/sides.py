@@ -58,10 +58,13 @@ class SideSpec:
     Attributes:
         scenario: the scenario (true terrain for the real side, derived ideal world for
             the double).
-        backend: ``sim`` (PyBullet), ``mujoco``, ``double`` (PyBullet, ideal world).
+        backend: ``sim`` (PyBullet), ``mujoco``, ``double`` (PyBullet, ideal world),
+            ``a1`` (the real A1 over UDP, or its emulator: ``ddouble a1-emulator``).
         imperfect: give the robot the real robot's imperfections (real side only).
         seed: seed of the imperfections.
         control_rate_hz: control rate.
+        a1_address: ``HOST:PORT`` of the A1 (backend ``a1``).
+        a1_confirm: allow torque to a non-loopback A1 (backend ``a1``).
     """
 
     scenario: Scenario
@@ -70,6 +73,8 @@ class SideSpec:
     seed: int = 0
     control_rate_hz: float = 500.0
     controller: ControllerConfig = field(default_factory=ControllerConfig)
+    a1_address: str = ""
+    a1_confirm: bool = False
 
 
 def make_robot(spec: SideSpec):
@@ -82,6 +87,18 @@ def make_robot(spec: SideSpec):
         start_xy_m=sc.start_xy_m,
         start_yaw_rad=sc.start_yaw_rad,
     )
+    if spec.backend == "a1":
+        from ddouble.hardware.a1_link import A1LinkConfig, A1Robot
+
+        if not spec.a1_address:
+            raise ValueError("backend a1 needs an address: --a1-address HOST:PORT")
+        return A1Robot(
+            A1LinkConfig.from_address(
+                spec.a1_address,
+                confirm_hardware=spec.a1_confirm,
+                control_rate_hz=spec.control_rate_hz,
+            )
+        )
     if spec.backend == "double":
         return PyBulletA1(sim_cfg, ideal_terrain(sc.terrain), Imperfections.none())
     imp = Imperfections(seed=spec.seed) if spec.imperfect else Imperfections.none()
@@ -95,7 +112,7 @@ def make_robot(spec: SideSpec):
                 "--real mujoco needs the MuJoCo extra: pip install 'ddouble[mujoco]'"
             ) from exc
         return MuJoCoA1(sim_cfg, sc.terrain, imp)
-    raise ValueError(f"unknown backend {spec.backend!r} (sim, mujoco, double)")
+    raise ValueError(f"unknown backend {spec.backend!r} (sim, mujoco, double, a1)")
 
 
 class Side:

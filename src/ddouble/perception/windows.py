@@ -346,9 +346,9 @@ def fit_normalizer(trials: list[Trial], spec: WindowSpec) -> Normalizer:
     """
     if not trials:
         raise WindowError("no training trials to compute normalisation statistics from")
-    feats = np.concatenate(
-        [features(t, spec).reshape(-1, spec.n_channels) for t in trials]
-    ).astype(np.float64)
+    feats = np.concatenate([features(t, spec).reshape(-1, spec.n_channels) for t in trials]).astype(
+        np.float64
+    )
     mean = feats.mean(axis=0)
     std = feats.std(axis=0)
     std = np.where(std > 1e-8, std, 1.0)

@@ -1,0 +1,10 @@
+"""The real Unitree A1 low-level link (UDP, 500 Hz) and a local emulator of it.
+
+* :mod:`ddouble.hardware.a1_packets` — the wire format (one table of offsets and scalings),
+  the CRC, and conversion to/from :class:`~ddouble.robot.types.RobotState` /
+  :class:`~ddouble.robot.types.JointCommand`.
+* :mod:`ddouble.hardware.a1_link` — :class:`A1Robot`, a ``RobotInterface`` over UDP with
+  safety on by default (confirmation flag, start-up ramp, limits, watchdog → damping).
+* :mod:`ddouble.hardware.emulator` — a UDP server speaking the same packets, backed by
+  PyBullet on a scenario's true terrain (``ddouble a1-emulator``).
+"""

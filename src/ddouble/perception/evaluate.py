@@ -1,0 +1,459 @@
+"""Evaluation (``ddouble evaluate``): the paper's Table 1 and more, Figs. 4 and 7.
+
+For every model, on the evaluation trials (by default the test trials of the models' split
+when the dataset is the one they were trained on; every trial of another dataset):
+
+* **MAE %** ``100 · mean |C_gt − Ĉ|`` per trial kind (collapsible / semi) and foot, pooled
+  over every sample of those trials from sample 25 on (the first with a full 0.5 s window;
+  all models are scored on the same samples).  Table 1 reports FR and BR (code RR).
+* **inference time** per estimate of all four feet, one thread: normalisation, the forward
+  pass(es) and the clamp from a raw window (4 per-foot windows in one batch for the paper
+  models, one whole-robot window for ours); median over repeats, ms.
+* **false-alarm rate**: share of samples (all feet) with Ĉ ≥ 0.2 where C_gt = 0.
+* **detection latency**: for each (trial, foot) whose C_gt exceeds 0.02 (the first contact
+  with soft ground: onset) and later reaches the 0.2 threshold (ground that *should*
+  trigger the reflex), time from the onset to the first sample at or after it with
+  Ĉ ≥ 0.2; median over those events (a missed detection counts as infinitely late).
+
+Outputs ``table.md``, ``summary.json``, ``fig7_estimates.png`` and ``fig4_discrepancy.png``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from ddouble.perception.train import Estimator, load_model
+from ddouble.perception.windows import Trial, features, load_trials
+from ddouble.robot import a1_constants as a1
+
+PAPER_TABLE1 = {
+    "cnn": {"FR_col": 7.06, "FR_semi": 2.65, "BR_col": 0.10, "BR_semi": 2.95, "ms": 2.51},
+    "gru": {"FR_col": 14.42, "FR_semi": 3.27, "BR_col": 5.29, "BR_semi": 4.72, "ms": 20.1},
+    "rnn": {"FR_col": 6.40, "FR_semi": 4.08, "BR_col": 0.16, "BR_semi": 2.88, "ms": 7.18},
+}
+PAPER_LEGS = a1.PAPER_LEG_NAMES  # FL, FR, BL, BR in code order
+KINDS = ("collapsible", "semi", "rigid")
+
+
+@dataclass
+class EvalConfig:
+    """Evaluation settings.
+
+    Attributes:
+        models: checkpoint paths.
+        data: dataset folder.
+        out: output folder.
+        split: ``auto`` (the models' test trials if the dataset is theirs, else all),
+            ``test`` (require the models' test trials) or ``all``.
+        threshold: detection / false-alarm threshold on Ĉ.
+        onset: C_gt above which a foot is on soft ground.
+        timing_repeats: timed estimates per model.
+        figures: write the PNG figures.
+    """
+
+    models: list[str]
+    data: str
+    out: str
+    split: str = "auto"
+    threshold: float = 0.2
+    onset: float = 0.02
+    timing_repeats: int = 2000
+    figures: bool = True
+
+
+class EvaluationError(ValueError):
+    """Models and dataset cannot be evaluated together; the message says why."""
+
+
+def _labels(estimators: list[Estimator], paths: list[str]) -> list[str]:
+    names = [e.name for e in estimators]
+    if len(set(names)) == len(names):
+        return names
+    return [f"{e.name} ({Path(p).name})" for e, p in zip(estimators, paths, strict=True)]
+
+
+def dataset_card(est: Estimator, checksum: str) -> dict[str, Any] | None:
+    """The entry of a model card's ``datasets`` whose manifest checksum is ``checksum``."""
+    for d in est.card.get("datasets", []):
+        if d.get("checksum") == checksum:
+            return d
+    return None
+
+
+def select_trials(estimators: list[Estimator], dataset, split: str) -> tuple[list[str], str]:
+    """The evaluation trial ids and a note on how they were chosen.
+
+    ``auto``: the models' test trials of this dataset if every model was trained on it
+    (intersection if their splits differ), else every trial; ``test``: require the former;
+    ``all``: every trial.
+
+    Raises:
+        EvaluationError: ``test`` for a model not trained on the dataset, a bad ``split``, or
+            models without a common test trial.
+    """
+    ids_all = [e["trial_id"] for e in dataset.trials]
+    cards = [dataset_card(e, dataset.checksum) for e in estimators]
+    same = [c is not None for c in cards]
+    if split == "all":
+        return ids_all, "all trials of the dataset"
+    if split not in ("auto", "test"):
+        raise EvaluationError(f"split must be auto, test or all, got {split!r}")
+    if not all(same):
+        if split == "test":
+            bad = [e.name for e, s in zip(estimators, same, strict=True) if not s]
+            raise EvaluationError(
+                f"models {bad} were trained on another dataset (manifest checksum differs "
+                f"from {dataset.root}); their test split does not apply (use --split all)"
+            )
+        return ids_all, "all trials (a dataset the models were not trained on)"
+    tests = [set(c["test_trials"]) for c in cards if c is not None]
+    common = set.intersection(*tests)
+    if not common:
+        raise EvaluationError("the models share no test trial (different split seeds?)")
+    note = "the models' test split"
+    if any(t != common for t in tests):
+        note += " (intersection: the models' splits differ)"
+    return [i for i in ids_all if i in common], note
+
+
+def time_inference(est: Estimator, window: np.ndarray, repeats: int = 2000) -> dict[str, float]:
+    """Wall time of one four-foot estimate (ms), one thread: median, p90 and forward only."""
+    prev = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        for _ in range(max(20, repeats // 20)):
+            est.estimate(window)
+        ts = np.empty(repeats)
+        for k in range(repeats):
+            t0 = time.perf_counter()
+            est.estimate(window)
+            ts[k] = time.perf_counter() - t0
+        xb = torch.from_numpy(est.normalizer.apply(window if window.ndim == 3 else window[None]))
+        tf = np.empty(repeats)
+        with torch.inference_mode():
+            for k in range(repeats):
+                t0 = time.perf_counter()
+                est.model(xb)
+                tf[k] = time.perf_counter() - t0
+    finally:
+        torch.set_num_threads(prev)
+    return {
+        "median_ms": float(np.median(ts) * 1e3),
+        "p90_ms": float(np.percentile(ts, 90) * 1e3),
+        "forward_median_ms": float(np.median(tf) * 1e3),
+    }
+
+
+def _mae(c_gt: np.ndarray, c_hat: np.ndarray) -> float:
+    return float(100.0 * np.mean(np.abs(c_gt - c_hat))) if c_gt.size else float("nan")
+
+
+def score_model(
+    trials: list[Trial],
+    estimates: dict[str, np.ndarray],
+    start: int,
+    threshold: float = 0.2,
+    onset: float = 0.02,
+) -> dict[str, Any]:
+    """Accuracy figures of one model's estimates (``estimates[trial_id]``: (T, 4) Ĉ)."""
+    mae: dict[str, dict[str, float]] = {}
+    mae_fr_lead: dict[str, dict[str, float]] = {}
+    for kind in KINDS:
+        sel = [t for t in trials if t.kind == kind]
+        if not sel:
+            continue
+        gt = [t.c_gt[start:] for t in sel]
+        est = [estimates[t.trial_id][start:] for t in sel]
+        g, e = np.concatenate(gt), np.concatenate(est)
+        mae[kind] = {leg: _mae(g[:, i], e[:, i]) for i, leg in enumerate(PAPER_LEGS)}
+        mae[kind]["all"] = _mae(g, e)
+        fr = [k for k, t in enumerate(sel) if t.lead == "FR"]
+        if fr:
+            g2 = np.concatenate([gt[k] for k in fr])
+            e2 = np.concatenate([est[k] for k in fr])
+            mae_fr_lead[kind] = {leg: _mae(g2[:, i], e2[:, i]) for i, leg in enumerate(PAPER_LEGS)}
+    g = np.concatenate([t.c_gt[start:] for t in trials])
+    e = np.concatenate([estimates[t.trial_id][start:] for t in trials])
+    rigid = g <= 0.0
+    false_alarm = float(100.0 * np.mean(e[rigid] >= threshold)) if rigid.any() else float("nan")
+    events = []
+    for t in trials:
+        c, chat = t.c_gt, estimates[t.trial_id]
+        for i in range(a1.N_LEGS):
+            on = np.flatnonzero(c[:, i] > onset)
+            on = on[on >= start]
+            if not len(on) or c[on[0] :, i].max() < threshold:
+                continue
+            hit = np.flatnonzero(chat[on[0] :, i] >= threshold)
+            latency = (t.time_s[on[0] + hit[0]] - t.time_s[on[0]]) * 1e3 if len(hit) else math.inf
+            events.append(
+                {"trial": t.trial_id, "kind": t.kind, "foot": PAPER_LEGS[i], "latency_ms": latency}
+            )
+    lat = np.array([ev["latency_ms"] for ev in events])
+    by_kind = {}
+    for kind in KINDS:
+        lk = np.array([ev["latency_ms"] for ev in events if ev["kind"] == kind])
+        if len(lk):
+            by_kind[kind] = float(np.median(lk))
+    return {
+        "mae_pct": mae,
+        "mae_pct_fr_lead_trials": mae_fr_lead,
+        "false_alarm_pct": false_alarm,
+        "rigid_samples": int(rigid.sum()),
+        "detection": {
+            "median_latency_ms": float(np.median(lat)) if len(lat) else float("nan"),
+            "median_latency_ms_by_kind": by_kind,
+            "events": len(events),
+            "missed": int(np.sum(~np.isfinite(lat))),
+            "per_event": events,
+        },
+    }
+
+
+def _pick(trials: list[Trial], kind: str) -> Trial | None:
+    sel = [t for t in trials if t.kind == kind]
+    fr = [t for t in sel if t.lead == "FR"]
+    return (fr or sel or [None])[0]
+
+
+def _before_soft_ground(trial: Trial) -> Trial | None:
+    """The part of a trial before any foot touches soft ground (a rigid-ground stand-in for
+    Fig. 4 when a dataset, like the paper's, has no rigid-only trial)."""
+    soft = np.flatnonzero((trial.c_gt > 0).any(axis=1))
+    end = int(soft[0]) if len(soft) else len(trial)
+    if end < 2:
+        return None
+    return Trial(
+        f"{trial.trial_id}[0:{trial.time_s[end - 1]:.2f} s]",
+        "rigid",
+        "",
+        trial.family,
+        trial.time_s[:end],
+        trial.disc[:end],
+        trial.c_gt[:end],
+    )
+
+
+def evaluate(cfg: EvalConfig) -> dict[str, Any]:
+    """Evaluate checkpoints on a dataset; write the table, summary and figures."""
+    from ddouble.data.collect import load_dataset
+
+    if not cfg.models:
+        raise EvaluationError("no model to evaluate")
+    estimators = [load_model(p) for p in cfg.models]
+    labels = _labels(estimators, cfg.models)
+    ds = load_dataset(cfg.data)
+    ids, note = select_trials(estimators, ds, cfg.split)
+    trials = load_trials(ds, ids)
+    start = max(e.spec.first_index for e in estimators)
+    out = Path(cfg.out)
+    out.mkdir(parents=True, exist_ok=True)
+    results: dict[str, Any] = {}
+    all_estimates: dict[str, dict[str, np.ndarray]] = {}
+    for label, est in zip(labels, estimators, strict=True):
+        estimates = {t.trial_id: est.estimate_trial(t) for t in trials}
+        all_estimates[label] = estimates
+        scores = score_model(trials, estimates, start, cfg.threshold, cfg.onset)
+        ref = trials[0]
+        window = est.latest_window(features(ref, est.spec), len(ref) - 1)
+        scores["inference"] = time_inference(est, window, cfg.timing_repeats)
+        scores["parameters"] = est.card.get("parameters")
+        scores["checkpoint"] = str(cfg.models[labels.index(label)])
+        scores["epochs_run"] = est.card.get("metrics", {}).get("epochs_run")
+        scores["train_time_s"] = est.card.get("metrics", {}).get("train_time_s")
+        scores["trained_on_this_dataset"] = dataset_card(est, ds.checksum) is not None
+        results[label] = scores
+    summary = {
+        "dataset": str(cfg.data),
+        "dataset_checksum": ds.checksum,
+        "trials": ids,
+        "trial_selection": note,
+        "scored_from_sample": start,
+        "threshold": cfg.threshold,
+        "onset": cfg.onset,
+        "models": results,
+        "paper_table1": PAPER_TABLE1,
+    }
+    (out / "summary.json").write_text(json.dumps(_jsonable(summary), indent=1) + "\n")
+    (out / "table.md").write_text(table_markdown(summary))
+    if cfg.figures:
+        from ddouble.perception import figures
+
+        col, semi = _pick(trials, "collapsible"), _pick(trials, "semi")
+        chosen = [t for t in (col, semi) if t is not None]
+        if chosen:
+            shown = {
+                k: {t.trial_id: v[t.trial_id] for t in chosen} for k, v in all_estimates.items()
+            }
+            figures.plot_estimates(chosen, shown, out / "fig7_estimates.png")
+            summary["fig7_trials"] = [t.trial_id for t in chosen]
+        every = load_trials(ds)
+        picks = {
+            "rigid": _pick(every, "rigid"),
+            "semi": _pick(every, "semi"),
+            "collapsible": _pick(every, "collapsible"),
+        }
+        if picks["rigid"] is None and picks["semi"] is not None:
+            picks["rigid"] = _before_soft_ground(picks["semi"])
+        figures.plot_discrepancy_image(picks, out / "fig4_discrepancy.png")
+        summary["fig4_trials"] = {k: (v.trial_id if v else None) for k, v in picks.items()}
+        (out / "summary.json").write_text(json.dumps(_jsonable(summary), indent=1) + "\n")
+    return summary
+
+
+def _jsonable(x):
+    if isinstance(x, dict):
+        return {k: _jsonable(v) for k, v in x.items()}
+    if isinstance(x, list | tuple):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, float) and not math.isfinite(x):
+        return None if math.isnan(x) else ("inf" if x > 0 else "-inf")
+    if isinstance(x, np.floating | np.integer):
+        return _jsonable(x.item())
+    return x
+
+
+def _f(x: float | None, digits: int = 2) -> str:
+    if x is None or (isinstance(x, float) and math.isnan(x)):
+        return "–"
+    if isinstance(x, float) and math.isinf(x):
+        return "missed"
+    return f"{x:.{digits}f}"
+
+
+def table_markdown(summary: dict[str, Any]) -> str:
+    """Table 1 and the extra figures as Markdown."""
+    models = summary["models"]
+    lines = [
+        "# Collapsibility estimation — Table 1",
+        "",
+        f"Dataset `{summary['dataset']}` (checksum `{summary['dataset_checksum'][:16]}…`), "
+        f"{len(summary['trials'])} evaluation trials ({summary['trial_selection']}); samples "
+        f"from index {summary['scored_from_sample']} (0.5 s) on.",
+        "",
+        "MAE % = 100 · mean |C_gt − Ĉ| over every sample of the trials of that kind. "
+        "Inference: one thread, all four feet, median.",
+        "",
+        "| model | params | FR col. | FR semi | BR col. | BR semi | inference ms |",
+        "|---|---:|---:|---:|---:|---:|---:|",
+    ]
+    for label, r in models.items():
+        m = r["mae_pct"]
+        lines.append(
+            f"| {label} | {r['parameters']:,} | {_f(m.get('collapsible', {}).get('FR'))} | "
+            f"{_f(m.get('semi', {}).get('FR'))} | {_f(m.get('collapsible', {}).get('BR'))} | "
+            f"{_f(m.get('semi', {}).get('BR'))} | {_f(r['inference']['median_ms'], 3)} |"
+        )
+    for name, p in PAPER_TABLE1.items():
+        lines.append(
+            f"| paper {name.upper()} | | {p['FR_col']:.2f} | {p['FR_semi']:.2f} | "
+            f"{p['BR_col']:.2f} | {p['BR_semi']:.2f} | {p['ms']:.2f} |"
+        )
+    lines += [
+        "",
+        "## All four feet (MAE %)",
+        "",
+        "| model | kind | FL | FR | BL | BR | all |",
+        "|---|---|---:|---:|---:|---:|---:|",
+    ]
+    for label, r in models.items():
+        for kind, m in r["mae_pct"].items():
+            lines.append(
+                f"| {label} | {kind} | " + " | ".join(_f(m[k]) for k in (*PAPER_LEGS, "all")) + " |"
+            )
+    if any(r["mae_pct_fr_lead_trials"] for r in models.values()):
+        lines += [
+            "",
+            "## FR-lead trials only (the paper's Fig. 7 setting, MAE %)",
+            "",
+            "| model | FR col. | FR semi | BR col. | BR semi |",
+            "|---|---:|---:|---:|---:|",
+        ]
+        for label, r in models.items():
+            m = r["mae_pct_fr_lead_trials"]
+            lines.append(
+                f"| {label} | {_f(m.get('collapsible', {}).get('FR'))} | "
+                f"{_f(m.get('semi', {}).get('FR'))} | {_f(m.get('collapsible', {}).get('BR'))} | "
+                f"{_f(m.get('semi', {}).get('BR'))} |"
+            )
+    lines += [
+        "",
+        f"## Reflex figures (threshold Ĉ ≥ {summary['threshold']})",
+        "",
+        "| model | false alarms % | median latency ms | col. | semi | events | missed | "
+        "forward ms | p90 ms |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|",
+    ]
+    for label, r in models.items():
+        d = r["detection"]
+        bk = d["median_latency_ms_by_kind"]
+        lines.append(
+            f"| {label} | {_f(r['false_alarm_pct'], 3)} | {_f(d['median_latency_ms'], 0)} | "
+            f"{_f(bk.get('collapsible'), 0)} | {_f(bk.get('semi'), 0)} | {d['events']} | "
+            f"{d['missed']} | {_f(r['inference']['forward_median_ms'], 3)} | "
+            f"{_f(r['inference']['p90_ms'], 3)} |"
+        )
+    lines += [
+        "",
+        "False alarms: share of samples with Ĉ ≥ threshold where C_gt = 0 (all feet). "
+        f"Latency: from the first sample with C_gt > {summary['onset']} to the first with "
+        "Ĉ ≥ threshold, for each (trial, foot) whose C_gt reaches the threshold; median.",
+        "",
+    ]
+    return "\n".join(lines)
+
+
+def print_report(summary: dict[str, Any]) -> None:
+    """Print Table 1 and the reflex figures (rich)."""
+    from rich.console import Console
+    from rich.table import Table
+
+    console = Console()
+    t = Table(title="Table 1 — MAE % (test trials), inference ms (1 thread, 4 feet)")
+    for col in ("model", "params", "FR col.", "FR semi", "BR col.", "BR semi", "ms"):
+        t.add_column(col, justify="left" if col == "model" else "right")
+    for label, r in summary["models"].items():
+        m = r["mae_pct"]
+        t.add_row(
+            label,
+            f"{r['parameters']:,}",
+            _f(m.get("collapsible", {}).get("FR")),
+            _f(m.get("semi", {}).get("FR")),
+            _f(m.get("collapsible", {}).get("BR")),
+            _f(m.get("semi", {}).get("BR")),
+            _f(r["inference"]["median_ms"], 3),
+        )
+    for name, p in PAPER_TABLE1.items():
+        t.add_row(
+            f"paper {name.upper()}",
+            "",
+            f"{p['FR_col']:.2f}",
+            f"{p['FR_semi']:.2f}",
+            f"{p['BR_col']:.2f}",
+            f"{p['BR_semi']:.2f}",
+            f"{p['ms']:.2f}",
+        )
+    console.print(t)
+    r2 = Table(title=f"Reflex figures (Ĉ ≥ {summary['threshold']})")
+    for col in ("model", "false alarms %", "median latency ms", "events", "missed", "all-feet MAE"):
+        r2.add_column(col, justify="left" if col == "model" else "right")
+    for label, r in summary["models"].items():
+        d = r["detection"]
+        allm = ", ".join(f"{k[:4]} {_f(v['all'])}" for k, v in r["mae_pct"].items())
+        r2.add_row(
+            label,
+            _f(r["false_alarm_pct"], 3),
+            _f(d["median_latency_ms"], 0),
+            str(d["events"]),
+            str(d["missed"]),
+            allm,
+        )
+    console.print(r2)

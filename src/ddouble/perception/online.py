@@ -1,0 +1,232 @@
+"""Online collapsibility: an observer of the synchronizer's step-aligned pairs.
+
+:class:`OnlineEstimator` keeps the last window of 50 Hz samples (discrepancy s_n, the real
+robot's contacts and foot forces) and gives Ĉ for each foot at every sample, exactly as
+the offline evaluation does on the same samples (:meth:`Estimator.estimate_trial`): the
+window ending at the newest sample, causal.  A gap in the stream (pairs lost while the
+double was away) empties the window: an estimate never mixes samples from both sides of
+a gap.
+
+:func:`run_estimator` is the observer process (``ddouble estimator``): it subscribes to
+PAIRs, estimates, and sends ESTIMATE frames back through the synchronizer to the real
+side (whose command multiplexer runs the reflex) and to the other observers (the log,
+the live view).  Latency is measured from the real state's wall time to the estimate's
+(one clock: both sides on one machine; across machines it includes their clock offset).
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ddouble.double.discrepancy import STATE_NAMES, discrepancy
+from ddouble.perception.windows import Trial, features
+from ddouble.robot import a1_constants as a1
+from ddouble.sync import protocol as P
+
+log = logging.getLogger(__name__)
+
+_FORCE = slice(STATE_NAMES.index("foot_force_FL_n"), STATE_NAMES.index("foot_force_RR_n") + 1)
+
+#: Where ``make model`` puts the shipped model (relative to the project root).
+DEFAULT_MODEL_NAME = "default.safetensors"
+
+
+def default_model_path() -> Path:
+    """The shipped model: ``$DDOUBLE_MODEL`` if set, else ``models/default.safetensors``
+    of the source tree (searched upwards from this package and from the working folder)."""
+    import os
+
+    env = os.environ.get("DDOUBLE_MODEL")
+    if env:
+        return Path(env)
+    here = Path(__file__).resolve()
+    for root in [Path.cwd(), *here.parents]:
+        candidate = root / "models" / DEFAULT_MODEL_NAME
+        if candidate.is_file():
+            return candidate
+    return Path("models") / DEFAULT_MODEL_NAME
+
+
+class OnlineEstimator:
+    """Ĉ per foot from a stream of paired samples (one call per 50 Hz sample).
+
+    Args:
+        estimator: a trained :class:`ddouble.perception.train.Estimator`.
+    """
+
+    def __init__(self, estimator: Any) -> None:
+        self.estimator = estimator
+        spec = estimator.spec
+        self.length = spec.length
+        #: Samples needed before the first estimate (the offline first window end + 1).
+        self.min_samples = max(spec.first_index + 1, 1)
+        self._disc: deque[np.ndarray] = deque(maxlen=self.length)
+        self._contact: deque[np.ndarray] = deque(maxlen=self.length)
+        self._force: deque[np.ndarray] = deque(maxlen=self.length)
+        self._count = 0
+        self.resets = 0
+
+    def reset(self) -> None:
+        """Forget the window (after a gap)."""
+        self._disc.clear()
+        self._contact.clear()
+        self._force.clear()
+        self._count = 0
+        self.resets += 1
+
+    def push(
+        self,
+        disc: np.ndarray,
+        contact: np.ndarray,
+        real_force_n: np.ndarray,
+        gap_before: bool = False,
+    ) -> np.ndarray | None:
+        """Add one sample; return Ĉ (4,) in code leg order, or None while the window fills.
+
+        Args:
+            disc: (31,) discrepancy s_n = X_real − X_double.
+            contact: (4,) the real robot's contact flags.
+            real_force_n: (4,) the real robot's foot forces, N.
+            gap_before: samples are missing before this one (the window restarts).
+
+        A sample with a non-finite number is skipped (None) and empties the window, so
+        that no later estimate is computed from it.
+        """
+        disc = np.asarray(disc, float)
+        if not (np.isfinite(disc).all() and np.isfinite(real_force_n).all()):
+            log.warning("non-finite discrepancy sample skipped; window restarted")
+            self.reset()
+            return None
+        if gap_before and self._count:
+            self.reset()
+        self._disc.append(disc)
+        self._contact.append(np.asarray(contact, float))
+        self._force.append(np.asarray(real_force_n, float))
+        self._count += 1
+        if self._count < self.min_samples:
+            return None
+        n = len(self._disc)
+        trial = Trial(
+            trial_id="online",
+            kind="",
+            lead="",
+            family="",
+            time_s=np.zeros(n),
+            disc=np.stack(self._disc),
+            c_gt=np.zeros((n, a1.N_LEGS)),
+            contact=np.stack(self._contact),
+            real_force=np.stack(self._force),
+        )
+        feats = features(trial, self.estimator.spec)
+        window = self.estimator.latest_window(feats, n - 1)
+        return np.clip(np.asarray(self.estimator.estimate(window), float).reshape(-1), 0.0, 1.0)
+
+    def push_pair(self, pair: P.Pair, gap_before: bool = False) -> np.ndarray | None:
+        """:meth:`push` from a synchronizer PAIR."""
+        real = pair.real.vector
+        return self.push(
+            discrepancy(real, pair.double.vector),
+            pair.real.contact.astype(float),
+            real[_FORCE],
+            gap_before,
+        )
+
+
+@dataclass
+class EstimatorStats:
+    """What the estimator observer did.
+
+    Attributes:
+        pairs: pairs received.
+        estimates: estimates sent.
+        latency_s: per estimate, real state's wall time → estimate sent.
+        compute_s: per estimate, time spent estimating.
+        resets: window restarts (gaps, non-finite samples).
+    """
+
+    pairs: int = 0
+    estimates: int = 0
+    latency_s: list[float] = field(default_factory=list)
+    compute_s: list[float] = field(default_factory=list)
+    resets: int = 0
+
+    def summary(self) -> dict[str, Any]:
+        lat = np.asarray(self.latency_s) * 1e3
+        comp = np.asarray(self.compute_s) * 1e3
+        return {
+            "pairs": self.pairs,
+            "estimates": self.estimates,
+            "window_resets": self.resets,
+            "latency_median_ms": float(np.median(lat)) if lat.size else None,
+            "latency_p99_ms": float(np.percentile(lat, 99)) if lat.size else None,
+            "compute_median_ms": float(np.median(comp)) if comp.size else None,
+            "compute_p99_ms": float(np.percentile(comp, 99)) if comp.size else None,
+        }
+
+
+def run_estimator(
+    host: str,
+    port: int,
+    model: str | Path | Any,
+    token: str = "",
+    pair_every: int = 10,
+    max_pairs: int | None = None,
+    on_connected: Callable[[], None] | None = None,
+) -> EstimatorStats:
+    """Observe a synchronizer until it goes away; send an ESTIMATE for every pair.
+
+    Args:
+        host, port, token: the synchronizer.
+        model: path of a trained model (see :func:`ddouble.perception.train.load_model`),
+            or an already loaded ``Estimator``.
+        pair_every: the synchronizer's pair spacing in control steps (gap detection).
+        max_pairs: stop after this many pairs (None: until the synchronizer closes).
+        on_connected: called once subscribed (the model is loaded by then).
+    """
+    from ddouble.perception.train import load_model
+    from ddouble.sync.client import ObserverLink
+
+    online = OnlineEstimator(load_model(model) if isinstance(model, str | Path) else model)
+    link = ObserverLink(host, port, token)
+    if on_connected is not None:
+        on_connected()
+    stats = EstimatorStats()
+    last_step: int | None = None
+    try:
+        while max_pairs is None or stats.pairs < max_pairs:
+            try:
+                msg = link.recv(1.0)
+            except ConnectionError:
+                break
+            if isinstance(msg, P.Bye):
+                break
+            if not isinstance(msg, P.Pair):
+                continue
+            stats.pairs += 1
+            gap = last_step is not None and msg.step - last_step > 1.5 * pair_every
+            last_step = msg.step
+            t0 = time.monotonic()
+            c_hat = online.push_pair(msg, gap)
+            if c_hat is None:
+                continue
+            now = time.monotonic()
+            latency = now - msg.real.wall_time_s
+            try:
+                link.send_estimate(P.Estimate(msg.step, c_hat, latency))
+            except OSError:
+                break
+            stats.estimates += 1
+            stats.latency_s.append(latency)
+            stats.compute_s.append(now - t0)
+    finally:
+        stats.resets = online.resets
+        link.close()
+    return stats

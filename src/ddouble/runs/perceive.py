@@ -1,0 +1,302 @@
+"""The main job: a networked run with the online estimator and the reflex, and its figures.
+
+:func:`run_perceive` starts the synchronizer, the double, the (simulated or emulated)
+real robot and the online estimator as separate processes on localhost
+(:func:`ddouble.double.session.run_session`), and :func:`perception_summary` turns the
+recorded log into what a person wants to know: how well Ĉ tracked C_gt per foot (MAE %),
+how fast the collapse was detected, whether the reflex fired and kept the robot out,
+false alarms, the stiffness baseline on the same run, and the sync figures.
+
+Definitions (all on the 50 Hz log):
+
+* MAE % per foot: 100 · mean |Ĉ − C_gt| over the samples that have an estimate.
+* onset: the first sample where any foot's C_gt reaches the threshold (0.2);
+  detection latency: time from the onset to the first Ĉ ≥ threshold at or after it.
+* a false alarm: a rising edge of max Ĉ ≥ threshold at a sample where no foot's C_gt has
+  reached half the threshold within the preceding 0.5 s.
+* ``entered_collapse``: a foot sank a full x_max (C_gt = 1) or the robot fell.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from ddouble.data.table_log import TableLog
+from ddouble.double.discrepancy import STATE_NAMES
+from ddouble.double.session import SessionConfig, SessionResult, run_session
+from ddouble.double.summary import summarize_run
+from ddouble.perception.stiffness import StiffnessEstimator, stiffness_mae_percent
+from ddouble.robot import a1_constants as a1
+from ddouble.sim.terrain import RIGID_STIFFNESS_N_M
+
+#: Where the demo's scenario lives (``src/ddouble/scenarios/demo.toml``).
+DEMO_SCENARIO = "demo"
+
+
+@dataclass
+class PerceiveConfig:
+    """A run of the main job.
+
+    Attributes:
+        scenario: scenario name or TOML path.
+        overrides: scenario overrides (``key=value``).
+        real: ``sim``, ``mujoco``, ``replay:PATH`` (or ``a1`` where available).
+        model: collapsibility model (None: the shipped model).
+        reflex: let the real side act on the estimates.
+        duration_s: simulated time (None: the scenario's).
+        seed: seed of the real robot's imperfections.
+        imperfect: give the simulated real robot its imperfections.
+        threshold: Ĉ at which a foot counts as on collapsing ground (the reflex's).
+        extra_real_args: passed to the session (e.g. the A1 address).
+    """
+
+    scenario: str = DEMO_SCENARIO
+    overrides: list[str] = field(default_factory=list)
+    real: str = "sim"
+    model: str | None = None
+    reflex: bool = True
+    duration_s: float | None = None
+    seed: int = 0
+    imperfect: bool = True
+    threshold: float = 0.2
+
+
+@dataclass
+class PerceiveResult:
+    """A finished run: the log (with Ĉ and k̂ columns), its figures, the session."""
+
+    log: TableLog
+    summary: dict[str, Any]
+    session: SessionResult
+
+
+def run_perceive(
+    cfg: PerceiveConfig, on_progress: Callable[[dict[str, Any]], None] | None = None
+) -> PerceiveResult:
+    """Run the whole system once; return the log and its figures."""
+    from ddouble.perception.online import default_model_path
+
+    model = cfg.model or str(default_model_path())
+    session = run_session(
+        SessionConfig(
+            scenario=cfg.scenario,
+            overrides=list(cfg.overrides),
+            real=cfg.real,
+            sync=True,
+            duration_s=cfg.duration_s,
+            seed=cfg.seed,
+            imperfect=cfg.imperfect,
+            model=model,
+            reflex=cfg.reflex,
+        ),
+        on_progress,
+    )
+    log = session.log
+    add_stiffness_columns(log)
+    summary = perception_summary(log, session, cfg.threshold)
+    summary.update(
+        {
+            "scenario": cfg.scenario,
+            "real": cfg.real,
+            "model": model,
+            "reflex_enabled": cfg.reflex,
+            "seed": cfg.seed,
+            "wall_s": session.wall_s,
+        }
+    )
+    return PerceiveResult(log, summary, session)
+
+
+def add_stiffness_columns(log: TableLog) -> None:
+    """Run the stiffness baseline over the real robot's rows; add ``k_hat_{leg}_n_m``."""
+    if len(log) == 0 or "real_est_z_m" not in log.columns():
+        return
+    est = StiffnessEstimator()
+    legs = a1.LEGS
+    q = np.stack([log.column(f"real_{n}") for n in STATE_NAMES[3:15]], axis=1)
+    tau = np.stack(
+        [log.column(f"real_tau_{n.removesuffix('_joint')}_nm") for n in a1.JOINT_NAMES], axis=1
+    )
+    rpy = np.stack([log.column(f"real_{n}") for n in STATE_NAMES[0:3]], axis=1)
+    pos = np.stack([log.column(f"real_est_{a}_m") for a in "xyz"], axis=1)
+    stance = np.stack([log.column(f"real_stance_{leg}") > 0.5 for leg in legs], axis=1)
+    k_hat = np.array([est.update(q[i], tau[i], rpy[i], pos[i], stance[i]) for i in range(len(q))])
+    for i, leg in enumerate(legs):
+        log.add_column(f"k_hat_{leg}_n_m", k_hat[:, i])
+
+
+def _edges(mask: np.ndarray) -> np.ndarray:
+    """Indices where ``mask`` turns True."""
+    m = np.asarray(mask, bool)
+    return np.flatnonzero(m & ~np.concatenate([[False], m[:-1]]))
+
+
+def perception_summary(
+    log: TableLog, session: SessionResult | None, threshold: float = 0.2
+) -> dict[str, Any]:
+    """Figures of a run with the estimator (see the module docstring for definitions)."""
+    events = session.events if session is not None else []
+    out = summarize_run(log, events, sync=True, lockstep=False)
+    if len(log) == 0:
+        return out
+    t = log.column("time_s")
+    cols = log.columns()
+    c_gt = np.stack([log.column(f"real_c_gt_{leg}") for leg in a1.LEGS], axis=1)
+    has_hat = "c_hat_FL" in cols
+    c_hat = (
+        np.stack([log.column(f"c_hat_{leg}") for leg in a1.LEGS], axis=1)
+        if has_hat
+        else np.full_like(c_gt, np.nan)
+    )
+    valid = np.isfinite(c_hat).all(axis=1)
+    out["estimates_logged"] = int(valid.sum())
+    for i, (leg, paper) in enumerate(zip(a1.LEGS, a1.PAPER_LEG_NAMES, strict=True)):
+        out[f"mae_percent_{paper}"] = (
+            float(100 * np.mean(np.abs(c_hat[valid, i] - c_gt[valid, i]))) if valid.any() else None
+        )
+        out[f"c_hat_max_{paper}"] = float(np.nanmax(c_hat[:, i])) if valid.any() else None
+        k_col = f"k_hat_{leg}_n_m"
+        if k_col in cols:
+            k_gt = np.minimum(log.column(f"real_k_gt_{leg}_n_m"), RIGID_STIFFNESS_N_M)
+            out[f"stiffness_mae_percent_{paper}"] = stiffness_mae_percent(k_gt, log.column(k_col))
+    maes = [out[f"mae_percent_{p}"] for p in a1.PAPER_LEG_NAMES]
+    out["mae_percent_mean"] = float(np.mean(maes)) if all(m is not None for m in maes) else None
+    if "k_hat_FL_n_m" in cols:
+        out["stiffness_mae_percent_mean"] = float(
+            np.mean([out[f"stiffness_mae_percent_{p}"] for p in a1.PAPER_LEG_NAMES])
+        )
+    gt_hit = c_gt.max(axis=1) >= threshold
+    hat_hit = np.where(valid, np.nan_to_num(c_hat).max(axis=1) >= threshold, False)
+    onset = int(np.argmax(gt_hit)) if gt_hit.any() else None
+    out["collapse_onset_s"] = float(t[onset]) if onset is not None else None
+    detected = None
+    if onset is not None:
+        after = np.flatnonzero(hat_hit[onset:])
+        detected = onset + int(after[0]) if after.size else None
+    out["detected"] = detected is not None
+    out["detection_time_s"] = float(t[detected]) if detected is not None else None
+    out["detection_latency_s"] = (
+        float(t[detected] - t[onset]) if detected is not None and onset is not None else None
+    )
+    # The first estimate at or above the threshold, whatever the ground truth said.
+    first_alarm = np.flatnonzero(hat_hit)
+    out["first_alarm_s"] = float(t[first_alarm[0]]) if first_alarm.size else None
+    recent = np.zeros(len(t), bool)
+    near = c_gt.max(axis=1) >= threshold / 2
+    for i in np.flatnonzero(near):
+        recent[i : np.searchsorted(t, t[i] + 0.5, side="right")] = True
+    alarms = _edges(hat_hit)
+    out["alarms"] = int(alarms.size)
+    out["false_alarms"] = int(np.sum(~recent[alarms]))
+    sinking = c_gt.max(axis=1) >= 1.0
+    real_figs = session.side_figures.get("real", {}) if session is not None else {}
+    fell = bool(real_figs.get("fell", False))
+    out["fell"] = fell
+    out["entered_collapse"] = bool(sinking.any() or fell)
+    reflexes = real_figs.get("reflexes", [])
+    out["reflex_count"] = len(reflexes)
+    steps = log.column("step")
+    rate = float(steps[-1] / t[-1]) if t[-1] > 0 else 500.0  # control rate, Hz
+    out["first_reflex_s"] = reflexes[0]["step"] / rate if reflexes else None
+    out["reflex_kept_out"] = bool(reflexes) and not out["entered_collapse"]
+    est_figs = session.side_figures.get("estimator", {}) if session is not None else {}
+    for key in ("latency_median_ms", "latency_p99_ms", "compute_median_ms", "compute_p99_ms"):
+        out[f"estimator_{key}"] = est_figs.get(key)
+    if "cmd_source" in cols:
+        out["reflex_command_s"] = float(np.sum(log.column("cmd_source") == 2) / 50.0)
+    return out
+
+
+#: The figures a report shows first, in order.
+HEADLINE_KEYS = [
+    "scenario",
+    "real",
+    "reflex_enabled",
+    "simulated_s",
+    "fell",
+    "entered_collapse",
+    "reflex_count",
+    "first_reflex_s",
+    "reflex_kept_out",
+    "collapse_onset_s",
+    "detection_latency_s",
+    "alarms",
+    "false_alarms",
+    *(f"mae_percent_{p}" for p in a1.PAPER_LEG_NAMES),
+    "mae_percent_mean",
+    "stiffness_mae_percent_mean",
+    "estimator_latency_median_ms",
+    "estimator_latency_p99_ms",
+    "estimator_compute_median_ms",
+    "step_lag_p99",
+    "double_ahead_pairs",
+    "real_loop_mean_ms",
+    "double_loop_mean_ms",
+    "fr_hip_q_pearson_run",
+    "fr_hip_dq_pearson_run",
+]
+
+
+def script_vx(log: TableLog, scenario: str, overrides: list[str]) -> np.ndarray | None:
+    """The scenario's scripted forward command at each log row (what the operator asked)."""
+    from ddouble.sim.scenario import ScenarioError, load_scenario
+
+    try:
+        sc = load_scenario(scenario, overrides)
+    except (ScenarioError, FileNotFoundError):
+        return None
+    return np.array([sc.command_at(float(t)).vx_m_s for t in log.column("time_s")])
+
+
+def write_run_folder(result: PerceiveResult, cfg: PerceiveConfig, out) -> list:
+    """Write the log, the plots and ``report.html`` of a run into ``out``; return paths."""
+    import json
+    from pathlib import Path
+
+    from ddouble.report.html import image_tag, summary_table, write_report
+    from ddouble.report.perception_plots import plot_perception
+    from ddouble.report.run_plots import plot_run
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    log = result.log
+    paths = [
+        log.write(
+            out / "log.parquet",
+            {
+                "summary": json.dumps(result.summary, default=str),
+                "events": json.dumps(result.session.events),
+            },
+        )
+    ]
+    percep = plot_perception(log, out, cfg.threshold, script_vx(log, cfg.scenario, cfg.overrides))
+    sync = plot_run(log, out)
+    s = result.summary
+    verdict = (
+        "the reflex kept the robot out of the collapsing ground"
+        if s.get("reflex_kept_out")
+        else (
+            "the robot went into the collapsing ground"
+            if s.get("entered_collapse")
+            else "no collapsing ground was met"
+        )
+    )
+    sections = [
+        ("Headline figures", summary_table(s, HEADLINE_KEYS)),
+        ("Collapsibility and reflex", "".join(image_tag(p) for p in percep)),
+        ("Synchronisation and discrepancy", "".join(image_tag(p) for p in sync)),
+        ("All figures", summary_table(s)),
+    ]
+    paths.append(
+        write_report(
+            out / "report.html",
+            f"ddouble — {cfg.scenario} ({cfg.real})",
+            sections,
+            intro=f"Real robot: {cfg.real}; reflex {'on' if cfg.reflex else 'off'}; {verdict}.",
+        )
+    )
+    return paths + percep + sync

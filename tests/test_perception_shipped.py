@@ -1,0 +1,59 @@
+"""The shipped default model (``make model``) loads and is sane on a freshly simulated trial.
+
+The trial is demo-like and not in any training set (its own seed and speed): the A1 trots at
+0.8 m/s with the FR foot entering a collapsible tile.  One lockstep run of 4 s.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from ddouble.data.protocols import _tile_trial
+from ddouble.perception.train import load_model
+from ddouble.perception.windows import trial_from_table
+
+DEFAULT_MODEL = Path(__file__).resolve().parents[1] / "models" / "default.safetensors"
+
+pytestmark = pytest.mark.skipif(
+    not DEFAULT_MODEL.is_file(), reason="no shipped model (run `make model`)"
+)
+
+
+@pytest.fixture(scope="module")
+def fresh_trial():
+    from ddouble.double.lockstep import LockstepConfig, run_lockstep
+
+    spec = _tile_trial("fresh_FR_col", "test", "collapsible", "FR", 300.0, 30.0, 4.0, 12345, 0.8)
+    result = run_lockstep(LockstepConfig(spec.build(), "sim", True, spec.seed, spec.duration_s))
+    entry = {"trial_id": spec.trial_id, "spec": spec.to_dict()}
+    return trial_from_table(result.log.to_arrow(), entry)
+
+
+def test_shipped_model_loads_with_its_card() -> None:
+    est = load_model(DEFAULT_MODEL)
+    assert est.card["parameters"] > 0
+    assert {d["protocol"] for d in est.card["datasets"]} >= {"randomized"}
+    assert est.estimate(np.zeros(_window_shape(est), np.float32)).shape == (4,)
+
+
+def _window_shape(est) -> tuple[int, ...]:
+    s = est.spec
+    return (4, s.n_channels, s.length) if s.layout == "foot" else (s.n_channels, s.length)
+
+
+def test_shipped_model_is_sane_on_a_fresh_collapsible_trial(fresh_trial) -> None:
+    est = load_model(DEFAULT_MODEL)
+    c_hat = est.estimate_trial(fresh_trial)
+    start = est.spec.first_index
+    gt, e = fresh_trial.c_gt[start:], c_hat[start:]
+    assert gt[:, 1].max() >= 0.5, "the FR foot should sink into the collapsible tile"
+    mae = 100.0 * np.abs(gt - e).mean()
+    assert mae < 10.0
+    onset = int(np.flatnonzero(fresh_trial.c_gt[:, 1] > 0.02)[0])
+    hits = np.flatnonzero(c_hat[onset:, 1] >= 0.2)
+    assert len(hits) and hits[0] <= 10, "FR collapse detected within 0.2 s of its onset"
+    rigid = gt == 0
+    assert np.mean(e[rigid] >= 0.2) < 0.03
