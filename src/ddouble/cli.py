@@ -178,6 +178,18 @@ def _cmd_sync_server(args: argparse.Namespace) -> int:
     return 0
 
 
+def _camera(args: argparse.Namespace, name: str):
+    from ddouble.double.runtime import Camera
+
+    times = tuple(_parse_times(args.snapshots)) if args.snapshots else ()
+    return Camera(times, args.snapshot_dir or ".", name)
+
+
+def _add_camera_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--snapshots", metavar="T1,T2,...", help="pictures at these simulated times")
+    p.add_argument("--snapshot-dir", default=None, metavar="DIR", help="where (default .)")
+
+
 def _cmd_double(args: argparse.Namespace) -> int:
     from ddouble.double.runtime import DoubleSideConfig, run_double_side
     from ddouble.double.sides import SideSpec
@@ -188,7 +200,12 @@ def _cmd_double(args: argparse.Namespace) -> int:
         host, port = parse_address(args.connect)
         out = run_double_side(
             DoubleSideConfig(
-                SideSpec(scenario, "double", False), host, port, args.token, sync=not args.no_sync
+                SideSpec(scenario, "double", False),
+                host,
+                port,
+                args.token,
+                sync=not args.no_sync,
+                camera=_camera(args, "double"),
             )
         )
     except (ValueError, ConnectionError, TimeoutError) as exc:
@@ -236,7 +253,14 @@ def _cmd_real_side(args: argparse.Namespace) -> int:
     try:
         out = run_real_side(
             RealSideConfig(
-                spec, host, port, args.token, duration, period, reflex=not args.no_reflex
+                spec,
+                host,
+                port,
+                args.token,
+                duration,
+                period,
+                reflex=not args.no_reflex,
+                camera=_camera(args, "real"),
             )
         )
     except (ValueError, ImportError, ConnectionError, TimeoutError) as exc:
@@ -303,6 +327,26 @@ def _cmd_run(args: argparse.Namespace) -> int:
             )
             return 2
     out = Path(args.out) if args.out else None
+    if args.model is not None:
+        if args.lockstep or args.no_sync:
+            print(
+                "ddouble run: error: --model runs over the synchronizer (no --lockstep, --no-sync)",
+                file=sys.stderr,
+            )
+            return 2
+        from ddouble.runs.perceive import PerceiveConfig
+
+        cfg = PerceiveConfig(
+            scenario=args.scenario,
+            overrides=args.set,
+            real=args.real,
+            model=None if args.model == "default" else args.model,
+            reflex=not args.no_reflex,
+            duration_s=args.duration,
+            seed=args.seed,
+            imperfect=not args.no_imperfections,
+        )
+        return _perceive(cfg, out, args.json, f"ddouble run {args.scenario}")
     if args.lockstep:
         from ddouble.double.lockstep import LockstepConfig, run_lockstep
 
@@ -544,6 +588,7 @@ def _cmd_demo(args: argparse.Namespace) -> int:
         model=args.model,
         reflex=not args.no_reflex,
         seed=args.seed,
+        snapshots_s=(2.6, 5.8, 7.0),
     )
     return _perceive(cfg, Path(args.out or "runs/demo"), args.json, "ddouble demo")
 
@@ -576,16 +621,42 @@ def _perceive(cfg, out: Path | None, as_json: bool, title: str) -> int:
     return 0
 
 
+def _cmd_experiments(args: argparse.Namespace) -> int:
+    from rich.console import Console
+
+    from ddouble.runs.experiments import SuiteConfig, run_suite, select, table_markdown
+
+    try:
+        select(args.only)
+        reals = tuple(r.strip() for r in args.real.split(",") if r.strip())
+        bad = [r for r in reals if r not in ("sim", "mujoco")]
+        if bad or not reals:
+            raise ValueError(f"--real takes sim and/or mujoco (comma-separated), got {args.real!r}")
+        if args.repeats < 1:
+            raise ValueError("--repeats must be ≥ 1")
+    except ValueError as exc:
+        print(f"ddouble experiments: error: {exc}", file=sys.stderr)
+        return 2
+    console = Console(stderr=True)
+    cfg = SuiteConfig(args.out, args.only, args.repeats, reals, args.model)
+
+    def progress(label: str, i: int, n: int) -> None:
+        if not args.json:
+            console.print(f"[{i + 1}/{n}] {label}")
+
+    summary = run_suite(cfg, progress)
+    if args.json:
+        print(json.dumps(_jsonable(summary), indent=2))
+    else:
+        print(table_markdown(summary["table"]))
+        print(f"wrote {Path(args.out) / 'report.html'}, results.md, summary.json")
+    return 0
+
+
 def _jsonable(x):
-    if isinstance(x, dict):
-        return {k: _jsonable(v) for k, v in x.items()}
-    if isinstance(x, list | tuple):
-        return [_jsonable(v) for v in x]
-    if isinstance(x, float) and not math.isfinite(x):
-        return None
-    if hasattr(x, "item"):
-        return x.item()
-    return x
+    from ddouble.report.summary_json import jsonable
+
+    return jsonable(x)
 
 
 def _live(fn, title: str):
@@ -753,6 +824,7 @@ def build_parser() -> argparse.ArgumentParser:
     dbl.add_argument("--connect", required=True, metavar="HOST:PORT")
     dbl.add_argument("--token", default="")
     dbl.add_argument("--no-sync", action="store_true", help="run free, not paced by the real")
+    _add_camera_args(dbl)
     add_scenario_args(dbl)
     dbl.set_defaults(func=_cmd_double)
 
@@ -779,6 +851,7 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="record the estimator's ESTIMATEs but never act on them",
     )
+    _add_camera_args(real)
     add_scenario_args(real)
     real.set_defaults(func=_cmd_real_side)
 
@@ -806,6 +879,13 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--no-imperfections", action="store_true")
     run.add_argument("--out", metavar="DIR", help="write log.parquet, plots, summary.json")
     run.add_argument("--json", action="store_true")
+    run.add_argument(
+        "--model",
+        default=None,
+        metavar="PATH|default",
+        help="run the online estimator and the reflex with this model (default: shipped)",
+    )
+    run.add_argument("--no-reflex", action="store_true", help="with --model: never react")
     add_scenario_args(run)
     run.set_defaults(func=_cmd_run)
 
@@ -919,6 +999,15 @@ def build_parser() -> argparse.ArgumentParser:
     emu.add_argument("--port-file", help=argparse.SUPPRESS)
     add_scenario_args(emu)
     emu.set_defaults(func=_cmd_a1_emulator)
+
+    exp = sub.add_parser("experiments", help="the paper's experiment suite (section 3)")
+    exp.add_argument("--out", required=True, metavar="DIR")
+    exp.add_argument("--only", nargs="+", metavar="NAME", help="experiments to run (default all)")
+    exp.add_argument("--repeats", type=int, default=2, help="seeds per condition (default 2)")
+    exp.add_argument("--real", default="sim", help="sim, mujoco or sim,mujoco (default sim)")
+    exp.add_argument("--model", default=None, metavar="PATH", help="default: the shipped model")
+    exp.add_argument("--json", action="store_true")
+    exp.set_defaults(func=_cmd_experiments)
 
     demo = sub.add_parser(
         "demo",

@@ -34,6 +34,35 @@ from ddouble.sync.client import DoubleLink, RealLink
 
 
 @dataclass
+class Camera:
+    """Pictures of a side's scene at given simulated times (PyBullet backends only).
+
+    Attributes:
+        times_s: simulated times of the pictures.
+        folder: where ``{name}_{t:05.2f}s.png`` files go.
+        name: ``real`` or ``double``.
+    """
+
+    times_s: tuple[float, ...] = ()
+    folder: str = ""
+    name: str = "real"
+
+    def maybe_take(self, robot: Any, t_s: float, dt_s: float) -> None:
+        """Render if a picture is due at ``t_s`` (within half a control period)."""
+        if not self.times_s or not self.folder or not hasattr(robot, "client"):
+            return
+        for t in self.times_s:
+            if abs(t - t_s) < dt_s / 2:
+                from pathlib import Path
+
+                from ddouble.sim.snapshot import render, save_png
+
+                target = robot.true_base_state().position_world_m
+                image = render(robot.client, target, width_px=480, height_px=300)
+                save_png(image, Path(self.folder) / f"{self.name}_{t:05.2f}s.png")
+
+
+@dataclass
 class RealSideConfig:
     """The real side of a networked run.
 
@@ -58,6 +87,7 @@ class RealSideConfig:
     loop_period_s: float | None = None
     reflex: bool = True
     mux: MuxConfig = field(default_factory=MuxConfig)
+    camera: Camera = field(default_factory=Camera)
 
 
 class _Stop:
@@ -123,6 +153,7 @@ def run_real_side(cfg: RealSideConfig) -> dict[str, Any]:
             if last != (out.command, source):
                 link.publish(command_message(n, out.command, source), n)
                 last = (out.command, source)
+            cfg.camera.maybe_take(side.robot, t, 1.0 / rate)
             frame = side.step(n, out.command)
             link.publish(frame, n)
     finally:
@@ -166,6 +197,7 @@ class DoubleSideConfig:
     sync: bool = True
     loop_period_s: float | None = None
     max_steps: int | None = None
+    camera: Camera = field(default_factory=lambda: Camera(name="double"))
 
 
 def run_double_side(cfg: DoubleSideConfig) -> dict[str, Any]:
@@ -203,6 +235,7 @@ def run_double_side(cfg: DoubleSideConfig) -> dict[str, Any]:
                 msg = link.commands.latest()
             if msg is not None:
                 command = command_from_message(msg)
+            cfg.camera.maybe_take(side.robot, n / rate, 1.0 / rate)
             frame = side.step(n, command)
             link.send_state(frame)
             n += 1

@@ -62,6 +62,7 @@ class SessionConfig:
     pair_every: int = 10
     model: str | None = None
     reflex: bool = True
+    snapshots_s: tuple[float, ...] = ()
     a1_address: str = ""
     a1_confirm: bool = False
 
@@ -77,6 +78,7 @@ class SessionResult:
         exit_codes: per process.
         wall_s: wall time of the run.
         side_figures: the last JSON line each child printed (its figures), by name.
+        snapshot_dir: folder of the ``real_*.png`` / ``double_*.png`` pictures.
     """
 
     log: TableLog
@@ -84,6 +86,7 @@ class SessionResult:
     exit_codes: dict[str, int | None]
     wall_s: float
     side_figures: dict[str, dict[str, Any]] = field(default_factory=dict)
+    snapshot_dir: Path | None = None
 
 
 def _cli(*args: str) -> list[str]:
@@ -236,7 +239,11 @@ def run_session(
         scen = ["--scenario", cfg.scenario]
         for o in cfg.overrides:
             scen += ["--set", o]
-        double_args = ["double", "--connect", address, *scen]
+        camera = []
+        if cfg.snapshots_s:
+            camera = ["--snapshots", ",".join(f"{t:g}" for t in cfg.snapshots_s)]
+            camera += ["--snapshot-dir", str(tmp)]
+        double_args = ["double", "--connect", address, *scen, *camera]
         if not cfg.sync:
             double_args.append("--no-sync")
         procs["double"] = subprocess.Popen(
@@ -251,6 +258,7 @@ def run_session(
             *scen,
             "--seed",
             str(cfg.seed),
+            *camera,
         ]
         if cfg.duration_s is not None:
             real_args += ["--duration", str(cfg.duration_s)]
@@ -306,7 +314,7 @@ def run_session(
     recorder.merge_estimates()
     figures = {name: _last_json(tmp / f"{name}.log") for name in procs}
     return SessionResult(
-        recorder.log, recorder.events, codes, time.monotonic() - t_start, figures
+        recorder.log, recorder.events, codes, time.monotonic() - t_start, figures, tmp
     )
 
 

@@ -16,11 +16,12 @@ Safety is on by default:
   [0, max].  A measured joint outside its limits (+ margin) or faster than its velocity
   limit trips the watchdog.
 * **Watchdog → damping** (latched until the next ``reset``): no valid state for
-  ``state_timeout_s`` (20 ms) after a command was sent, a burst of ``corrupt_burst`` consecutive refused packets
-  (short, CRC), any NaN/inf in a state or command, a controller that has not called
-  ``step`` for ``controller_timeout_s``, a damping command from the controller, Ctrl-C
-  (SIGINT) or :meth:`A1Robot.estop`.  Damping is Kp = 0, Kd = ``damping_kd``, τ = 0; the
-  guard thread keeps sending it at the control rate, and ``close`` leaves the robot in it.
+  ``state_timeout_s`` (20 ms) after a command was sent, a burst of ``corrupt_burst``
+  consecutive refused packets (short, CRC), any NaN/inf in a state or command, a
+  controller that has not called ``step`` for ``controller_timeout_s``, a damping command
+  from the controller, Ctrl-C (SIGINT) or :meth:`A1Robot.estop`.  Damping is Kp = 0,
+  Kd = ``damping_kd``, τ = 0; the guard thread keeps sending it at the control rate, and
+  ``close`` leaves the robot in it.
 
 Everything is logged on the ``ddouble.hardware.a1_link`` logger.  Time is injected:
 ``clock`` (s, monotonic) decides every timeout, ``sleep`` paces the start-up ramp; socket

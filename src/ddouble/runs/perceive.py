@@ -14,7 +14,9 @@ Definitions (all on the 50 Hz log):
   detection latency: time from the onset to the first Ĉ ≥ threshold at or after it.
 * a false alarm: a rising edge of max Ĉ ≥ threshold at a sample where no foot's C_gt has
   reached half the threshold within the preceding 0.5 s.
-* ``entered_collapse``: a foot sank a full x_max (C_gt = 1) or the robot fell.
+* ``fell``: the real robot fell (trunk under 0.15 m above the nominal ground or roll/pitch
+  over 1 rad); ``entered_collapse``: a foot sank a full x_max (C_gt = 1) at some point;
+  ``reflex_kept_out``: the reflex fired and the robot did not fall.
 """
 
 from __future__ import annotations
@@ -51,7 +53,7 @@ class PerceiveConfig:
         seed: seed of the real robot's imperfections.
         imperfect: give the simulated real robot its imperfections.
         threshold: Ĉ at which a foot counts as on collapsing ground (the reflex's).
-        extra_real_args: passed to the session (e.g. the A1 address).
+        snapshots_s: simulated times of side-by-side pictures of real robot and double.
     """
 
     scenario: str = DEMO_SCENARIO
@@ -63,6 +65,7 @@ class PerceiveConfig:
     seed: int = 0
     imperfect: bool = True
     threshold: float = 0.2
+    snapshots_s: tuple[float, ...] = ()
 
 
 @dataclass
@@ -92,6 +95,7 @@ def run_perceive(
             imperfect=cfg.imperfect,
             model=model,
             reflex=cfg.reflex,
+            snapshots_s=cfg.snapshots_s,
         ),
         on_progress,
     )
@@ -202,7 +206,7 @@ def perception_summary(
     steps = log.column("step")
     rate = float(steps[-1] / t[-1]) if t[-1] > 0 else 500.0  # control rate, Hz
     out["first_reflex_s"] = reflexes[0]["step"] / rate if reflexes else None
-    out["reflex_kept_out"] = bool(reflexes) and not out["entered_collapse"]
+    out["reflex_kept_out"] = bool(reflexes) and not fell
     est_figs = session.side_figures.get("estimator", {}) if session is not None else {}
     for key in ("latency_median_ms", "latency_p99_ms", "compute_median_ms", "compute_p99_ms"):
         out[f"estimator_{key}"] = est_figs.get(key)
@@ -275,19 +279,20 @@ def write_run_folder(result: PerceiveResult, cfg: PerceiveConfig, out) -> list:
     ]
     percep = plot_perception(log, out, cfg.threshold, script_vx(log, cfg.scenario, cfg.overrides))
     sync = plot_run(log, out)
+    pictures = _copy_snapshots(result.session, out)
     s = result.summary
-    verdict = (
-        "the reflex kept the robot out of the collapsing ground"
-        if s.get("reflex_kept_out")
-        else (
-            "the robot went into the collapsing ground"
-            if s.get("entered_collapse")
-            else "no collapsing ground was met"
+    if s.get("reflex_kept_out"):
+        verdict = "the reflex backed the robot away and it did not fall"
+    elif s.get("fell"):
+        verdict = "the robot fell"
+    else:
+        verdict = "the robot did not fall" + (
+            "" if s.get("reflex_count") else " (the reflex never fired)"
         )
-    )
     sections = [
         ("Headline figures", summary_table(s, HEADLINE_KEYS)),
         ("Collapsibility and reflex", "".join(image_tag(p) for p in percep)),
+        ("Real robot and double at the same instants", _snapshot_html(pictures)),
         ("Synchronisation and discrepancy", "".join(image_tag(p) for p in sync)),
         ("All figures", summary_table(s)),
     ]
@@ -299,4 +304,36 @@ def write_run_folder(result: PerceiveResult, cfg: PerceiveConfig, out) -> list:
             intro=f"Real robot: {cfg.real}; reflex {'on' if cfg.reflex else 'off'}; {verdict}.",
         )
     )
-    return paths + percep + sync
+    return paths + percep + sync + [p for pair in pictures for p in pair[1:] if p]
+
+
+def _copy_snapshots(session: SessionResult, out) -> list[tuple[str, Any, Any]]:
+    """Copy the sides' pictures into ``out``; return (time label, real, double) paths."""
+    import shutil
+
+    if session.snapshot_dir is None:
+        return []
+    found: dict[str, dict[str, Any]] = {}
+    for side in ("real", "double"):
+        for src in sorted(session.snapshot_dir.glob(f"{side}_*s.png")):
+            dst = out / f"snapshot_{src.name}"
+            shutil.copyfile(src, dst)
+            found.setdefault(src.stem.removeprefix(f"{side}_"), {})[side] = dst
+    return [(t, d.get("real"), d.get("double")) for t, d in sorted(found.items())]
+
+
+def _snapshot_html(pictures: list[tuple[str, Any, Any]]) -> str:
+    from ddouble.report.html import image_tag
+
+    if not pictures:
+        return "<p>No pictures (pass snapshot times; PyBullet sides only).</p>"
+    rows = []
+    for t, real, double in pictures:
+        cells = [
+            f"<td>{image_tag(p, f'{side} at {t}') if p else '–'}</td>"
+            for side, p in (("real robot", real), ("double", double))
+        ]
+        rows.append("<tr>" + "".join(cells) + "</tr>")
+    return "<table><tr><th>real robot (true terrain)</th><th>double (ideal world)</th></tr>" + (
+        "".join(rows) + "</table>"
+    )

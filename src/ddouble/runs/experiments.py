@@ -1,0 +1,284 @@
+"""``ddouble experiments``: the paper's experiment suite through the real synchronizer path.
+
+Each experiment is a shipped scenario run with the online estimator and the reflex
+(:func:`ddouble.runs.perceive.run_perceive`: separate processes over sockets), repeated
+over seeds; those marked ``compare_reflex`` are also run without the reflex, to count
+falls with and without it.  Every run keeps its own folder (log, plots, report.html); the
+suite writes a results table laid out like the paper's section 3 (``results.md``,
+``summary.json``) and one ``report.html`` with the table and links to the runs.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ddouble.report.summary_json import jsonable as _clean
+from ddouble.robot import a1_constants as a1
+from ddouble.runs.perceive import PerceiveConfig, run_perceive, write_run_folder
+
+
+@dataclass(frozen=True)
+class Experiment:
+    """One experiment of the suite.
+
+    Attributes:
+        name: experiment name (``--only``).
+        scenario: shipped scenario it runs.
+        title: what the paper calls it.
+        compare_reflex: also run without the reflex (falls with vs without).
+    """
+
+    name: str
+    scenario: str
+    title: str
+    compare_reflex: bool = False
+
+
+EXPERIMENTS: tuple[Experiment, ...] = (
+    Experiment("flat_semi", "semi_fr", "flat ground, semi-collapsible tile (FR)"),
+    Experiment("flat_collapsible", "collapsible_fr", "flat ground, collapsible tile (FR)", True),
+    Experiment("incline_semi", "incline7_semi_front", "7° incline, semi-collapsible mat (front)"),
+    Experiment("step_rigid", "step6cm", "30 × 30 × 6 cm rigid step"),
+    Experiment("step_semi", "soft_step6cm", "30 × 30 × 6 cm semi-collapsible step"),
+    Experiment("pitfall_deep", "pitfall_grass", "pit under grass, 30 cm (collapsible)", True),
+    Experiment("pitfall_shallow", "pitfall_grass_shallow", "hollow under grass, 6 cm (semi)"),
+    Experiment("reflex_front", "reflex_front", "reflex: soft area entered walking forward", True),
+    Experiment("reflex_side", "reflex_side", "reflex: soft area entered walking sideways", True),
+)
+
+
+def select(only: list[str] | None) -> list[Experiment]:
+    """The experiments named in ``only`` (all when None), with a clear error."""
+    if not only:
+        return list(EXPERIMENTS)
+    known = {e.name: e for e in EXPERIMENTS}
+    unknown = [n for n in only if n not in known]
+    if unknown:
+        raise ValueError(f"unknown experiments {unknown} (choose from {', '.join(known)})")
+    return [known[n] for n in only]
+
+
+@dataclass
+class SuiteConfig:
+    """The suite.
+
+    Attributes:
+        out: output folder.
+        only: experiment names (None: all).
+        repeats: seeds per experiment and condition.
+        reals: real-robot backends to run (``sim``, ``mujoco``: the reality-gap column).
+        model: collapsibility model (None: shipped).
+    """
+
+    out: str
+    only: list[str] | None = None
+    repeats: int = 2
+    reals: tuple[str, ...] = ("sim",)
+    model: str | None = None
+
+
+def run_suite(
+    cfg: SuiteConfig, on_run: Callable[[str, int, int], None] | None = None
+) -> dict[str, Any]:
+    """Run the suite; return its summary (also written to ``out``).
+
+    ``on_run(label, index, total)`` is called before each run (progress)."""
+    exps = select(cfg.only)
+    plan = [
+        (exp, real, seed, reflex)
+        for exp in exps
+        for real in cfg.reals
+        for reflex in ((True, False) if exp.compare_reflex else (True,))
+        for seed in range(cfg.repeats)
+    ]
+    out = Path(cfg.out)
+    runs: list[dict[str, Any]] = []
+    for i, (exp, real, seed, reflex) in enumerate(plan):
+        label = f"{exp.name}/{real}/seed{seed}{'' if reflex else '_noreflex'}"
+        if on_run is not None:
+            on_run(label, i, len(plan))
+        pc = PerceiveConfig(
+            scenario=exp.scenario, real=real, model=cfg.model, reflex=reflex, seed=seed
+        )
+        try:
+            result = run_perceive(pc)
+            write_run_folder(result, pc, out / label)
+            s = result.summary
+            (out / label / "summary.json").write_text(json.dumps(_clean(s), indent=2))
+            error = None
+        except (RuntimeError, OSError, ValueError) as exc:  # a failed run is reported, not hidden
+            s, error = {}, str(exc)
+        runs.append(
+            {
+                "experiment": exp.name,
+                "real": real,
+                "seed": seed,
+                "reflex": reflex,
+                "folder": label,
+                "error": error,
+                **{k: s.get(k) for k in _RUN_KEYS},
+            }
+        )
+    table = results_table(runs, exps, cfg.reals)
+    summary = {"runs": runs, "table": table, "repeats": cfg.repeats, "reals": list(cfg.reals)}
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "summary.json").write_text(json.dumps(_clean(summary), indent=2))
+    (out / "results.md").write_text(table_markdown(table))
+    write_suite_report(out, table, runs)
+    return summary
+
+
+_RUN_KEYS = (
+    *(f"mae_percent_{p}" for p in a1.PAPER_LEG_NAMES),
+    "mae_percent_mean",
+    "stiffness_mae_percent_mean",
+    "detection_latency_s",
+    "false_alarms",
+    "fell",
+    "entered_collapse",
+    "reflex_count",
+    "estimator_latency_median_ms",
+    "fr_hip_q_pearson_run",
+)
+
+
+def _mean(values: list) -> float | None:
+    v = [x for x in values if x is not None and np.isfinite(x)]
+    return float(np.mean(v)) if v else None
+
+
+def results_table(
+    runs: list[dict[str, Any]], exps: list[Experiment], reals: tuple[str, ...]
+) -> list[dict[str, Any]]:
+    """One row per experiment and backend: means over seeds, counts out of N."""
+    rows = []
+    for exp in exps:
+        for real in reals:
+            on = [
+                r
+                for r in runs
+                if r["experiment"] == exp.name
+                and r["real"] == real
+                and r["reflex"]
+                and not r["error"]
+            ]
+            off = [
+                r
+                for r in runs
+                if r["experiment"] == exp.name
+                and r["real"] == real
+                and not r["reflex"]
+                and not r["error"]
+            ]
+            failed = [
+                r for r in runs if r["experiment"] == exp.name and r["real"] == real and r["error"]
+            ]
+            row: dict[str, Any] = {
+                "experiment": exp.name,
+                "title": exp.title,
+                "real": real,
+                "n": len(on),
+                "failed_runs": len(failed),
+            }
+            for p in a1.PAPER_LEG_NAMES:
+                row[f"mae_percent_{p}"] = _mean([r[f"mae_percent_{p}"] for r in on])
+            row["stiffness_mae_percent"] = _mean([r["stiffness_mae_percent_mean"] for r in on])
+            row["detection_latency_s"] = _mean([r["detection_latency_s"] for r in on])
+            row["false_alarms"] = int(sum(r["false_alarms"] or 0 for r in on))
+            row["reflex_fired"] = int(sum(1 for r in on if r["reflex_count"]))
+            row["falls_with_reflex"] = int(sum(1 for r in on if r["fell"]))
+            row["n_without_reflex"] = len(off)
+            row["falls_without_reflex"] = (
+                int(sum(1 for r in off if r["fell"])) if off else None
+            )
+            rows.append(row)
+    return rows
+
+
+def _f(x: Any, digits: int = 2) -> str:
+    if x is None:
+        return "–"
+    if isinstance(x, float):
+        return f"{x:.{digits}f}"
+    return str(x)
+
+
+def table_markdown(table: list[dict[str, Any]]) -> str:
+    """The results table (Markdown)."""
+    head = (
+        "| experiment | real | N | MAE % FL | FR | BL | BR | k̂ MAE % | detection s | "
+        "false alarms | reflex fired | falls with reflex | falls without reflex |"
+    )
+    lines = [head, "|" + "---|" * 13]
+    for r in table:
+        without = (
+            f"{r['falls_without_reflex']}/{r['n_without_reflex']}" if r["n_without_reflex"] else "–"
+        )
+        lines.append(
+            f"| {r['title']} | {r['real']} | {r['n']} | "
+            + " | ".join(_f(r[f"mae_percent_{p}"]) for p in a1.PAPER_LEG_NAMES)
+            + f" | {_f(r['stiffness_mae_percent'])} | {_f(r['detection_latency_s'])} | "
+            f"{r['false_alarms']} | {r['reflex_fired']}/{r['n']} | "
+            f"{r['falls_with_reflex']}/{r['n']} | {without} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def write_suite_report(out: Path, table: list[dict[str, Any]], runs: list[dict[str, Any]]) -> Path:
+    """``report.html`` of the suite: the table and a link to every run's report."""
+    import html
+
+    from ddouble.report.html import grid_table, write_report
+
+    header = [
+        "experiment",
+        "real",
+        "N",
+        *a1.PAPER_LEG_NAMES,
+        "k̂ MAE %",
+        "detection s",
+        "false alarms",
+        "reflex fired",
+        "falls (reflex)",
+        "falls (no reflex)",
+    ]
+    rows = [
+        [
+            r["title"],
+            r["real"],
+            r["n"],
+            *(r[f"mae_percent_{p}"] for p in a1.PAPER_LEG_NAMES),
+            r["stiffness_mae_percent"],
+            r["detection_latency_s"],
+            r["false_alarms"],
+            f"{r['reflex_fired']}/{r['n']}",
+            f"{r['falls_with_reflex']}/{r['n']}",
+            f"{r['falls_without_reflex']}/{r['n_without_reflex']}"
+            if r["n_without_reflex"]
+            else "–",
+        ]
+        for r in table
+    ]
+    links = "".join(
+        f"<li><a href='{html.escape(r['folder'])}/report.html'>{html.escape(r['folder'])}</a>"
+        + (f" — failed: {html.escape(r['error'])}" if r["error"] else "")
+        + "</li>"
+        for r in runs
+    )
+    return write_report(
+        out / "report.html",
+        "ddouble — experiment suite",
+        [
+            ("Results (MAE % of Ĉ per foot; counts out of N seeds)", grid_table(header, rows)),
+            ("Runs", f"<ul>{links}</ul>"),
+        ],
+        intro="Each run: simulated real robot on the scenario's true terrain, the double on its "
+        "ideal world, the time synchronizer, the online estimator and the reflex, as separate "
+        "processes over localhost sockets.",
+    )

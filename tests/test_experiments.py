@@ -1,0 +1,62 @@
+"""The experiment suite's bookkeeping: selection, the results table, the suite report."""
+
+from __future__ import annotations
+
+import pytest
+
+from ddouble import cli
+from ddouble.runs.experiments import (
+    EXPERIMENTS,
+    results_table,
+    select,
+    table_markdown,
+    write_suite_report,
+)
+from ddouble.sim.scenario import load_scenario
+
+
+def test_every_experiment_names_a_shipped_scenario():
+    for exp in EXPERIMENTS:
+        assert load_scenario(exp.scenario).name == exp.scenario
+
+
+def test_select_refuses_unknown_names(capsys):
+    assert [e.name for e in select(["pitfall_deep"])] == ["pitfall_deep"]
+    with pytest.raises(ValueError, match="unknown experiments"):
+        select(["pitfall_deep", "moon"])
+    assert cli.main(["experiments", "--out", "x", "--only", "moon"]) == 2
+    assert "moon" in capsys.readouterr().err
+    assert cli.main(["experiments", "--out", "x", "--real", "gazebo"]) == 2
+
+
+def _run(exp, seed, reflex, collapse, latency, mae_fr, error=None):
+    return {
+        "experiment": exp, "real": "sim", "seed": seed, "reflex": reflex,
+        "folder": f"{exp}/sim/seed{seed}", "error": error,
+        "mae_percent_FL": 0.1, "mae_percent_FR": mae_fr, "mae_percent_BL": 0.1,
+        "mae_percent_BR": 1.0, "mae_percent_mean": 0.5, "stiffness_mae_percent_mean": 9.0,
+        "detection_latency_s": latency, "false_alarms": 1 if seed == 0 else 0,
+        "fell": collapse, "entered_collapse": collapse, "reflex_count": 1 if reflex else 0,
+        "estimator_latency_median_ms": 5.0, "fr_hip_q_pearson_run": 0.99,
+    }  # fmt: skip
+
+
+def test_results_table_counts_falls_with_and_without_reflex(tmp_path):
+    exps = select(["flat_collapsible"])
+    runs = [
+        _run("flat_collapsible", 0, True, False, 0.10, 4.0),
+        _run("flat_collapsible", 1, True, True, 0.30, 6.0),
+        _run("flat_collapsible", 0, False, True, None, 5.0),
+        _run("flat_collapsible", 1, False, True, None, 5.0),
+        _run("flat_collapsible", 2, True, False, None, None, error="boom"),
+    ]
+    (row,) = results_table(runs, exps, ("sim",))
+    assert row["n"] == 2 and row["failed_runs"] == 1
+    assert row["mae_percent_FR"] == pytest.approx(5.0)
+    assert row["detection_latency_s"] == pytest.approx(0.2)
+    assert row["falls_with_reflex"] == 1 and row["falls_without_reflex"] == 2
+    assert row["n_without_reflex"] == 2 and row["false_alarms"] == 1
+    md = table_markdown([row])
+    assert "| 1/2 | 2/2 |" in md and "5.00" in md
+    page = write_suite_report(tmp_path, [row], runs).read_text()
+    assert "flat_collapsible/sim/seed2" in page and "failed: boom" in page
