@@ -143,8 +143,9 @@ class Recorder(threading.Thread):
                 return
 
     def merge_estimates(self) -> None:
-        """Add the estimates to the rows of the pairs they were computed from."""
-        if not len(self.log):
+        """Add the estimates to the rows of the pairs they were computed from (when an
+        estimator ran: without one the log keeps the one row format of lockstep runs)."""
+        if not len(self.log) or not self.estimates:
             return
         steps = self.log.column("step")
         for i, leg in enumerate(a1.LEGS):

@@ -210,6 +210,10 @@ def perception_summary(
     est_figs = session.side_figures.get("estimator", {}) if session is not None else {}
     for key in ("latency_median_ms", "latency_p99_ms", "compute_median_ms", "compute_p99_ms"):
         out[f"estimator_{key}"] = est_figs.get(key)
+    if "double_minus_real_wall_ms" in cols:
+        behind = log.column("double_minus_real_wall_ms")
+        out["double_behind_real_median_ms"] = float(np.median(behind))
+        out["double_behind_real_p99_ms"] = float(np.percentile(behind, 99))
     if "cmd_source" in cols:
         out["reflex_command_s"] = float(np.sum(log.column("cmd_source") == 2) / 50.0)
     return out
@@ -236,6 +240,7 @@ HEADLINE_KEYS = [
     "estimator_latency_median_ms",
     "estimator_latency_p99_ms",
     "estimator_compute_median_ms",
+    "double_behind_real_median_ms",
     "step_lag_p99",
     "double_ahead_pairs",
     "real_loop_mean_ms",
