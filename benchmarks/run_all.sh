@@ -5,3 +5,6 @@ cd "$(dirname "$0")/.."
 export OPENBLAS_NUM_THREADS=1 OMP_NUM_THREADS=1
 .venv/bin/ddouble bench controller --out runs/bench/controller
 .venv/bin/ddouble bench qp --out runs/bench/qp
+.venv/bin/ddouble bench perception --out runs/bench/perception
+.venv/bin/ddouble bench sync --out runs/bench/sync
+.venv/bin/ddouble bench a1-link --out runs/bench/a1-link

@@ -36,7 +36,8 @@ def _run(exp, seed, reflex, collapse, latency, mae_fr, error=None):
         "mae_percent_FL": 0.1, "mae_percent_FR": mae_fr, "mae_percent_BL": 0.1,
         "mae_percent_BR": 1.0, "mae_percent_mean": 0.5, "stiffness_mae_percent_mean": 9.0,
         "detection_latency_s": latency, "false_alarms": 1 if seed == 0 else 0,
-        "fell": collapse, "entered_collapse": collapse, "reflex_count": 1 if reflex else 0,
+        "fell": collapse, "went_down": collapse, "entered_collapse": collapse,
+        "reflex_count": 1 if reflex else 0,
         "estimator_latency_median_ms": 5.0, "fr_hip_q_pearson_run": 0.99,
     }  # fmt: skip
 

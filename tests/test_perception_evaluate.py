@@ -84,6 +84,12 @@ def test_another_dataset_is_scored_on_all_its_trials(trained, tmp_path) -> None:
     assert len(s["trials"]) == 6 and "not trained on" in s["trial_selection"]
     with pytest.raises(EvaluationError, match="another dataset"):
         evaluate(EvalConfig([str(paths[0])], str(other), str(tmp_path / "p"), split="test"))
+    # scored on the test trials of a model trained on that dataset instead
+    _, ref = train(TrainConfig("rnn", str(other), str(tmp_path / "ref"), epochs=1))
+    cfg = EvalConfig([str(paths[0])], str(other), str(tmp_path / "q"), figures=False)
+    cfg.split_from = str(ref)
+    s = evaluate(cfg)
+    assert s["trials"] == load_model(ref).card["datasets"][0]["test_trials"]
 
 
 def test_cli_train_and_evaluate(trained, tmp_path, capsys) -> None:

@@ -10,14 +10,20 @@ from ddouble.cli import build_parser, main
 @pytest.mark.parametrize(
     ("argv", "message"),
     [
-        (["run", "--real", "bogus"], "ddouble run: error: --real must be sim, mujoco, a1 or replay"),
+        (
+            ["run", "--real", "bogus"],
+            "ddouble run: error: --real must be sim, mujoco, a1 or replay",
+        ),
         (["run", "--scenario", "nonexistent"], "ddouble run: error: unknown scenario 'nonexist"),
         (["run", "--set", "nope"], "ddouble run: error: override 'nope' must look like key="),
         (["double", "--connect", "nonsense"], "ddouble double: error: expected HOST:PORT"),
         (["double", "--connect", "h:99999"], "ddouble double: error: expected HOST:PORT"),
         (["double", "--connect", "127.0.0.1:7700", "--scenario", "nonexistent"], "unknown scen"),
         (["real-side", "--connect", "nonsense"], "ddouble real-side: error: expected HOST:PORT"),
-        (["real-side", "--connect", "127.0.0.1:7700", "--real", "a1"], "needs an address: --a1-address"),
+        (
+            ["real-side", "--connect", "127.0.0.1:7700", "--real", "a1"],
+            "needs an address: --a1-address",
+        ),
         (["sync-server", "--host", "0.0.0.0"], "ddouble sync-server: error: binding to 0.0.0.0"),
         (["sync-server", "--pair-every", "0"], "pair_every must be"),
     ],

@@ -565,6 +565,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         split=args.split,
         timing_repeats=args.timing_repeats,
         figures=not args.no_figures,
+        split_from=args.split_from,
     )
     try:
         summary = evaluate(cfg)
@@ -977,6 +978,11 @@ def build_parser() -> argparse.ArgumentParser:
         choices=["auto", "test", "all"],
         default="auto",
         help="trials to score: the models' test split of this dataset (auto/test) or all",
+    )
+    evl.add_argument(
+        "--split-from",
+        metavar="PATH",
+        help="score the test trials of this checkpoint's split of the dataset (overrides --split)",
     )
     evl.add_argument("--timing-repeats", type=int, default=2000, metavar="N")
     evl.add_argument("--no-figures", action="store_true", help="skip the PNG figures")

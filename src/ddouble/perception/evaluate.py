@@ -57,6 +57,8 @@ class EvalConfig:
         onset: C_gt above which a foot is on soft ground.
         timing_repeats: timed estimates per model.
         figures: write the PNG figures.
+        split_from: a checkpoint whose test trials of this dataset are scored (overrides
+            ``split``), so that models trained elsewhere are scored on the same trials.
     """
 
     models: list[str]
@@ -67,6 +69,7 @@ class EvalConfig:
     onset: float = 0.02
     timing_repeats: int = 2000
     figures: bool = True
+    split_from: str | None = None
 
 
 class EvaluationError(ValueError):
@@ -251,7 +254,14 @@ def evaluate(cfg: EvalConfig) -> dict[str, Any]:
     estimators = [load_model(p) for p in cfg.models]
     labels = _labels(estimators, cfg.models)
     ds = load_dataset(cfg.data)
-    ids, note = select_trials(estimators, ds, cfg.split)
+    if cfg.split_from:
+        ref = dataset_card(load_model(cfg.split_from), ds.checksum)
+        if ref is None:
+            raise EvaluationError(f"{cfg.split_from} was not trained on {cfg.data}")
+        ids = [e["trial_id"] for e in ds.trials if e["trial_id"] in set(ref["test_trials"])]
+        note = f"the test split of {cfg.split_from}"
+    else:
+        ids, note = select_trials(estimators, ds, cfg.split)
     trials = load_trials(ds, ids)
     start = max(e.spec.first_index for e in estimators)
     out = Path(cfg.out)

@@ -141,6 +141,7 @@ _RUN_KEYS = (
     "detection_latency_s",
     "false_alarms",
     "fell",
+    "went_down",
     "entered_collapse",
     "reflex_count",
     "estimator_latency_median_ms",
@@ -156,7 +157,8 @@ def _mean(values: list) -> float | None:
 def results_table(
     runs: list[dict[str, Any]], exps: list[Experiment], reals: tuple[str, ...]
 ) -> list[dict[str, Any]]:
-    """One row per experiment and backend: means over seeds, counts out of N."""
+    """One row per experiment and backend: means over seeds, counts out of N ("down": the
+    robot fell or its trunk sank under 0.20 m, see :mod:`ddouble.runs.perceive`)."""
     rows = []
     for exp in exps:
         for real in reals:
@@ -192,10 +194,10 @@ def results_table(
             row["detection_latency_s"] = _mean([r["detection_latency_s"] for r in on])
             row["false_alarms"] = int(sum(r["false_alarms"] or 0 for r in on))
             row["reflex_fired"] = int(sum(1 for r in on if r["reflex_count"]))
-            row["falls_with_reflex"] = int(sum(1 for r in on if r["fell"]))
+            row["falls_with_reflex"] = int(sum(1 for r in on if r["went_down"]))
             row["n_without_reflex"] = len(off)
             row["falls_without_reflex"] = (
-                int(sum(1 for r in off if r["fell"])) if off else None
+                int(sum(1 for r in off if r["went_down"])) if off else None
             )
             rows.append(row)
     return rows
@@ -213,7 +215,7 @@ def table_markdown(table: list[dict[str, Any]]) -> str:
     """The results table (Markdown)."""
     head = (
         "| experiment | real | N | MAE % FL | FR | BL | BR | k̂ MAE % | detection s | "
-        "false alarms | reflex fired | falls with reflex | falls without reflex |"
+        "false alarms | reflex fired | down with reflex | down without reflex |"
     )
     lines = [head, "|" + "---|" * 13]
     for r in table:
@@ -245,8 +247,8 @@ def write_suite_report(out: Path, table: list[dict[str, Any]], runs: list[dict[s
         "detection s",
         "false alarms",
         "reflex fired",
-        "falls (reflex)",
-        "falls (no reflex)",
+        "down (reflex)",
+        "down (no reflex)",
     ]
     rows = [
         [

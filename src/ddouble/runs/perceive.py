@@ -15,8 +15,10 @@ Definitions (all on the 50 Hz log):
 * a false alarm: a rising edge of max Ĉ ≥ threshold at a sample where no foot's C_gt has
   reached half the threshold within the preceding 0.5 s.
 * ``fell``: the real robot fell (trunk under 0.15 m above the nominal ground or roll/pitch
-  over 1 rad); ``entered_collapse``: a foot sank a full x_max (C_gt = 1) at some point;
-  ``reflex_kept_out``: the reflex fired and the robot did not fall.
+  over 1 rad); ``went_down``: it fell or its trunk sank under 0.20 m above the nominal
+  ground (stance height 0.28 m: stuck in a pit or a collapsed area counts);
+  ``entered_collapse``: a foot sank a full x_max (C_gt = 1) at some point;
+  ``reflex_kept_out``: the reflex fired and the robot did not go down.
 """
 
 from __future__ import annotations
@@ -34,6 +36,9 @@ from ddouble.double.summary import summarize_run
 from ddouble.perception.stiffness import StiffnessEstimator, stiffness_mae_percent
 from ddouble.robot import a1_constants as a1
 from ddouble.sim.terrain import RIGID_STIFFNESS_N_M
+
+#: Trunk height above the nominal ground under which the robot counts as gone down, m.
+DOWN_HEIGHT_M = 0.20
 
 #: Where the demo's scenario lives (``src/ddouble/scenarios/demo.toml``).
 DEMO_SCENARIO = "demo"
@@ -54,6 +59,10 @@ class PerceiveConfig:
         imperfect: give the simulated real robot its imperfections.
         threshold: Ĉ at which a foot counts as on collapsing ground (the reflex's).
         snapshots_s: simulated times of side-by-side pictures of real robot and double.
+        real_loop_period_ms: wall-clock period of the simulated real robot's loop.  2.5 ms
+            by default, the paper's measured real-robot loop (its double took 2.0 ms): the
+            double needs that headroom to catch up when it falls behind, and on a 2-core
+            machine running both robots it has none at 2.0 ms.  None: the nominal 2.0 ms.
     """
 
     scenario: str = DEMO_SCENARIO
@@ -66,6 +75,7 @@ class PerceiveConfig:
     imperfect: bool = True
     threshold: float = 0.2
     snapshots_s: tuple[float, ...] = ()
+    real_loop_period_ms: float | None = 2.5
 
 
 @dataclass
@@ -96,11 +106,13 @@ def run_perceive(
             model=model,
             reflex=cfg.reflex,
             snapshots_s=cfg.snapshots_s,
+            real_loop_period_ms=cfg.real_loop_period_ms,
         ),
         on_progress,
     )
     log = session.log
     add_stiffness_columns(log)
+    add_trunk_height_column(log, cfg.scenario, cfg.overrides)
     summary = perception_summary(log, session, cfg.threshold)
     summary.update(
         {
@@ -113,6 +125,20 @@ def run_perceive(
         }
     )
     return PerceiveResult(log, summary, session)
+
+
+def add_trunk_height_column(log: TableLog, scenario: str, overrides: list[str]) -> None:
+    """Add ``real_trunk_height_m``: the real trunk's height above the nominal ground."""
+    from ddouble.sim.scenario import load_scenario
+
+    if len(log) == 0 or "real_true_z_m" not in log.columns():
+        return
+    terrain = load_scenario(scenario, overrides).terrain
+    x, y, z = (log.column(f"real_true_{a}_m") for a in "xyz")
+    ground = np.array(
+        [terrain.nominal_height(float(a), float(b)) for a, b in zip(x, y, strict=True)]
+    )
+    log.add_column("real_trunk_height_m", z - ground)
 
 
 def add_stiffness_columns(log: TableLog) -> None:
@@ -206,7 +232,12 @@ def perception_summary(
     steps = log.column("step")
     rate = float(steps[-1] / t[-1]) if t[-1] > 0 else 500.0  # control rate, Hz
     out["first_reflex_s"] = reflexes[0]["step"] / rate if reflexes else None
-    out["reflex_kept_out"] = bool(reflexes) and not fell
+    if "real_trunk_height_m" in cols:
+        out["trunk_height_min_m"] = float(np.min(log.column("real_trunk_height_m")))
+        out["went_down"] = bool(fell or out["trunk_height_min_m"] < DOWN_HEIGHT_M)
+    else:
+        out["went_down"] = fell
+    out["reflex_kept_out"] = bool(reflexes) and not out["went_down"]
     est_figs = session.side_figures.get("estimator", {}) if session is not None else {}
     for key in ("latency_median_ms", "latency_p99_ms", "compute_median_ms", "compute_p99_ms"):
         out[f"estimator_{key}"] = est_figs.get(key)
@@ -226,6 +257,8 @@ HEADLINE_KEYS = [
     "reflex_enabled",
     "simulated_s",
     "fell",
+    "went_down",
+    "trunk_height_min_m",
     "entered_collapse",
     "reflex_count",
     "first_reflex_s",
@@ -287,11 +320,11 @@ def write_run_folder(result: PerceiveResult, cfg: PerceiveConfig, out) -> list:
     pictures = _copy_snapshots(result.session, out)
     s = result.summary
     if s.get("reflex_kept_out"):
-        verdict = "the reflex backed the robot away and it did not fall"
-    elif s.get("fell"):
-        verdict = "the robot fell"
+        verdict = "the reflex backed the robot away and it did not go down"
+    elif s.get("went_down"):
+        verdict = "the robot went down (fell, or its trunk sank under 0.20 m)"
     else:
-        verdict = "the robot did not fall" + (
+        verdict = "the robot did not go down" + (
             "" if s.get("reflex_count") else " (the reflex never fired)"
         )
     sections = [

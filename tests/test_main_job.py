@@ -1,0 +1,75 @@
+"""The main job end to end: synchronizer, double, simulated real robot and the online
+estimator with the shipped model, as separate processes; its run folder and report."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from ddouble import cli
+from ddouble.perception.online import default_model_path
+from ddouble.robot import a1_constants as a1
+from ddouble.runs.perceive import PerceiveConfig, run_perceive, write_run_folder
+
+
+@pytest.fixture(scope="module")
+def flat_run(tmp_path_factory):
+    assert default_model_path().is_file(), "the shipped model is part of the repository"
+    cfg = PerceiveConfig(scenario="flat", overrides=["duration_s=3"], snapshots_s=(1.5,))
+    result = run_perceive(cfg)
+    out = tmp_path_factory.mktemp("run")
+    write_run_folder(result, cfg, out)
+    return result, out
+
+
+def test_every_pair_after_the_first_window_gets_an_estimate(flat_run):
+    result, _ = flat_run
+    log, s = result.log, result.summary
+    assert s["pairs"] >= 140 and s["double_ahead_pairs"] == 0
+    t = log.column("time_s")
+    c_hat = np.stack([log.column(f"c_hat_{leg}") for leg in a1.LEGS], axis=1)
+    late = t >= 1.0  # the first 26 samples fill the window
+    assert np.isfinite(c_hat[late]).mean() > 0.95
+    assert ((c_hat[late] >= 0) & (c_hat[late] <= 1)).all()
+    assert np.isfinite(log.column("estimate_latency_ms")[late]).mean() > 0.95
+    assert s["estimates_logged"] == int(np.isfinite(c_hat).all(axis=1).sum())
+
+
+def test_rigid_ground_gives_no_alarm_and_no_reflex(flat_run):
+    s = flat_run[0].summary
+    assert max(s[f"c_gt_max_{p}"] for p in a1.PAPER_LEG_NAMES) == 0.0
+    assert s["alarms"] == 0 and s["reflex_count"] == 0 and not s["fell"]
+    assert s["mae_percent_mean"] < 5.0
+    assert np.isfinite(s["stiffness_mae_percent_mean"])
+
+
+def test_run_folder_has_log_plots_pictures_and_a_self_contained_report(flat_run):
+    _, out = flat_run
+    for name in ("log.parquet", "collapsibility.png", "reflex.png", "discrepancy.png"):
+        assert (out / name).is_file(), name
+    assert (out / "snapshot_real_01.50s.png").is_file()
+    assert (out / "snapshot_double_01.50s.png").is_file()
+    page = (out / "report.html").read_text()
+    assert page.count("data:image/png;base64,") >= 6
+    assert "src='http" not in page and "mae_percent_FR" in page
+
+
+def test_cli_run_with_a_missing_model_is_a_clear_error(tmp_path, capsys):
+    missing = tmp_path / "nope.safetensors"
+    code = cli.main(["run", "--scenario", "flat", "--model", str(missing)])
+    assert code == 2
+    assert str(missing) in capsys.readouterr().err
+
+
+def test_cli_demo_summary_json_is_machine_readable(tmp_path, monkeypatch, flat_run):
+    import ddouble.runs.perceive as perceive
+
+    result, _ = flat_run
+    monkeypatch.setattr(perceive, "run_perceive", lambda cfg, cb=None: result)
+    out = tmp_path / "demo"
+    assert cli.main(["demo", "--out", str(out), "--json"]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["pairs"] == result.summary["pairs"]
+    assert (out / "report.html").is_file()
