@@ -50,6 +50,7 @@ EXPERIMENTS: tuple[Experiment, ...] = (
     Experiment("pitfall_shallow", "pitfall_grass_shallow", "hollow under grass, 6 cm (semi)"),
     Experiment("reflex_front", "reflex_front", "reflex: soft area entered walking forward", True),
     Experiment("reflex_side", "reflex_side", "reflex: soft area entered walking sideways", True),
+    Experiment("pit_reflex", "demo", "reflex: soft edge of a covered pit (the demo)", True),
 )
 
 
