@@ -7,6 +7,7 @@ import pytest
 from ddouble import cli
 from ddouble.runs.experiments import (
     EXPERIMENTS,
+    effect_markdown,
     results_table,
     select,
     table_markdown,
@@ -59,5 +60,11 @@ def test_results_table_counts_falls_with_and_without_reflex(tmp_path):
     assert row["n_without_reflex"] == 2 and row["false_alarms"] == 1
     md = table_markdown([row])
     assert "| 1/2 | 2/2 |" in md and "5.00" in md
-    page = write_suite_report(tmp_path, [row], runs).read_text()
+    effect = {
+        "without": {"real_loop_p99_ms": 2.6, "estimates_received": None},
+        "with": {"real_loop_p99_ms": 2.7, "estimates_received": 140},
+    }
+    page = write_suite_report(tmp_path, [row], runs, effect).read_text()
     assert "flat_collapsible/sim/seed2" in page and "failed: boom" in page
+    assert "without estimator" in page and "2.7" in page
+    assert "| real_loop_p99_ms | 2.60 | 2.70 |" in effect_markdown(effect)

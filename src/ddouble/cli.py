@@ -27,6 +27,35 @@ def _positive_float(text: str) -> float:
     return value
 
 
+def _port(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a TCP port, got {text!r}") from None
+    if not 0 <= value <= 65535:
+        raise argparse.ArgumentTypeError(f"expected a TCP port (0-65535), got {text!r}")
+    return value
+
+
+def _live_ready(port: int | None, prog: str) -> bool:
+    """With ``--live``: check the Foxglove extra (False after an error message) and say
+    where to connect (on stderr, so ``--json`` stays clean)."""
+    if port is None:
+        return True
+    from ddouble.report.foxglove_io import LIVE_HOST, FoxgloveUnavailable, require_foxglove
+
+    try:
+        require_foxglove("--live")
+    except FoxgloveUnavailable as exc:
+        print(f"{prog}: error: {exc}", file=sys.stderr)
+        return False
+    where = f"ws://{LIVE_HOST}:{port}" if port else f"{LIVE_HOST} (a free port)"
+    print(
+        f"streaming live to Foxglove: open connection → Foxglove WebSocket {where}", file=sys.stderr
+    )
+    return True
+
+
 def _emit(
     summary: dict[str, Any],
     out: Path | None,
@@ -346,7 +375,11 @@ def _cmd_run(args: argparse.Namespace) -> int:
             seed=args.seed,
             imperfect=not args.no_imperfections,
         )
+        cfg.live_port = args.live
         return _perceive(cfg, out, args.json, f"ddouble run {args.scenario}")
+    if args.lockstep and args.live is not None:
+        print("ddouble run: error: --live streams a networked run (no --lockstep)", file=sys.stderr)
+        return 2
     if args.lockstep:
         from ddouble.double.lockstep import LockstepConfig, run_lockstep
 
@@ -373,7 +406,16 @@ def _cmd_run(args: argparse.Namespace) -> int:
             not args.no_imperfections,
         )
         cfg.a1_address, cfg.a1_confirm = args.a1_address, args.a1_confirm
-        res = run_session(cfg)
+        cfg.live_port = args.live
+        if not _live_ready(args.live, "ddouble run"):
+            return 2
+        from ddouble.report.foxglove_io import LiveError
+
+        try:
+            res = run_session(cfg)
+        except LiveError as exc:
+            print(f"ddouble run: error: {exc}", file=sys.stderr)
+            return 2
         log, events = res.log, res.events
     from ddouble.double.summary import summarize_run
 
@@ -589,7 +631,8 @@ def _cmd_demo(args: argparse.Namespace) -> int:
         model=args.model,
         reflex=not args.no_reflex,
         seed=args.seed,
-        snapshots_s=(2.6, 5.8, 7.0),
+        snapshots_s=(2.5, 3.5, 6.5),
+        live_port=args.live,
     )
     return _perceive(cfg, Path(args.out or "runs/demo"), args.json, "ddouble demo")
 
@@ -600,6 +643,8 @@ def _perceive(cfg, out: Path | None, as_json: bool, title: str) -> int:
     from ddouble.perception.train import ModelLoadError, load_model
     from ddouble.runs import perceive
 
+    if not _live_ready(cfg.live_port, title):
+        return 2
     try:
         if cfg.model is None and not default_model_path().is_file():
             raise ModelLoadError(
@@ -610,15 +655,33 @@ def _perceive(cfg, out: Path | None, as_json: bool, title: str) -> int:
     except (ModelLoadError, FileNotFoundError) as exc:
         print(f"{title}: error: {exc}", file=sys.stderr)
         return 2
-    if as_json:
-        result = perceive.run_perceive(cfg)
-    else:
-        result = _live(lambda cb: perceive.run_perceive(cfg, cb), title)
+    from ddouble.report.foxglove_io import LiveError
+
+    try:
+        if as_json:
+            result = perceive.run_perceive(cfg)
+        else:
+            result = _live(lambda cb: perceive.run_perceive(cfg, cb), title)
+    except LiveError as exc:
+        print(f"{title}: error: {exc}", file=sys.stderr)
+        return 2
     if out is not None:
         perceive.write_run_folder(result, cfg, out)
     _emit(result.summary, out, as_json, title, perceive.HEADLINE_KEYS)
     if out is not None and not as_json:
         print(f"run folder: {out}  (log.parquet, plots, report.html, summary.json)")
+    return 0
+
+
+def _cmd_export(args: argparse.Namespace) -> int:
+    from ddouble.report.foxglove_io import FoxgloveUnavailable, export_mcap
+
+    try:
+        path = export_mcap(args.mcap, args.out)
+    except (FileNotFoundError, ValueError, FoxgloveUnavailable) as exc:
+        print(f"ddouble export: error: {exc}", file=sys.stderr)
+        return 2
+    print(f"wrote {path}  (open it in Foxglove: Open local file)")
     return 0
 
 
@@ -686,6 +749,19 @@ def _live(fn, title: str):
 
     with Live(view(None), refresh_per_second=8, transient=False) as live:
         return fn(lambda p: live.update(view(p)))
+
+
+def _add_live_arg(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--live",
+        nargs="?",
+        type=_port,
+        const=8765,
+        default=None,
+        metavar="PORT",
+        help="stream states, Ĉ and commands to Foxglove (WebSocket on 127.0.0.1, "
+        "default port 8765); needs the live extra",
+    )
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -887,6 +963,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="run the online estimator and the reflex with this model (default: shipped)",
     )
     run.add_argument("--no-reflex", action="store_true", help="with --model: never react")
+    _add_live_arg(run)
     add_scenario_args(run)
     run.set_defaults(func=_cmd_run)
 
@@ -925,7 +1002,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--ray",
         default=None,
         metavar="ADDRESS",
-        help="run the trials on a Ray cluster ('auto' starts a local one)",
+        help="run the trials on the Ray cluster at ADDRESS ('auto' starts a local one of "
+        "--workers CPUs); needs the ray extra",
     )
     col.add_argument("--json", action="store_true")
     col.set_defaults(func=_cmd_collect)
@@ -1025,7 +1103,18 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--model", default=None, metavar="PATH", help="default: the shipped model")
     demo.add_argument("--no-reflex", action="store_true", help="estimate but never react")
     demo.add_argument("--seed", type=int, default=0)
+    _add_live_arg(demo)
     demo.set_defaults(func=_cmd_demo)
+
+    export = sub.add_parser("export", help="write a recorded run for other tools (Foxglove MCAP)")
+    export.add_argument(
+        "--mcap",
+        required=True,
+        metavar="RUN_DIR",
+        help="run folder with log.parquet (or the log itself): write it as MCAP",
+    )
+    export.add_argument("--out", metavar="FILE", help="MCAP file (default RUN_DIR/run.mcap)")
+    export.set_defaults(func=_cmd_export)
     return parser
 
 

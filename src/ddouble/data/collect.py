@@ -18,9 +18,10 @@ import hashlib
 import json
 import multiprocessing as mp
 import platform
+import tempfile
 import time
 import traceback
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from importlib import metadata
 from pathlib import Path
@@ -80,8 +81,21 @@ def run_trial(spec_dict: dict[str, Any], out_dir: str) -> dict[str, Any]:
     }
 
 
+def _failed_entry(spec: dict[str, Any], error: str, attempts: int) -> dict[str, Any]:
+    """The manifest entry of a trial that failed ``attempts`` times (last error kept)."""
+    return {
+        "trial_id": spec["trial_id"],
+        "status": "failed",
+        "error": error,
+        "attempts": attempts,
+        "spec": spec,
+    }
+
+
 def _run_safely(args: tuple[dict[str, Any], str]) -> dict[str, Any]:
+    """Run one trial, retrying it once; a failure becomes a ``failed`` entry, never a raise."""
     spec, out = args
+    error = ""
     for attempt in (1, 2):
         try:
             entry = run_trial(spec, out)
@@ -89,13 +103,21 @@ def _run_safely(args: tuple[dict[str, Any], str]) -> dict[str, Any]:
             return entry
         except Exception:  # a trial must never take the collection down
             error = traceback.format_exc(limit=5)
-    return {
-        "trial_id": spec["trial_id"],
-        "status": "failed",
-        "error": error,
-        "attempts": 2,
-        "spec": spec,
-    }
+    return _failed_entry(spec, error, 2)
+
+
+def _run_remote(spec: dict[str, Any]) -> tuple[dict[str, Any], bytes | None]:
+    """Run one trial on a Ray worker; return its entry and the bytes of its Parquet file.
+
+    The trial is written to a scratch folder on the worker's machine and its bytes travel
+    back to the driver, which writes them into the dataset: a cluster's nodes need not share
+    the dataset folder.
+    """
+    with tempfile.TemporaryDirectory(prefix="ddouble-trial-") as scratch:
+        (Path(scratch) / "trials").mkdir()
+        entry = _run_safely((spec, scratch))
+        data = (Path(scratch) / entry["file"]).read_bytes() if entry["status"] == "ok" else None
+    return entry, data
 
 
 @dataclass
@@ -161,11 +183,14 @@ def collect(
     return _write_manifest(manifest_path, cfg, specs, entries, time.monotonic() - t0)
 
 
-def _execute(jobs: list[tuple[dict[str, Any], str]], cfg: CollectConfig):
+def _execute(
+    jobs: list[tuple[dict[str, Any], str]], cfg: CollectConfig
+) -> Iterator[dict[str, Any]]:
+    """Run the jobs (serially, in a process pool or on Ray); yield entries as they finish."""
     if not jobs:
         return
     if cfg.ray_address:
-        yield from _execute_ray(jobs, cfg.ray_address)
+        yield from _execute_ray(jobs, cfg)
         return
     workers = cfg.workers or mp.cpu_count()
     if workers <= 1:
@@ -177,25 +202,86 @@ def _execute(jobs: list[tuple[dict[str, Any], str]], cfg: CollectConfig):
         yield from pool.imap_unordered(_run_safely, jobs)
 
 
-def _execute_ray(jobs, address: str):
+#: Times Ray reruns a trial whose worker process died (crash, OOM kill, lost node); a
+#: trial that raises is retried in the worker by ``_run_safely`` instead.
+RAY_SYSTEM_RETRIES = 1
+
+
+def _execute_ray(
+    jobs: list[tuple[dict[str, Any], str]], cfg: CollectConfig
+) -> Iterator[dict[str, Any]]:
+    """Run the jobs as Ray tasks; yield entries as they finish, like the process pool.
+
+    ``cfg.ray_address == "auto"`` starts a private local cluster of ``cfg.workers`` CPUs
+    (default: one per core) and stops it at the end; any other address connects to that
+    cluster, ships this ``ddouble`` package to its workers (its dependencies must be
+    installed there) and leaves it running.  If Ray is already initialised in this process,
+    that connection is used and left open.  Every trial ends as an entry: one that raises is
+    retried once in its worker; one whose worker dies is rerun ``RAY_SYSTEM_RETRIES`` times
+    by Ray and then reported as failed with Ray's error.  Trial files come back to the
+    driver as bytes and are checked against their checksum before they are written.
+    """
     try:
         import ray
+        from ray.exceptions import RayError
     except ImportError as exc:
         raise ImportError("--ray needs the Ray extra: pip install 'ddouble[ray]'") from exc
-    ray.init(
-        address=None if address == "auto" else address,
-        ignore_reinit_error=True,
-        include_dashboard=False,
-        log_to_driver=False,
-    )
-    remote = ray.remote(_run_safely)
-    pending = [remote.remote(job) for job in jobs]
+    import ddouble
+
+    out = Path(jobs[0][1])
+    started = not ray.is_initialized()
+    if started:
+        options: dict[str, Any] = {
+            "include_dashboard": False,
+            "log_to_driver": False,
+            "configure_logging": False,
+        }
+        if cfg.ray_address == "auto":
+            # "local" always starts a new cluster (Ray's own "auto" only connects to one).
+            options |= {"address": "local", "num_cpus": cfg.workers or mp.cpu_count()}
+        else:
+            package_dir = str(Path(ddouble.__file__).resolve().parent)
+            options |= {"address": cfg.ray_address, "runtime_env": {"py_modules": [package_dir]}}
+        try:
+            ray.init(**options)
+        except (ConnectionError, RuntimeError) as exc:
+            raise ValueError(
+                f"--ray {cfg.ray_address}: cannot start or reach the Ray cluster: {exc}"
+            ) from exc
+    remote = ray.remote(num_cpus=1, max_retries=RAY_SYSTEM_RETRIES)(_run_remote)
+    pending = {remote.remote(spec): spec for spec, _ in jobs}
     try:
         while pending:
-            ready, pending = ray.wait(pending, num_returns=1)
-            yield ray.get(ready[0])
+            ready, _ = ray.wait(list(pending), num_returns=1)
+            spec = pending.pop(ready[0])
+            try:
+                entry, data = ray.get(ready[0])
+            except RayError as exc:
+                yield _failed_entry(
+                    spec, f"Ray: {type(exc).__name__}: {exc}", 1 + RAY_SYSTEM_RETRIES
+                )
+                continue
+            yield _store_remote(out, entry, data)
     finally:
-        ray.shutdown()
+        for ref in pending:  # interrupted: do not leave trials running on a shared cluster
+            ray.cancel(ref, force=True)
+        if started:
+            ray.shutdown()
+
+
+def _store_remote(out: Path, entry: dict[str, Any], data: bytes | None) -> dict[str, Any]:
+    """Write a trial file that came back from a Ray worker into the dataset ``out``."""
+    if entry["status"] != "ok":
+        return entry
+    if data is None or hashlib.sha256(data).hexdigest() != entry["sha256"]:
+        return _failed_entry(
+            entry["spec"], "the trial file came back from the Ray worker corrupt", 1
+        )
+    path = out / entry["file"]
+    tmp = path.with_suffix(".tmp")
+    tmp.write_bytes(data)
+    tmp.replace(path)
+    return entry
 
 
 def _write_manifest(

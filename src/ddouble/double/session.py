@@ -15,6 +15,7 @@ import sys
 import tempfile
 import threading
 import time
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -49,6 +50,8 @@ class SessionConfig:
         reflex: let the real side act on the estimates (the collapsibility reflex).
         a1_address: ``HOST:PORT`` of the A1 or its emulator (``real == "a1"``).
         a1_confirm: allow torque to a non-loopback A1.
+        live_port: stream the run live to Foxglove on 127.0.0.1:PORT (0: any free port;
+            None: no stream).  Needs the ``live`` extra.
     """
 
     scenario: str
@@ -65,6 +68,7 @@ class SessionConfig:
     snapshots_s: tuple[float, ...] = ()
     a1_address: str = ""
     a1_confirm: bool = False
+    live_port: int | None = None
 
 
 @dataclass
@@ -94,11 +98,19 @@ def _cli(*args: str) -> list[str]:
 
 
 class Recorder(threading.Thread):
-    """Observer thread turning published pairs into log rows."""
+    """Observer thread turning published pairs into log rows.
 
-    def __init__(self, host: str, port: int, pair_every: int = 10) -> None:
+    ``listeners`` (e.g. :class:`ddouble.report.foxglove_io.LiveStream`) see the run as it
+    is recorded: ``on_row(row)`` with every log row (a :func:`pair_row` dict) and
+    ``on_estimate(est)`` with every ``P.Estimate``, on this thread; either method may be
+    absent.  A listener that raises is dropped (with a warning): it never stops the log."""
+
+    def __init__(
+        self, host: str, port: int, pair_every: int = 10, listeners: list[Any] | None = None
+    ) -> None:
         super().__init__(daemon=True)
         self.pair_every = pair_every
+        self.listeners: list[Any] = list(listeners or [])
         self.link = ObserverLink(host, port)
         self.log = TableLog()
         self.events: list[tuple[int, float, str]] = []
@@ -131,16 +143,29 @@ class Recorder(threading.Thread):
                 self._last_step = msg.step
                 self.log.append(row)
                 self.pairs += 1
+                self._notify("on_row", row)
             elif isinstance(msg, P.CommandMsg):
                 self.commands.add(msg)
                 self.latest_source = msg.source
             elif isinstance(msg, P.Estimate):
                 self.estimates[msg.step] = msg
                 self.latest_estimate = msg
+                self._notify("on_estimate", msg)
             elif isinstance(msg, P.Event):
                 self.events.append((msg.step, time.monotonic(), msg.text))
             elif isinstance(msg, P.Bye):
                 return
+
+    def _notify(self, method: str, arg: Any) -> None:
+        for listener in list(self.listeners):
+            fn = getattr(listener, method, None)
+            if fn is None:
+                continue
+            try:
+                fn(arg)
+            except Exception as exc:
+                self.listeners.remove(listener)
+                warnings.warn(f"dropped recorder listener {listener!r}: {exc}", stacklevel=1)
 
     def merge_estimates(self) -> None:
         """Add the estimates to the rows of the pairs they were computed from (when an
@@ -184,6 +209,11 @@ def run_session(
 ) -> SessionResult:
     """Start the synchronizer, the double, the real side and the recorder; run; stop."""
     t_start = time.monotonic()
+    live = None
+    if cfg.live_port is not None:  # before any process: a taken port fails fast
+        from ddouble.report.foxglove_io import LiveStream
+
+        live = LiveStream(cfg.live_port, estimates=bool(cfg.model))
     tmp = Path(tempfile.mkdtemp(prefix="ddouble-run-"))
     port_file = tmp / "port"
     server_args = [
@@ -216,7 +246,8 @@ def run_session(
             time.sleep(0.02)
         port = int(port_file.read_text())
         address = f"127.0.0.1:{port}"
-        recorder = Recorder("127.0.0.1", port, cfg.pair_every)
+        listeners = [live] if live is not None else None
+        recorder = Recorder("127.0.0.1", port, cfg.pair_every, listeners)
         recorder.start()
         if cfg.model:
             ready = tmp / "estimator.ready"
@@ -304,6 +335,8 @@ def run_session(
         if recorder is not None:
             recorder.stop()
             recorder.join(timeout=2)
+        if live is not None:
+            live.close()
     codes = {name: p.returncode for name, p in procs.items()}
     failed = {n: c for n, c in codes.items() if c not in (0, None, -signal.SIGTERM)}
     if failed and recorder is not None and len(recorder.log) == 0:

@@ -75,6 +75,8 @@ class SuiteConfig:
         repeats: seeds per experiment and condition.
         reals: real-robot backends to run (``sim``, ``mujoco``: the reality-gap column).
         model: collapsibility model (None: shipped).
+        estimator_effect: also measure the real robot's loop with and without the
+            estimator (flat ground, one run each).
     """
 
     out: str
@@ -82,6 +84,7 @@ class SuiteConfig:
     repeats: int = 2
     reals: tuple[str, ...] = ("sim",)
     model: str | None = None
+    estimator_effect: bool = True
 
 
 def run_suite(
@@ -128,11 +131,71 @@ def run_suite(
         )
     table = results_table(runs, exps, cfg.reals)
     summary = {"runs": runs, "table": table, "repeats": cfg.repeats, "reals": list(cfg.reals)}
+    if cfg.estimator_effect:
+        if on_run is not None:
+            on_run("estimator_effect (flat, with and without the estimator)", len(plan), len(plan))
+        summary["estimator_effect"] = estimator_effect(cfg.model)
     out.mkdir(parents=True, exist_ok=True)
     (out / "summary.json").write_text(json.dumps(_clean(summary), indent=2))
-    (out / "results.md").write_text(table_markdown(table))
-    write_suite_report(out, table, runs)
+    (out / "results.md").write_text(
+        table_markdown(table) + effect_markdown(summary.get("estimator_effect"))
+    )
+    write_suite_report(out, table, runs, summary.get("estimator_effect"))
     return summary
+
+
+def _loop_figures(log, figures: dict[str, Any]) -> dict[str, Any]:
+    dt = log.column("real_loop_dt_ms")[1:]
+    compute = log.column("real_compute_ms")
+    return {
+        "real_loop_median_ms": float(np.median(dt)),
+        "real_loop_p99_ms": float(np.percentile(dt, 99)),
+        "real_compute_median_ms": float(np.median(compute)),
+        "real_compute_p99_ms": float(np.percentile(compute, 99)),
+        "real_overruns": figures.get("overruns"),
+        "real_steps": figures.get("steps"),
+    }
+
+
+def estimator_effect(model: str | None, duration_s: float = 6.0) -> dict[str, Any]:
+    """The real robot's loop times on flat ground with and without the online estimator
+    (same scenario, seed and loop period; the estimator's only link to the real side is
+    the ESTIMATE frames it sends)."""
+    from ddouble.double.session import SessionConfig, run_session
+    from ddouble.perception.online import default_model_path
+
+    results = {}
+    for name, m in (("without", None), ("with", model or str(default_model_path()))):
+        session = run_session(
+            SessionConfig("flat", duration_s=duration_s, real_loop_period_ms=2.5, model=m)
+        )
+        results[name] = _loop_figures(session.log, session.side_figures.get("real", {}))
+        results[name]["estimates_received"] = session.side_figures.get("real", {}).get(
+            "estimates_received"
+        )
+    results["loop_p99_ratio_with_vs_without"] = (
+        results["with"]["real_loop_p99_ms"] / results["without"]["real_loop_p99_ms"]
+    )
+    results["compute_median_ratio_with_vs_without"] = (
+        results["with"]["real_compute_median_ms"] / results["without"]["real_compute_median_ms"]
+    )
+    return results
+
+
+def effect_markdown(effect: dict[str, Any] | None) -> str:
+    """The estimator-effect table (Markdown), empty when not measured."""
+    if not effect:
+        return ""
+    keys = [k for k in effect["with"] if k != "estimates_received"]
+    lines = [
+        "",
+        "Real robot's control loop on flat ground, without and with the online estimator:",
+        "",
+        "| figure | without estimator | with estimator |",
+        "|---|---|---|",
+    ]
+    lines += [f"| {k} | {_f(effect['without'][k])} | {_f(effect['with'][k])} |" for k in keys]
+    return "\n".join(lines) + "\n"
 
 
 _RUN_KEYS = (
@@ -233,7 +296,12 @@ def table_markdown(table: list[dict[str, Any]]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def write_suite_report(out: Path, table: list[dict[str, Any]], runs: list[dict[str, Any]]) -> Path:
+def write_suite_report(
+    out: Path,
+    table: list[dict[str, Any]],
+    runs: list[dict[str, Any]],
+    effect: dict[str, Any] | None = None,
+) -> Path:
     """``report.html`` of the suite: the table and a link to every run's report."""
     import html
 
@@ -279,6 +347,19 @@ def write_suite_report(out: Path, table: list[dict[str, Any]], runs: list[dict[s
         "ddouble — experiment suite",
         [
             ("Results (MAE % of Ĉ per foot; counts out of N seeds)", grid_table(header, rows)),
+            *(
+                [
+                    (
+                        "The real robot's loop without and with the estimator (flat ground)",
+                        grid_table(
+                            ["figure", "without estimator", "with estimator"],
+                            [[k, effect["without"][k], effect["with"][k]] for k in effect["with"]],
+                        ),
+                    )
+                ]
+                if effect
+                else []
+            ),
             ("Runs", f"<ul>{links}</ul>"),
         ],
         intro="Each run: simulated real robot on the scenario's true terrain, the double on its "

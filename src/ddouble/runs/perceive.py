@@ -11,7 +11,9 @@ Definitions (all on the 50 Hz log):
 
 * MAE % per foot: 100 · mean |Ĉ − C_gt| over the samples that have an estimate.
 * onset: the first sample where any foot's C_gt reaches the threshold (0.2);
-  detection latency: time from the onset to the first Ĉ ≥ threshold at or after it.
+  detection latency: time from the onset to the first Ĉ ≥ threshold at or after it;
+  touchdown to detection: time from the first contact of a foot with soft ground
+  (k_gt < 10,000 N/m) to the first Ĉ ≥ threshold on that foot.
 * a false alarm: a rising edge of max Ĉ ≥ threshold at a sample where no foot's C_gt has
   reached half the threshold within the preceding 0.5 s.
 * ``fell``: the real robot fell (trunk under 0.15 m above the nominal ground or roll/pitch
@@ -63,6 +65,8 @@ class PerceiveConfig:
             by default, the paper's measured real-robot loop (its double took 2.0 ms): the
             double needs that headroom to catch up when it falls behind, and on a 2-core
             machine running both robots it has none at 2.0 ms.  None: the nominal 2.0 ms.
+        live_port: stream the run live to Foxglove on 127.0.0.1:PORT (None: no stream;
+            needs the ``live`` extra).
     """
 
     scenario: str = DEMO_SCENARIO
@@ -76,6 +80,7 @@ class PerceiveConfig:
     threshold: float = 0.2
     snapshots_s: tuple[float, ...] = ()
     real_loop_period_ms: float | None = 2.5
+    live_port: int | None = None
 
 
 @dataclass
@@ -107,6 +112,7 @@ def run_perceive(
             reflex=cfg.reflex,
             snapshots_s=cfg.snapshots_s,
             real_loop_period_ms=cfg.real_loop_period_ms,
+            live_port=cfg.live_port,
         ),
         on_progress,
     )
@@ -157,6 +163,29 @@ def add_stiffness_columns(log: TableLog) -> None:
     k_hat = np.array([est.update(q[i], tau[i], rpy[i], pos[i], stance[i]) for i in range(len(q))])
     for i, leg in enumerate(legs):
         log.add_column(f"k_hat_{leg}_n_m", k_hat[:, i])
+
+
+def _touchdown_to_detection(
+    log: TableLog, c_hat: np.ndarray, valid: np.ndarray, threshold: float
+) -> float | None:
+    """Seconds from the first touchdown on soft ground to Ĉ ≥ threshold on that foot."""
+    cols = log.columns()
+    if "real_gt_contact_FL" not in cols:
+        return None
+    t = log.column("time_s")
+    first: tuple[int, int] | None = None
+    for i, leg in enumerate(a1.LEGS):
+        soft = (log.column(f"real_k_gt_{leg}_n_m") < RIGID_STIFFNESS_N_M) & (
+            log.column(f"real_gt_contact_{leg}") > 0.5
+        )
+        idx = np.flatnonzero(soft)
+        if idx.size and (first is None or idx[0] < first[0]):
+            first = (int(idx[0]), i)
+    if first is None:
+        return None
+    start, leg = first
+    hit = np.flatnonzero(valid[start:] & (np.nan_to_num(c_hat[start:, leg]) >= threshold))
+    return float(t[start + hit[0]] - t[start]) if hit.size else None
 
 
 def _edges(mask: np.ndarray) -> np.ndarray:
@@ -212,6 +241,7 @@ def perception_summary(
     out["detection_latency_s"] = (
         float(t[detected] - t[onset]) if detected is not None and onset is not None else None
     )
+    out["touchdown_to_detection_s"] = _touchdown_to_detection(log, c_hat, valid, threshold)
     # The first estimate at or above the threshold, whatever the ground truth said.
     first_alarm = np.flatnonzero(hat_hit)
     out["first_alarm_s"] = float(t[first_alarm[0]]) if first_alarm.size else None
@@ -265,6 +295,7 @@ HEADLINE_KEYS = [
     "reflex_kept_out",
     "collapse_onset_s",
     "detection_latency_s",
+    "touchdown_to_detection_s",
     "alarms",
     "false_alarms",
     *(f"mae_percent_{p}" for p in a1.PAPER_LEG_NAMES),
