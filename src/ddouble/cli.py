@@ -376,6 +376,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
             imperfect=not args.no_imperfections,
         )
         cfg.live_port = args.live
+        cfg.a1_address, cfg.a1_confirm = args.a1_address, args.a1_confirm
         return _perceive(cfg, out, args.json, f"ddouble run {args.scenario}")
     if args.lockstep and args.live is not None:
         print("ddouble run: error: --live streams a networked run (no --lockstep)", file=sys.stderr)

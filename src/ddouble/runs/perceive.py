@@ -67,6 +67,7 @@ class PerceiveConfig:
             machine running both robots it has none at 2.0 ms.  None: the nominal 2.0 ms.
         live_port: stream the run live to Foxglove on 127.0.0.1:PORT (None: no stream;
             needs the ``live`` extra).
+        a1_address, a1_confirm: the A1 (or its emulator) when ``real == "a1"``.
     """
 
     scenario: str = DEMO_SCENARIO
@@ -81,6 +82,8 @@ class PerceiveConfig:
     snapshots_s: tuple[float, ...] = ()
     real_loop_period_ms: float | None = 2.5
     live_port: int | None = None
+    a1_address: str = ""
+    a1_confirm: bool = False
 
 
 @dataclass
@@ -113,6 +116,8 @@ def run_perceive(
             snapshots_s=cfg.snapshots_s,
             real_loop_period_ms=cfg.real_loop_period_ms,
             live_port=cfg.live_port,
+            a1_address=cfg.a1_address,
+            a1_confirm=cfg.a1_confirm,
         ),
         on_progress,
     )
@@ -139,6 +144,8 @@ def add_trunk_height_column(log: TableLog, scenario: str, overrides: list[str]) 
 
     if len(log) == 0 or "real_true_z_m" not in log.columns():
         return
+    if not np.any(log.column("real_true_z_m")):
+        return  # a real side without ground truth (the A1 link) reports zeros
     terrain = load_scenario(scenario, overrides).terrain
     x, y, z = (log.column(f"real_true_{a}_m") for a in "xyz")
     ground = np.array(
