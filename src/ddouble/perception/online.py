@@ -27,6 +27,11 @@ from typing import Any
 import numpy as np
 
 from ddouble.double.discrepancy import STATE_NAMES, discrepancy
+from ddouble.perception.streaming import (
+    StreamingPaperCNN,
+    foot_feature_index,
+    streaming_applicable,
+)
 from ddouble.perception.windows import Trial, features
 from ddouble.robot import a1_constants as a1
 from ddouble.sync import protocol as P
@@ -58,16 +63,27 @@ def default_model_path() -> Path:
 class OnlineEstimator:
     """Ĉ per foot from a stream of paired samples (one call per 50 Hz sample).
 
+    For the paper's CNN on its foot layout (the shipped model) the estimate is computed
+    incrementally by :class:`~ddouble.perception.streaming.StreamingPaperCNN` from the new
+    sample only (same numbers to float32 rounding); any other model runs on the buffered
+    window (the batch path).
+
     Args:
         estimator: a trained :class:`ddouble.perception.train.Estimator`.
+        streaming: use the streaming path when it applies (False: always the batch path).
     """
 
-    def __init__(self, estimator: Any) -> None:
+    def __init__(self, estimator: Any, streaming: bool = True) -> None:
         self.estimator = estimator
         spec = estimator.spec
         self.length = spec.length
         #: Samples needed before the first estimate (the offline first window end + 1).
         self.min_samples = max(spec.first_index + 1, 1)
+        #: The incremental evaluator, or None (batch path).
+        self.streaming: StreamingPaperCNN | None = (
+            StreamingPaperCNN(estimator) if streaming and streaming_applicable(estimator) else None
+        )
+        self._feat_index = foot_feature_index()
         self._disc: deque[np.ndarray] = deque(maxlen=self.length)
         self._contact: deque[np.ndarray] = deque(maxlen=self.length)
         self._force: deque[np.ndarray] = deque(maxlen=self.length)
@@ -80,6 +96,8 @@ class OnlineEstimator:
         self._contact.clear()
         self._force.clear()
         self._count = 0
+        if self.streaming is not None:
+            self.streaming.reset()
         self.resets += 1
 
     def push(
@@ -107,6 +125,13 @@ class OnlineEstimator:
             return None
         if gap_before and self._count:
             self.reset()
+        if self.streaming is not None:
+            self._count += 1
+            # The newest sample's (4, 9) foot features, as features() gives them.
+            c_hat = self.streaming.push(disc[self._feat_index].astype(np.float32))
+            if self._count < self.min_samples or c_hat is None:
+                return None
+            return c_hat.astype(float)
         self._disc.append(disc)
         self._contact.append(np.asarray(contact, float))
         self._force.append(np.asarray(real_force_n, float))
