@@ -81,3 +81,26 @@ def test_true_base_state_follows_the_physics():
         assert dv[2] == pytest.approx(-a1.GRAVITY_M_S2 * dt, rel=1e-3)
     finally:
         sim.close()
+
+
+def test_motor_torques_are_exactly_the_joint_command_torques():
+    # The physics-rate PD loop works on PyBullet's tuples for speed; it must give the very
+    # values of JointCommand.torque (the controller's numerics depend on them), clipping
+    # and NaN propagation included.
+    sim = PyBulletA1()
+    rng = np.random.default_rng(0)
+    try:
+        sim.reset()
+        states = pb.getJointStates(sim.robot_id, sim.joint_ids, physicsClientId=sim.client)
+        q = np.array([s[0] for s in states])
+        dq = np.array([s[1] for s in states])
+        for k in range(200):
+            arrays = [rng.normal(size=a1.N_JOINTS) * 30.0 for _ in range(5)]
+            if k % 10 == 0:
+                arrays[2][k % a1.N_JOINTS] = np.nan
+            cmd = JointCommand(*arrays)
+            expected = cmd.torque(q, dq, a1.TORQUE_LIMIT_NM)
+            got = np.array(sim._motor_torques(cmd, a1.TORQUE_LIMIT_NM))
+            assert np.array_equal(got, expected, equal_nan=True)
+    finally:
+        sim.close()

@@ -62,10 +62,12 @@ class ContactLogic:
         self.reset()
 
     def reset(self) -> None:
-        self._early = np.zeros(N_LEGS, dtype=bool)
-        self._touched = np.ones(N_LEGS, dtype=bool)
-        self._prev_planned = np.ones(N_LEGS, dtype=bool)
-        self._felt_ticks = np.zeros(N_LEGS, dtype=int)
+        # Per-leg memory as Python lists: the logic below is per leg and scalar (numpy's
+        # per-call overhead on 4-element arrays cost more than the logic itself).
+        self._early = [False] * N_LEGS
+        self._touched = [True] * N_LEGS
+        self._prev_planned = [True] * N_LEGS
+        self._felt_ticks = [0] * N_LEGS
 
     def update(self, phase: LegPhase, sensed: np.ndarray, stance_s: float) -> ContactDecision:
         """Decide the contact state from the planned phase and the sensed contacts."""
@@ -74,22 +76,37 @@ class ContactLogic:
         if not cfg.use_sensors:
             zeros = np.zeros(N_LEGS, dtype=bool)
             return ContactDecision(planned.copy(), zeros, zeros.copy(), np.zeros(N_LEGS))
-        # An early contact must be felt for a few consecutive ticks (force sensors are noisy);
-        # any touch confirms a planned one.
-        self._felt_ticks = np.where(sensed, self._felt_ticks + 1, 0)
-        felt = self._felt_ticks >= cfg.debounce_ticks
-        # A new planned swing clears the touchdown memory of that leg.
-        lifted = self._prev_planned & ~planned
-        self._touched[lifted] = False
-        self._early[planned] = False
-        self._early |= ~planned & (phase.progress >= cfg.early_after_progress) & felt
-        self._touched |= (planned | self._early) & sensed
-        # A planned foot is assumed down during a short grace period (it lands within a few
-        # milliseconds of the schedule); only then does a foot that felt nothing search.
-        overdue = planned & (phase.progress >= cfg.grace) & (phase.progress < cfg.late_window)
-        searching = overdue & ~self._touched
-        self._touched |= planned & (phase.progress >= cfg.late_window)
-        self._prev_planned = planned.copy()
-        stance = (planned & ~searching) | self._early
-        late_s = np.where(searching, (phase.progress - cfg.grace) * stance_s, 0.0)
-        return ContactDecision(stance, self._early.copy(), searching, late_s)
+        early, touched, felt_ticks = self._early, self._touched, self._felt_ticks
+        stance: list[bool] = []
+        searching: list[bool] = []
+        late_s: list[float] = []
+        for i, (down, progress, felt_now) in enumerate(
+            zip(planned.tolist(), phase.progress.tolist(), np.asarray(sensed).tolist(), strict=True)
+        ):
+            touch = bool(felt_now)
+            # An early contact must be felt for a few consecutive ticks (force sensors are
+            # noisy); any touch confirms a planned one.
+            felt_ticks[i] = felt_ticks[i] + 1 if touch else 0
+            felt = felt_ticks[i] >= cfg.debounce_ticks
+            # A new planned swing clears the touchdown memory of that leg.
+            if self._prev_planned[i] and not down:
+                touched[i] = False
+            if down:
+                early[i] = False
+            early[i] = early[i] or (not down and progress >= cfg.early_after_progress and felt)
+            touched[i] = touched[i] or ((down or early[i]) and touch)
+            # A planned foot is assumed down during a short grace period (it lands within a
+            # few milliseconds of the schedule); only then does a foot that felt nothing
+            # search.
+            search = down and cfg.grace <= progress < cfg.late_window and not touched[i]
+            touched[i] = touched[i] or (down and progress >= cfg.late_window)
+            self._prev_planned[i] = down
+            stance.append((down and not search) or early[i])
+            searching.append(search)
+            late_s.append((progress - cfg.grace) * stance_s if search else 0.0)
+        return ContactDecision(
+            np.array(stance, dtype=bool),
+            np.array(early, dtype=bool),
+            np.array(searching, dtype=bool),
+            np.array(late_s, dtype=float),
+        )

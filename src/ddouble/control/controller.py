@@ -25,7 +25,7 @@ from ddouble.control.swing import (
 )
 from ddouble.control.wbc import WBCConfig, WBCTargets, WholeBodyController
 from ddouble.robot import a1_constants as a1
-from ddouble.robot.fastmath import clamp, cross, moment_sum, solve_small, wrap_angle
+from ddouble.robot.fastmath import clamp, clip, cross, moment_sum, solve_small, wrap_angle
 from ddouble.robot.model import A1Model, leg_inverse_kinematics
 from ddouble.robot.types import Command, JointCommand, RobotState, quat_to_matrix
 
@@ -137,6 +137,7 @@ class Controller:
         self.inertia_base = self.model.centroidal_inertia_base(a1.STAND_JOINT_ANGLES_RAD)
         self._inv_inertia_base = np.linalg.inv(self.inertia_base)
         self.trot_gait: Gait = trot(cfg.gait_period_s, cfg.gait_duty)
+        self._stand_gait: Gait = stand()  # (frozen: one instance serves every request)
         self.reset()
 
     def reset(self) -> None:
@@ -185,7 +186,7 @@ class Controller:
             if self._idle_since is None:
                 self._idle_since = t_s
             if self.config.stand_when_idle and t_s - self._idle_since >= self.config.idle_delay_s:
-                self.gait.request(stand(), t_s)
+                self.gait.request(self._stand_gait, t_s)
 
     def _damping(self, state: RobotState, reason: str) -> JointCommand:
         self.fault = reason
@@ -240,12 +241,11 @@ class Controller:
         yaw = float(state.base_rpy_rad[2])
         if self._yaw_des is None or self._p_des is None:
             self._yaw_des, self._p_des = yaw, p.copy()
-        self._yaw_des = yaw + float(
-            np.clip(
-                wrap_angle(self._yaw_des + cmd.yaw_rate_rad_s * self.dt_s - yaw),
-                -cfg.max_yaw_error_rad,
-                cfg.max_yaw_error_rad,
-            )
+        # (Scalar clamp: the same value as np.clip, without its ~5 µs of dispatch.)
+        self._yaw_des = yaw + clamp(
+            wrap_angle(self._yaw_des + cmd.yaw_rate_rad_s * self.dt_s - yaw),
+            -cfg.max_yaw_error_rad,
+            cfg.max_yaw_error_rad,
         )
         c, s = np.cos(yaw), np.sin(yaw)
         v_des = np.array([c * cmd.vx_m_s - s * cmd.vy_m_s, s * cmd.vx_m_s + c * cmd.vy_m_s, 0.0])
@@ -264,10 +264,13 @@ class Controller:
         ix, iy = self._vel_int[0], self._vel_int[1]
         v_ref = v_des + np.array([c * ix - s * iy, s * ix + c * iy, 0.0])
         p_des = self._p_des + v_des * self.dt_s
-        p_des[:2] = p[:2] + np.clip(
-            p_des[:2] - p[:2], -cfg.max_position_error_m, cfg.max_position_error_m
-        )
-        down = [i for i in range(a1.N_LEGS) if stance[i] and self._prev_stance[i]]
+        lim = cfg.max_position_error_m
+        p_des[:2] = p[:2] + clip(p_des[:2] - p[:2], -lim, lim)
+        # Per-leg flags as Python lists: indexing 4-element numpy arrays one element at a
+        # time, or reducing them, costs more than the logic.
+        stance_l = stance.tolist()
+        prev_l = self._prev_stance.tolist()
+        down = [i for i in range(a1.N_LEGS) if stance_l[i] and prev_l[i]]
         if down:
             heights = feet[:, 2].tolist()
             ground = sum(heights[i] for i in down) / len(down) - a1.FOOT_RADIUS_M
@@ -276,16 +279,21 @@ class Controller:
         self._p_des = p_des
 
         # Lift-off bookkeeping for swing trajectories.
-        lifted = self._prev_stance & ~stance
-        self._liftoff[lifted] = feet[lifted]
-        contact_changed = bool(np.any(stance != self._prev_stance))
+        for i in range(a1.N_LEGS):
+            if prev_l[i] and not stance_l[i]:
+                self._liftoff[i] = feet[i]
+        contact_changed = stance_l != prev_l
         self._prev_stance = stance.copy()
+        swinging = [i for i in range(a1.N_LEGS) if not stance_l[i]]
+        late_l = contact.late.tolist()
 
         # Footholds of legs in swing (needed by the MPC's lever arms and the swing legs).
         footholds = feet.copy()
-        for leg in np.flatnonzero(~stance & ~contact.late):
+        for leg in swinging:
+            if late_l[leg]:
+                continue
             footholds[leg] = raibert_foothold(
-                int(leg),
+                leg,
                 p,
                 yaw,
                 v,
@@ -303,7 +311,8 @@ class Controller:
             mpc_solved = self._solve_mpc(
                 state, snap, p, v, p_des, v_ref, cmd, footholds, feet, t_s, stance
             )
-        self._forces[~stance] = 0.0
+        for leg in swinging:
+            self._forces[leg] = 0.0
         t2 = self._now()
         timings["mpc"] = t2 - t1
 
@@ -312,8 +321,9 @@ class Controller:
         foot_targets = np.full((a1.N_LEGS, 3), np.nan)
         foot_vel_targets = np.zeros((a1.N_LEGS, 3))
         swing_s = self.trot_gait.swing_s
-        for leg in np.flatnonzero(~stance):
-            if contact.late[leg]:
+        progress_l = phase.progress.tolist()
+        for leg in swinging:
+            if late_l[leg]:
                 pos, vel, acc = searching_trajectory(
                     self._touchdown_target[leg], float(contact.late_s[leg]), cfg.swing
                 )
@@ -321,7 +331,7 @@ class Controller:
                 pos, vel, acc = swing_trajectory(
                     self._liftoff[leg],
                     footholds[leg],
-                    float(phase.progress[leg]),
+                    progress_l[leg],
                     swing_s,
                     cfg.swing,
                 )
@@ -356,7 +366,16 @@ class Controller:
         timings["wbc"] = t4 - t3
 
         joint_cmd = self._joint_command(
-            state, snap, wbc.tau_nm, stance, foot_targets, foot_vel_targets, p, v, rot
+            state,
+            snap,
+            wbc.tau_nm,
+            swinging,
+            foot_targets,
+            foot_vel_targets,
+            p,
+            v,
+            rot,
+            omega_world,
         )
         self.telemetry = ControllerTelemetry(
             estimate=est,
@@ -417,26 +436,28 @@ class Controller:
             self._forces[stance_now, 2] = self.model.mass_kg * a1.GRAVITY_M_S2 / n_st
         return sol.ok
 
-    def _joint_command(self, state, snap, tau, stance, foot_targets, foot_vel_targets, p, v, rot):
+    def _joint_command(
+        self, state, snap, tau, swinging, foot_targets, foot_vel_targets, p, v, rot, omega_world
+    ):
         cfg = self.config
         q_des = state.q_rad.copy()
         dq_des = state.dq_rad_s.copy()
         kp = np.zeros(a1.N_JOINTS)
         kd = np.full(a1.N_JOINTS, cfg.stance_kd_nm_s_per_rad)
-        omega_world = rot @ state.gyro_rad_s
-        for leg in np.flatnonzero(~stance):
+        rot_t = rot.T
+        for leg in swinging:
             sl = slice(3 * leg, 3 * leg + 3)
-            target_base = rot.T @ (foot_targets[leg] - p)
-            q_des[sl] = leg_inverse_kinematics(int(leg), target_base)
-            rel_world = foot_vel_targets[leg] - v - cross(omega_world, foot_targets[leg] - p)
-            j_leg = rot.T @ snap.foot_jacobian_world[leg][:, 6 + 3 * leg : 9 + 3 * leg]
+            lever = foot_targets[leg] - p
+            q_des[sl] = leg_inverse_kinematics(leg, rot_t @ lever)
+            rel_world = foot_vel_targets[leg] - v - cross(omega_world, lever)
+            j_leg = rot_t @ snap.foot_jacobian_world[leg][:, 6 + 3 * leg : 9 + 3 * leg]
             try:
-                dq_des[sl] = solve_small(j_leg, rot.T @ rel_world)
+                dq_des[sl] = solve_small(j_leg, rot_t @ rel_world)
             except np.linalg.LinAlgError:
                 dq_des[sl] = 0.0
             kp[sl] = cfg.swing_kp_nm_per_rad
             kd[sl] = cfg.swing_kd_nm_s_per_rad
-        dq_des = np.clip(dq_des, -a1.JOINT_VELOCITY_LIMIT_RAD_S, a1.JOINT_VELOCITY_LIMIT_RAD_S)
+        dq_des = clip(dq_des, -a1.JOINT_VELOCITY_LIMIT_RAD_S, a1.JOINT_VELOCITY_LIMIT_RAD_S)
         return JointCommand(
             tau_ff_nm=tau,
             q_des_rad=q_des,
@@ -450,8 +471,10 @@ def _rotation_error(rot: np.ndarray, rpy: np.ndarray, yaw_des: float) -> np.ndar
     """World-frame orientation error (3,) towards level attitude at ``yaw_des`` (small angle)."""
     c, s = np.cos(yaw_des), np.sin(yaw_des)
     r_des = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-    e = r_des @ rot.T
-    return 0.5 * np.array([e[2, 1] - e[1, 2], e[0, 2] - e[2, 0], e[1, 0] - e[0, 1]])
+    e = (r_des @ rot.T).tolist()  # (element access on lists is much cheaper)
+    return np.array(
+        [0.5 * (e[2][1] - e[1][2]), 0.5 * (e[0][2] - e[2][0]), 0.5 * (e[1][0] - e[0][1])]
+    )
 
 
 __all__ = ["Controller", "ControllerConfig", "ControllerTelemetry", "quat_to_matrix"]

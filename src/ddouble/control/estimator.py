@@ -80,12 +80,21 @@ class StateEstimator:
         self._meas_noise = np.array(
             [self.config.foot_pos_meas_noise, self.config.foot_vel_meas_noise]
         )
+        self._rows_cache: dict[tuple[int, ...], tuple[np.ndarray, np.ndarray]] = {}
         self._q_diag = np.empty(n)
         self._q_diag[0:3] = dt_s / 20.0 * self.config.accel_noise
         self._q_diag[3:6] = dt_s * GRAVITY_M_S2 / 20.0 * self.config.accel_vel_noise
         self.x = np.zeros(n)
         self.P = np.eye(n) * 1e-2
         self.initialized = False
+
+    def _measurement_rows(self, legs: tuple[int, ...]) -> tuple[np.ndarray, np.ndarray]:
+        """Measurement row indices and rows of C for the measured ``legs`` (cached)."""
+        cached = self._rows_cache.get(legs)
+        if cached is None:
+            rows = self._rows[list(legs)].ravel()
+            cached = self._rows_cache[legs] = (rows, self.C[rows])
+        return cached
 
     def reset(self, foot_offset_world_m: np.ndarray, ground_height_m: float = 0.0) -> None:
         """Start at rest with the feet on the ground below the base.
@@ -135,10 +144,12 @@ class StateEstimator:
             min(max(min(p, 1.0 - p) / w, 0.0), 1.0) if st else 0.0
             for st, p in zip(stance.tolist(), stance_progress.tolist(), strict=True)
         ]
-        inflate = 1.0 + (1.0 - np.array(trust)) * cfg.swing_inflation
+        # Per-leg scalars in Python floats (the same IEEE operations as the array form).
+        inflate = [1.0 + (1.0 - tr) * cfg.swing_inflation for tr in trust]
 
         q_diag = self._q_diag
-        q_diag[6:].reshape(N_LEGS, 3)[:] = (dt * cfg.foot_noise * inflate)[:, None]
+        foot_q = dt * cfg.foot_noise
+        q_diag[6:] = [foot_q * f for f in inflate for _ in range(3)]
         # P ← A P Aᵀ + Q with A = [[I, dt I], [0, I]] on the base block, identity elsewhere.
         P = self.P
         P[0:3] += dt * P[3:6]
@@ -146,16 +157,18 @@ class StateEstimator:
         P.flat[:: self.N + 1] += q_diag
 
         # Only legs with some trust are measured: the others would carry no information.
-        legs = [i for i, tr in enumerate(trust) if tr > 0.0]
+        legs = tuple(i for i, tr in enumerate(trust) if tr > 0.0)
         if legs:
-            rows = self._rows[legs].ravel()
+            rows, C = self._measurement_rows(legs)
             y_all = np.concatenate([foot_offset_world_m.ravel(), -foot_rel_vel_world_m_s.ravel()])
             # Per measured leg: 3 offset rows then 3 velocity rows (the order of _rows).
-            r_rows = np.repeat(self._meas_noise[None, :] * inflate[legs][:, None], 3, axis=1)
-            C = self.C[rows]
+            pos_noise, vel_noise = self._meas_noise.tolist()
+            r_rows: list[float] = []
+            for i in legs:
+                r_rows += [pos_noise * inflate[i]] * 3 + [vel_noise * inflate[i]] * 3
             PCt = P @ C.T
             S = C @ PCt
-            S.flat[:: rows.size + 1] += r_rows.ravel()
+            S.flat[:: rows.size + 1] += r_rows
             K = solve_spd(S, PCt.T).T
             x = x + K @ (y_all[rows] - C @ x)
             P = P - K @ PCt.T

@@ -114,11 +114,23 @@ class GaitScheduler:
         if g.duty >= 1.0:
             # A stand is "mid-stance" forever: fully trusted contacts, no lift-off ahead.
             return LegPhase(_ALL_DOWN.copy(), _HALF.copy(), _NEVER.copy())
-        phi = self._cycle_phase(t_s)
-        stance = phi < g.duty
-        progress = np.where(stance, phi / g.duty, (phi - g.duty) / (1.0 - g.duty))
-        remaining = np.where(stance, (g.duty - phi), (1.0 - phi)) * g.period_s
-        return LegPhase(stance, progress, remaining)
+        # Scalar arithmetic per leg (this runs at 500 Hz; numpy's per-call overhead on
+        # 4-element arrays dominated).  The operations are those of `_cycle_phase` and of the
+        # array form, element by element, so the results are bit-identical.
+        cycles = (t_s - self.start_time_s) / g.period_s
+        duty, period = g.duty, g.period_s
+        stance, progress, remaining = [], [], []
+        for offset in g.offsets:
+            phi = (cycles + offset) % 1.0
+            down = phi < duty
+            stance.append(down)
+            progress.append(phi / duty if down else (phi - duty) / (1.0 - duty))
+            remaining.append(((duty - phi) if down else (1.0 - phi)) * period)
+        return LegPhase(
+            np.array(stance, dtype=bool),
+            np.array(progress, dtype=float),
+            np.array(remaining, dtype=float),
+        )
 
     def contact_schedule(self, t_s: float, dt_s: float, steps: int) -> np.ndarray:
         """(steps, 4) predicted stance flags at ``t_s + k·dt_s`` (mid-interval sampling)."""

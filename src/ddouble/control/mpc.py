@@ -75,6 +75,15 @@ class MPCSolution:
     predicted_states: np.ndarray = field(default_factory=lambda: np.zeros((0, 13)))
 
 
+_EYE13 = np.eye(13)
+#: The continuous-time state matrix without its yaw-dependent block (rows 0:3, cols 6:9).
+_A_CONST = np.zeros((13, 13))
+_A_CONST[3:6, 9:12] = np.eye(3)
+_A_CONST[11, 12] = 1.0
+_EYE13.flags.writeable = False
+_A_CONST.flags.writeable = False
+
+
 def _skew(v: np.ndarray) -> np.ndarray:
     """(..., 3, 3) cross-product matrices of (..., 3) vectors."""
     s = np.zeros((*v.shape[:-1], 3, 3))
@@ -131,11 +140,9 @@ class ConvexMPC:
         dt = self.config.dt_s
         c, s = np.cos(yaw_rad), np.sin(yaw_rad)
         rz = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-        A = np.zeros((13, 13))
+        A = _A_CONST.copy()  # only the yaw rotation block changes
         A[0:3, 6:9] = rz.T
-        A[3:6, 9:12] = np.eye(3)
-        A[11, 12] = 1.0
-        Ad = np.eye(13) + A * dt + (A @ A) * (0.5 * dt * dt)
+        Ad = _EYE13 + A * dt + (A @ A) * (0.5 * dt * dt)
         inv_inertia = rz @ self._inverse_inertia(inertia_base) @ rz.T
         steps = foot_offsets_world_m.shape[0]
         Bc = np.zeros((steps, 13, 12))
@@ -156,7 +163,7 @@ class ConvexMPC:
             problem.inertia_base,
         )
         powers = np.empty((n + 1, 13, 13))
-        powers[0] = np.eye(13)
+        powers[0] = _EYE13
         for m in range(1, n + 1):
             powers[m] = Ad @ powers[m - 1]
         Aqp = powers[1:].reshape(n * 13, 13)
@@ -164,21 +171,23 @@ class ConvexMPC:
         # Condensed input matrix restricted to stance-force columns: the column block of
         # step j holds Ad^(k-j) Bd_j in the row block of every step k >= j.
         contact = problem.contact
-        counts = 3 * contact.sum(axis=1)
-        cols = np.flatnonzero(np.repeat(contact.reshape(-1), 3))
+        # (step, 12) flags of the stance-force columns, computed once for all steps.
+        col_mask = np.repeat(contact, 3, axis=1)
+        counts = col_mask.sum(axis=1).tolist()
+        cols = np.flatnonzero(col_mask.reshape(-1))
         Bqp = np.zeros((n * 13, cols.size))
         start = 0
         for j in range(n):
-            c_j = int(counts[j])
+            c_j = counts[j]
             if c_j == 0:
                 continue
-            bd = Bd[j][:, np.repeat(contact[j], 3)]
+            bd = Bd[j][:, col_mask[j]]
             Bqp[j * 13 :, start : start + c_j] = (powers[: n - j] @ bd).reshape(-1, c_j)
             start += c_j
         Bw = Bqp * self._q_sqrt[:, None]
         err0 = (Aqp @ problem.x0 - problem.x_ref.reshape(-1)) * self._q_sqrt
         H = 2.0 * (Bw.T @ Bw)
-        H[np.diag_indices(cols.size)] += 2.0 * cfg.force_weight
+        H.flat[:: cols.size + 1] += 2.0 * cfg.force_weight  # the diagonal
         g = 2.0 * Bw.T @ err0
 
         n_f = cols.size // 3

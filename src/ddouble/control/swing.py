@@ -103,30 +103,33 @@ def swing_trajectory(
     of speed at 1.5 m/s: the swing legs' reactions slow the body).  The descent ends with a small
     downward speed so that a late ground contact is still found.
     """
+    # Scalar arithmetic on Python floats (the same operations, element by element, as the
+    # 3-vector form: this runs for every swinging leg at 500 Hz).
     T = max(duration_s, 1e-3)
     b, db, ddb = min_jerk(progress)
-    delta = end_m - start_m
+    sx, sy, sz = start_m.tolist()
+    ex, ey, ez = end_m.tolist()
+    dx, dy = ex - sx, ey - sy
     scale = 1.0 / T
-    pos = start_m + delta * b
-    vel = delta * (db * scale)
-    acc = delta * (ddb * scale * scale)
-    apex = max(start_m[2], end_m[2]) + config.height_m
+    vscale, ascale = db * scale, ddb * scale * scale
+    apex = max(sz, ez) + config.height_m
     if progress < 0.5:
         span = 0.4
         h, dh, ddh = min_jerk(progress / span)
-        z0, z1 = start_m[2], apex
+        z0, z1 = sz, apex
     else:
         span = 0.5
         h, dh, ddh = min_jerk((progress - 0.5) / span)
-        z0, z1 = apex, end_m[2]
+        z0, z1 = apex, ez
     zs = 1.0 / (span * T)
-    pos[2] = z0 + (z1 - z0) * h
-    vel[2] = (z1 - z0) * dh * zs
-    acc[2] = (z1 - z0) * ddh * zs * zs
+    vz = (z1 - z0) * dh * zs
     if progress >= 0.5:
         # Blend in a constant descent speed over the last part of the swing.
         w = min(max((progress - 0.8) / 0.2, 0.0), 1.0)
-        vel[2] -= config.touchdown_speed_m_s * w
+        vz -= config.touchdown_speed_m_s * w
+    pos = np.array([sx + dx * b, sy + dy * b, z0 + (z1 - z0) * h])
+    vel = np.array([dx * vscale, dy * vscale, vz])
+    acc = np.array([dx * ascale, dy * ascale, (z1 - z0) * ddh * zs * zs])
     return pos, vel, acc
 
 

@@ -11,6 +11,7 @@ Joint torques follow from the actuated rows: ``τ = M_j v̇ + h_j − J_c,jᵀ f
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -19,7 +20,7 @@ from ddouble.control.mpc import friction_pyramid_matrix
 from ddouble.control.qp import INF as _INF
 from ddouble.control.qp import solve_dense
 from ddouble.robot.a1_constants import N_JOINTS, N_LEGS, TORQUE_LIMIT_NM
-from ddouble.robot.fastmath import cross
+from ddouble.robot.fastmath import clip, cross
 from ddouble.robot.model import KinematicsSnapshot
 
 
@@ -113,19 +114,21 @@ class WholeBodyController:
             diag[0:3] += cfg.base_linear_weight
             diag[3:6] += cfg.base_angular_weight
             diag[nv:] += cfg.force_weight
-            self._templates[nc] = (A, lower, upper, sense, diag)
+            # The Hessian's regularisation as a matrix, copied per solve (np.diag costs more).
+            self._templates[nc] = (A, lower, upper, sense, np.diag(diag))
         return self._templates[nc]
 
     def solve(self, snap: KinematicsSnapshot, targets: WBCTargets) -> WBCResult:
         """Joint torques realising the targets under the floating-base dynamics."""
         cfg = self.config
         nv = snap.mass_matrix.shape[0]
-        legs = np.flatnonzero(targets.stance)
-        nc = legs.size
+        stance = targets.stance.tolist()
+        legs = [i for i in range(N_LEGS) if stance[i]]
+        nc = len(legs)
         nx = nv + 3 * nc
         M, h, J = snap.mass_matrix, snap.nonlinear_effects, snap.foot_jacobian_world
         rot = snap.rotation_world_base
-        A_tpl, lower_tpl, upper_tpl, sense, diag = self._template(nv, nc)
+        A_tpl, lower_tpl, upper_tpl, sense, h_reg = self._template(nv, nc)
 
         # Cost: base tasks (pinocchio's local free-flyer coordinates), foot tasks (stance
         # feet still, swing feet on their trajectories), forces close to the MPC's.
@@ -134,10 +137,12 @@ class WholeBodyController:
             rot.T @ targets.base_lin_acc_world_m_s2 - cross(snap.v[3:6], snap.v[0:3])
         )
         g[3:6] = -cfg.base_angular_weight * (rot.T @ targets.base_ang_acc_world_rad_s2)
-        sqrt_w = np.where(targets.stance, np.sqrt(cfg.contact_weight), np.sqrt(cfg.swing_weight))
+        # (math.sqrt and np.sqrt are both correctly rounded: the same weights.)
+        w_contact, w_swing = math.sqrt(cfg.contact_weight), math.sqrt(cfg.swing_weight)
+        sqrt_w = np.array([w_contact if st else w_swing for st in stance])
         b_feet = targets.foot_acc_world_m_s2 * ~targets.stance[:, None] - snap.foot_drift_world_m_s2
         Jw = (J * sqrt_w[:, None, None]).reshape(3 * N_LEGS, nv)
-        H = np.diag(diag)
+        H = h_reg.copy()
         H[:nv, :nv] += Jw.T @ Jw
         g[:nv] -= Jw.T @ (b_feet * sqrt_w[:, None]).reshape(-1)
         g[nv:] = -cfg.force_weight * targets.forces_world_n[legs].reshape(-1)
@@ -171,7 +176,7 @@ class WholeBodyController:
             forces[legs] = f_ref.reshape(nc, 3)
             return WBCResult(tau, np.zeros(nv), forces, False)
         x = res.x
-        tau = np.clip(A[6 + 4 * nc :] @ x + h[6:], -lim, lim)
+        tau = clip(A[6 + 4 * nc :] @ x + h[6:], -lim, lim)
         forces = np.zeros((N_LEGS, 3))
         forces[legs] = x[nv:].reshape(nc, 3)
         return WBCResult(tau, x[:nv], forces, ok)

@@ -35,6 +35,15 @@ def clamp(x: float, lo: float, hi: float) -> float:
     return lo if x < lo else hi if x > hi else x
 
 
+def clip(x: np.ndarray, lo: float, hi: float) -> np.ndarray:
+    """``np.clip(x, lo, hi)`` for arrays, the same values at half the cost.
+
+    np.clip's Python-level argument handling costs more than the clipping of a few
+    elements; ``minimum(maximum(x, lo), hi)`` is its definition (NaN propagates alike).
+    """
+    return np.minimum(np.maximum(x, lo), hi)
+
+
 def wrap_angle(a: float) -> float:
     """Angle wrapped to [−π, π)."""
     return (a + math.pi) % (2.0 * math.pi) - math.pi

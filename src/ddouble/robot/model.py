@@ -114,10 +114,10 @@ class A1Model:
         model, data = self.model, self.data
         q = self._q
         q[:3] = 0.0
-        qx, qy, qz, qw = (float(c) for c in quat_xyzw)
+        qx, qy, qz, qw = map(float, quat_xyzw)
         q[3:7] = quat_xyzw / math.sqrt(qx * qx + qy * qy + qz * qz + qw * qw)
         q[7:] = q_rad
-        rot = quat_to_matrix(q[3:7])
+        rot = quat_to_matrix(q[3:7].tolist())
         v = self.generalized_velocity(rot, base_lin_vel_world_m_s, gyro_rad_s, dq_rad_s)
         pin.computeAllTerms(model, data, q, v)
         # Second-order kinematics with zero acceleration give the J̇v drift terms.
@@ -126,9 +126,11 @@ class A1Model:
         offsets = np.empty((4, 3))
         jac6 = np.empty((4, 6, model.nv))
         drifts = np.empty((4, 3))
+        # Each `data.oMf` access builds a new proxy: fetch it once.  (With pinocchio 4,
+        # `.translation` is cheaper than `.homogeneous[:3, 3]`; both copy the same doubles.)
+        placements = data.oMf
         for i, fid in enumerate(self.foot_frame_ids):
-            # (.homogeneous is ~5x cheaper than .translation in these bindings)
-            offsets[i] = data.oMf[fid].homogeneous[:3, 3]
+            offsets[i] = placements[fid].translation
             jac6[i] = pin.getFrameJacobian(model, data, fid, _LWA)
             drifts[i] = pin.getFrameClassicalAcceleration(model, data, fid, _LWA).linear
         twists = jac6 @ v  # (4, 6): linear and angular velocity of each foot frame
@@ -179,18 +181,23 @@ def leg_forward_kinematics(leg: int, q_leg_rad: np.ndarray) -> np.ndarray:
     return a1.HIP_OFFSETS_IN_BASE_M[leg] + np.array([x, y * c1 - z * s1, y * s1 + z * c1])
 
 
+# Python-float copies of the leg constants for the scalar IK (numpy scalars would make every
+# operation below a slower numpy-scalar one; the values are the same).
+_SIDE_SIGN = [float(x) for x in a1.LEG_SIDE_SIGN]
+_HIP_OFFSETS = [tuple(map(float, row)) for row in a1.HIP_OFFSETS_IN_BASE_M]
+
+
 def leg_inverse_kinematics(leg: int, foot_in_base_m: np.ndarray) -> np.ndarray:
     """Joint angles (3,) placing one leg's foot centre at ``foot_in_base_m`` (base frame).
 
     Targets out of reach are projected onto the reachable shell, so the result is always
     finite; the knee is kept bent backwards (negative angle), as on the A1.
     """
-    s = float(a1.LEG_SIDE_SIGN[leg])
+    s = _SIDE_SIGN[leg]
     l1, l2, l3 = a1.THIGH_OFFSET_M, a1.THIGH_LENGTH_M, a1.CALF_LENGTH_M
-    hip = a1.HIP_OFFSETS_IN_BASE_M[leg]
-    px = float(foot_in_base_m[0]) - hip[0]
-    py = float(foot_in_base_m[1]) - hip[1]
-    pz = float(foot_in_base_m[2]) - hip[2]
+    hx, hy, hz = _HIP_OFFSETS[leg]
+    fx, fy, fz = map(float, foot_in_base_m)
+    px, py, pz = fx - hx, fy - hy, fz - hz
     r_yz2 = max(py * py + pz * pz, l1 * l1 + 1e-6)
     z_leg = -math.sqrt(r_yz2 - l1 * l1)
     q1 = wrap_angle(math.atan2(pz, py) - math.atan2(z_leg, s * l1))

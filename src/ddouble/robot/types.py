@@ -21,7 +21,7 @@ def _zeros(n: int) -> np.ndarray:
 
 def quat_to_rpy(quat_xyzw: np.ndarray) -> np.ndarray:
     """Roll, pitch, yaw (rad, ZYX convention) of a unit quaternion ``(x, y, z, w)``."""
-    x, y, z, w = (float(c) for c in quat_xyzw)
+    x, y, z, w = map(float, quat_xyzw)
     roll = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
     pitch = math.asin(min(max(2.0 * (w * y - z * x), -1.0), 1.0))
     yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
@@ -30,7 +30,7 @@ def quat_to_rpy(quat_xyzw: np.ndarray) -> np.ndarray:
 
 def quat_to_matrix(quat_xyzw: np.ndarray) -> np.ndarray:
     """Rotation matrix (3, 3) world←base of a unit quaternion ``(x, y, z, w)``."""
-    x, y, z, w = (float(c) for c in quat_xyzw)
+    x, y, z, w = map(float, quat_xyzw)
     return np.array(
         [
             [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
@@ -170,4 +170,6 @@ class JointCommand:
             + self.kp_nm_per_rad * (self.q_des_rad - q_rad)
             + self.kd_nm_s_per_rad * (self.dq_des_rad_s - dq_rad_s)
         )
-        return np.clip(tau, -limit_nm, limit_nm)
+        # np.clip's values (its definition), without its Python-level overhead: this runs
+        # at the physics rate.
+        return np.minimum(np.maximum(tau, -limit_nm), limit_nm)

@@ -15,7 +15,6 @@ import numpy as np
 import pybullet as pb
 
 from ddouble.robot import a1_constants as a1
-from ddouble.robot.fastmath import cross
 from ddouble.robot.model import leg_forward_kinematics
 from ddouble.robot.types import JointCommand, RobotState
 from ddouble.sim.ground_truth import FootGroundTruth, GroundTruthTracker
@@ -230,6 +229,28 @@ class PyBulletA1:
         dq = np.array([s[1] for s in states])
         return q, dq
 
+    def _motor_torques(self, command: JointCommand, limit_nm: float) -> list[float]:
+        """The motor drivers' torques (12,) for ``command`` at the current joint state.
+
+        The values of ``command.torque(q, dq, limit_nm)`` (the same operations per joint,
+        in the same order), computed on PyBullet's tuples: at the physics rate numpy's
+        per-call overhead on 12-element arrays cost more than the arithmetic.
+        """
+        states = pb.getJointStates(self.robot_id, self.joint_ids, physicsClientId=self.client)
+        lo, hi = -limit_nm, limit_nm
+        return [
+            min(max(ff + kp * (q_des - s[0]) + kd * (dq_des - s[1]), lo), hi)
+            for ff, kp, q_des, kd, dq_des, s in zip(
+                np.asarray(command.tau_ff_nm).tolist(),
+                np.asarray(command.kp_nm_per_rad).tolist(),
+                np.asarray(command.q_des_rad).tolist(),
+                np.asarray(command.kd_nm_s_per_rad).tolist(),
+                np.asarray(command.dq_des_rad_s).tolist(),
+                states,
+                strict=True,
+            )
+        ]
+
     def step(self, command: JointCommand) -> RobotState:
         """Apply ``command`` for one control period (PD evaluated every physics step)."""
         c = self.client
@@ -245,19 +266,18 @@ class PyBulletA1:
         for _ in range(self.config.substeps):
             while self._incoming and self._incoming[0][0] <= self._physics_step:
                 self._active_cmd = self._incoming.pop(0)[1]
-            q, dq = self._joint_states()
-            tau = self._active_cmd.torque(q, dq, imp.torque_limit_nm)
+            tau = self._motor_torques(self._active_cmd, imp.torque_limit_nm)
             pb.setJointMotorControlArray(
                 self.robot_id,
                 self.joint_ids,
                 pb.TORQUE_CONTROL,
-                forces=tau.tolist(),
+                forces=tau,
                 physicsClientId=c,
             )
             self.before_physics_step()
             pb.stepSimulation(physicsClientId=c)
             self._physics_step += 1
-            self._last_tau = tau
+            self._last_tau = np.array(tau)
         self._step += 1
         self.time_s = self._step / self.config.control_rate_hz
         return self.read_state()
@@ -274,17 +294,23 @@ class PyBulletA1:
         com, com_quat = pb.getBasePositionAndOrientation(self.robot_id, physicsClientId=c)
         v_com, w = pb.getBaseVelocity(self.robot_id, physicsClientId=c)
         pos, quat = pb.multiplyTransforms(com, com_quat, *self._inv_inertial)
-        quat = np.array(quat)
         if quat[3] < 0:
-            quat = -quat
-        pos = np.array(pos)
-        r = np.array(com) - pos
-        w = np.array(w)
+            quat = [-x for x in quat]
+        # Trunk-origin velocity v_com − ω × r, r = com − origin: scalar arithmetic on the
+        # tuples PyBullet returns (the same operations as the 3-vector form).
+        wx, wy, wz = w
+        rx, ry, rz = com[0] - pos[0], com[1] - pos[1], com[2] - pos[2]
         return TrueBaseState(
-            position_world_m=pos,
-            quat_xyzw=quat,
-            lin_vel_world_m_s=np.array(v_com) - cross(w, r),
-            ang_vel_world_rad_s=w,
+            position_world_m=np.array(pos),
+            quat_xyzw=np.array(quat),
+            lin_vel_world_m_s=np.array(
+                [
+                    v_com[0] - (wy * rz - wz * ry),
+                    v_com[1] - (wz * rx - wx * rz),
+                    v_com[2] - (wx * ry - wy * rx),
+                ]
+            ),
+            ang_vel_world_rad_s=np.array(w),
         )
 
     def foot_contact_forces(self) -> np.ndarray:

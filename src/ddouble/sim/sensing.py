@@ -34,7 +34,10 @@ def measure_state(
     over the control period, minus gravity, in the base frame; the gyro is the base angular
     velocity in the base frame; ``sensors`` adds noise and biases (None: ideal).
     """
-    rot = quat_to_matrix(true_quat_xyzw)
+    # One conversion to Python floats for both quaternion helpers (they are scalar code).
+    quat = np.asarray(true_quat_xyzw, float)
+    quat_l = quat.tolist()
+    rot = quat_to_matrix(quat_l)
     if prev_lin_vel_world_m_s is None:
         acc_world = np.zeros(3)
     else:
@@ -42,8 +45,8 @@ def measure_state(
     state = RobotState(
         time_s=time_s,
         step=step,
-        base_quat_xyzw=np.asarray(true_quat_xyzw, float),
-        base_rpy_rad=quat_to_rpy(true_quat_xyzw),
+        base_quat_xyzw=quat,
+        base_rpy_rad=quat_to_rpy(quat_l),
         gyro_rad_s=rot.T @ true_ang_vel_world_rad_s,
         accel_m_s2=rot.T @ (acc_world + _GRAVITY),
         q_rad=np.array(q_rad, float),
