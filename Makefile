@@ -40,7 +40,7 @@ clean:
 RAND_TRIALS  ?= 160
 SHIPPED      ?= cnn
 TRAIN_MIXED  := --data data/randomized data/paper --epochs 12 --lr 1e-4 --seed 0 --patience 3 --threads 1 --json
-TRAIN_SHIPPED := --data data/randomized data/paper --epochs 24 --lr 1e-4 --seed 0 --patience 6 --threads 1 --json
+TRAIN_SHIPPED := --data data/randomized data/paper --epochs 24 --lr 1e-4 --seed 0 --patience 6 --threads 1 --loss l1 --json
 TRAIN_PAPER  := --data data/paper --epochs 20 --lr 1e-4 --seed 0 --threads 1 --json
 
 datasets: data/paper/manifest.json data/randomized/manifest.json
