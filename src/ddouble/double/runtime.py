@@ -13,6 +13,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import signal
 import time
 from dataclasses import dataclass, field
@@ -37,6 +38,11 @@ from ddouble.sync.client import DoubleLink, RealLink
 class Camera:
     """Pictures of a side's scene at given simulated times (PyBullet backends only).
 
+    Rendering takes hundreds of milliseconds (PyBullet's CPU renderer), far more than a
+    control period, so the loop only saves the simulation state when a picture is due
+    (``saveState``: about a millisecond) and :meth:`develop` renders them all after the
+    run, from the saved states.
+
     Attributes:
         times_s: simulated times of the pictures.
         folder: where ``{name}_{t:05.2f}s.png`` files go.
@@ -46,20 +52,34 @@ class Camera:
     times_s: tuple[float, ...] = ()
     folder: str = ""
     name: str = "real"
+    _saved: list[tuple[float, int]] = field(default_factory=list, init=False, repr=False)
 
     def maybe_take(self, robot: Any, t_s: float, dt_s: float) -> None:
-        """Render if a picture is due at ``t_s`` (within half a control period)."""
+        """Save the scene if a picture is due at ``t_s`` (within half a control period)."""
         if not self.times_s or not self.folder or not hasattr(robot, "client"):
             return
         for t in self.times_s:
             if abs(t - t_s) < dt_s / 2:
-                from pathlib import Path
+                import pybullet as pb
 
-                from ddouble.sim.snapshot import render, save_png
+                self._saved.append((t, pb.saveState(physicsClientId=robot.client)))
 
-                target = robot.true_base_state().position_world_m
-                image = render(robot.client, target, width_px=480, height_px=300)
-                save_png(image, Path(self.folder) / f"{self.name}_{t:05.2f}s.png")
+    def develop(self, robot: Any) -> None:
+        """Render the saved scenes into PNG files (call once the loop is over)."""
+        if not self._saved:
+            return
+        from pathlib import Path
+
+        import pybullet as pb
+
+        from ddouble.sim.snapshot import render, save_png
+
+        for t, state_id in self._saved:
+            pb.restoreState(stateId=state_id, physicsClientId=robot.client)
+            target = robot.true_base_state().position_world_m
+            image = render(robot.client, target, width_px=480, height_px=300)
+            save_png(image, Path(self.folder) / f"{self.name}_{t:05.2f}s.png")
+        self._saved.clear()
 
 
 @dataclass
@@ -158,6 +178,8 @@ def run_real_side(cfg: RealSideConfig) -> dict[str, Any]:
             link.publish(frame, n)
     finally:
         link.close()
+        with contextlib.suppress(Exception):  # pictures must not turn a run into a failure
+            cfg.camera.develop(side.robot)
         side.close()
     return {
         "steps": n + 1,
@@ -243,5 +265,7 @@ def run_double_side(cfg: DoubleSideConfig) -> dict[str, Any]:
         pass
     finally:
         link.close()
+        with contextlib.suppress(Exception):
+            cfg.camera.develop(side.robot)
         side.close()
     return {"steps": n - start, "wait_s": link.wait_s_total, "fell": bool(side.fell)}
