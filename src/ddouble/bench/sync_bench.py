@@ -71,10 +71,16 @@ class _Sock:
         return msg
 
     def drain(self) -> None:
-        """Discard whatever has arrived, without waiting."""
-        with contextlib.suppress(BlockingIOError, TimeoutError):
-            while self.sock.recv(1 << 16, socket.MSG_DONTWAIT):
-                pass
+        """Discard whatever has arrived, without waiting (a socket with a timeout polls
+        before reading even with MSG_DONTWAIT, so switch to non-blocking for the drain)."""
+        timeout = self.sock.gettimeout()
+        self.sock.setblocking(False)
+        try:
+            with contextlib.suppress(BlockingIOError, TimeoutError):
+                while self.sock.recv(1 << 16):
+                    pass
+        finally:
+            self.sock.settimeout(timeout)
 
     def close(self) -> None:
         with contextlib.suppress(OSError):
@@ -84,6 +90,7 @@ class _Sock:
 
 def _start_server(tmp: Path, pair_every: int) -> tuple[subprocess.Popen, int]:
     port_file = tmp / "port"
+    port_file.unlink(missing_ok=True)  # a previous server's file would give its port
     env = {**os.environ, "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"}
     args = [sys.executable, "-m", "ddouble.cli", "sync-server", "--port", "0"]
     args += ["--port-file", str(port_file), "--exit-when-done", "--pair-every", str(pair_every)]
