@@ -6,6 +6,7 @@ The trial is demo-like and not in any training set (its own seed and speed): the
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -57,3 +58,26 @@ def test_shipped_model_is_sane_on_a_fresh_collapsible_trial(fresh_trial) -> None
     assert len(hits) and hits[0] <= 10, "FR collapse detected within 0.2 s of its onset"
     rigid = gt == 0
     assert np.mean(e[rigid] >= 0.2) < 0.03
+
+
+def test_shipped_weights_carry_their_card():
+    """The weights file itself names its config, data checksums, metrics and command."""
+    from safetensors import safe_open
+
+    from ddouble.perception.online import default_model_path
+
+    path = default_model_path()
+    with safe_open(str(path), "np") as f:
+        meta = f.metadata()
+    assert meta["format"] == "ddouble-collapsibility-model"
+    training, metrics = json.loads(meta["training"]), json.loads(meta["metrics"])
+    assert training["loss"] == "l1" and training["seed"] == 0
+    assert metrics["test_window_mae_pct"] > 0
+    datasets = json.loads(meta["datasets"])
+    assert {d["protocol"] for d in datasets} == {"paper", "randomized"}
+    assert all(len(d["checksum"]) == 64 for d in datasets)
+    command = json.loads(meta["command"])
+    assert command.startswith("ddouble train --model cnn") and "--loss l1" in command
+    card = json.loads(path.with_suffix(".json").read_text())
+    assert card["command"] == command
+    assert command in path.with_suffix(".md").read_text()

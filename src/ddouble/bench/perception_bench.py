@@ -26,6 +26,7 @@ import numpy as np
 import torch
 
 from ddouble.double.discrepancy import STATE_NAMES
+from ddouble.perception.evaluate import estimate_times_s
 from ddouble.perception.models import DEFAULT_WINDOWS, MODELS, build_model
 from ddouble.perception.online import OnlineEstimator
 from ddouble.perception.streaming import StreamingPaperCNN, streaming_applicable
@@ -76,19 +77,7 @@ def estimate_latency_ms(est: Estimator, repeats: int = 3000, seed: int = 0) -> d
         else (spec.n_channels, spec.length)
     )
     window = rng.standard_normal(shape).astype(np.float32)
-    prev = torch.get_num_threads()
-    torch.set_num_threads(1)
-    try:
-        for _ in range(max(50, repeats // 10)):
-            est.estimate(window)
-        ts = np.empty(repeats)
-        for k in range(repeats):
-            t0 = time.perf_counter()
-            est.estimate(window)
-            ts[k] = time.perf_counter() - t0
-    finally:
-        torch.set_num_threads(prev)
-    return {"median_ms": float(np.median(ts) * 1e3), "p99_ms": float(np.percentile(ts, 99) * 1e3)}
+    return _stats_ms(estimate_times_s(est, window, repeats, max(50, repeats // 10)))
 
 
 def _stats_ms(ts: np.ndarray) -> dict[str, float]:

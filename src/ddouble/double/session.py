@@ -116,6 +116,7 @@ class Recorder(threading.Thread):
         self.events: list[tuple[int, float, str]] = []
         self.commands = CommandHistory()
         self.estimates: dict[int, P.Estimate] = {}
+        self.last_row: dict[str, Any] | None = None
         self.latest_estimate: P.Estimate | None = None
         self.latest_source = P.CommandSource.SCRIPT
         self.pairs = 0
@@ -142,6 +143,7 @@ class Recorder(threading.Thread):
                 )
                 self._last_step = msg.step
                 self.log.append(row)
+                self.last_row = row
                 self.pairs += 1
                 self._notify("on_row", row)
             elif isinstance(msg, P.CommandMsg):
@@ -185,14 +187,12 @@ class Recorder(threading.Thread):
 
     def progress(self) -> dict[str, Any]:
         """What a live view shows: simulated time, pairs, latest Ĉ, command source, lag."""
-        log = self.log
+        row = self.last_row  # not the log's columns: those are whole-run arrays
         est = self.latest_estimate
         return {
             "pairs": self.pairs,
-            "sim_time_s": float(log.column("time_s")[-1]) if len(log) else 0.0,
-            "step_lag": int(log.column("step")[-1] - log.column("double_step")[-1])
-            if len(log)
-            else 0,
+            "sim_time_s": float(row["time_s"]) if row else 0.0,
+            "step_lag": int(row["step"] - row["double_step"]) if row else 0,
             "c_hat": est.c_hat.tolist() if est is not None else None,
             "estimate_latency_ms": est.latency_s * 1e3 if est is not None else None,
             "source": self.latest_source.name.lower(),

@@ -127,18 +127,30 @@ def select_trials(estimators: list[Estimator], dataset, split: str) -> tuple[lis
     return [i for i in ids_all if i in common], note
 
 
-def time_inference(est: Estimator, window: np.ndarray, repeats: int = 2000) -> dict[str, float]:
-    """Wall time of one four-foot estimate (ms), one thread: median, p90 and forward only."""
+def estimate_times_s(est: Estimator, window: np.ndarray, repeats: int, warmup: int) -> np.ndarray:
+    """Wall times (s) of ``repeats`` four-foot :meth:`Estimator.estimate` calls on one
+    thread, after ``warmup`` untimed calls (the one timing loop of evaluate and bench)."""
     prev = torch.get_num_threads()
     torch.set_num_threads(1)
     try:
-        for _ in range(max(20, repeats // 20)):
+        for _ in range(warmup):
             est.estimate(window)
         ts = np.empty(repeats)
         for k in range(repeats):
             t0 = time.perf_counter()
             est.estimate(window)
             ts[k] = time.perf_counter() - t0
+    finally:
+        torch.set_num_threads(prev)
+    return ts
+
+
+def time_inference(est: Estimator, window: np.ndarray, repeats: int = 2000) -> dict[str, float]:
+    """Wall time of one four-foot estimate (ms), one thread: median, p90 and forward only."""
+    ts = estimate_times_s(est, window, repeats, max(20, repeats // 20))
+    prev = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
         xb = torch.from_numpy(est.normalizer.apply(window if window.ndim == 3 else window[None]))
         tf = np.empty(repeats)
         with torch.inference_mode():
@@ -320,15 +332,9 @@ def evaluate(cfg: EvalConfig) -> dict[str, Any]:
 
 
 def _jsonable(x):
-    if isinstance(x, dict):
-        return {k: _jsonable(v) for k, v in x.items()}
-    if isinstance(x, list | tuple):
-        return [_jsonable(v) for v in x]
-    if isinstance(x, float) and not math.isfinite(x):
-        return None if math.isnan(x) else ("inf" if x > 0 else "-inf")
-    if isinstance(x, np.floating | np.integer):
-        return _jsonable(x.item())
-    return x
+    from ddouble.report.summary_json import jsonable
+
+    return jsonable(x)
 
 
 def _f(x: float | None, digits: int = 2) -> str:

@@ -35,7 +35,7 @@ from typing import Any
 import numpy as np
 
 from ddouble.perception.models import PaperCNN
-from ddouble.perception.windows import PAPER_FOOT_CHANNELS, _leg_cols
+from ddouble.perception.windows import PAPER_FOOT_CHANNELS, leg_columns
 from ddouble.robot import a1_constants as a1
 
 _F32 = np.float32
@@ -97,7 +97,7 @@ def foot_feature_index() -> np.ndarray:
     """
     rows = []
     for leg in range(a1.N_LEGS):
-        q, dq = _leg_cols(leg)
+        q, dq = leg_columns(leg)
         rows.append([0, 1, 2, *q, *dq])
     return np.asarray(rows, dtype=np.intp)
 

@@ -433,6 +433,7 @@ def train(
             "device": "cpu",
         },
         "metrics": metrics,
+        "command": train_command(cfg),
         "history": history,
         "versions": {
             "python": platform.python_version(),
@@ -458,6 +459,26 @@ def _sha256(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
+def train_command(cfg: TrainConfig) -> str:
+    """The ``ddouble train`` command line that reproduces a training run (for the card).
+
+    Settings the CLI does not expose (window and model overrides, split fractions and
+    seed, weight decay) are appended as a note when they differ from the defaults."""
+    parts = ["ddouble", "train", "--model", cfg.model, "--data", *cfg.data_dirs]
+    parts += ["--epochs", str(cfg.epochs), "--lr", f"{cfg.lr:g}", "--seed", str(cfg.seed)]
+    parts += ["--batch-size", str(cfg.batch_size), "--patience", str(cfg.patience)]
+    parts += ["--val-fraction", f"{cfg.val_fraction:g}", "--threads", str(cfg.threads)]
+    parts += ["--loss", cfg.loss, "--out", str(cfg.out)]
+    default = TrainConfig()
+    extra = {
+        k: getattr(cfg, k)
+        for k in ("test_fraction", "split_seed", "weight_decay", "window", "model_kwargs")
+        if getattr(cfg, k) != getattr(default, k)
+    }
+    command = " ".join(parts)
+    return command + (f"  # plus API settings {json.dumps(extra)}" if extra else "")
+
+
 def save_checkpoint(model: torch.nn.Module, card: dict[str, Any], out: str | Path) -> Path:
     """Write weights (safetensors) and the JSON/Markdown cards; return the weights path."""
     from safetensors.torch import save_file
@@ -466,7 +487,17 @@ def save_checkpoint(model: torch.nn.Module, card: dict[str, Any], out: str | Pat
     weights.parent.mkdir(parents=True, exist_ok=True)
     state = {k: v.detach().contiguous().cpu() for k, v in model.state_dict().items()}
     tmp = weights.with_suffix(".tmp")
-    save_file(state, str(tmp), metadata={"format": CARD_FORMAT, "model": str(card["model"])})
+    # The weights file carries the essentials of its card too (config, data checksums,
+    # metrics, the command that made it), so that it is never an anonymous blob.
+    metadata = {"format": CARD_FORMAT, "model": str(card["model"])}
+    for key in ("training", "metrics", "command"):
+        if key in card:
+            metadata[key] = json.dumps(card[key], default=str)
+    if "datasets" in card:
+        metadata["datasets"] = json.dumps(
+            [{k: d.get(k) for k in ("root", "protocol", "checksum")} for d in card["datasets"]]
+        )
+    save_file(state, str(tmp), metadata=metadata)
     tmp.replace(weights)
     card = {**card, "weights_file": weights.name, "weights_sha256": _sha256(weights)}
     card["tensors"] = {k: list(v.shape) for k, v in state.items()}
@@ -552,6 +583,10 @@ def model_card_markdown(card: dict[str, Any]) -> str:
         "",
         f"- train loss: {m['first_train_loss']:.5g} (epoch 1) → {m['final_train_loss']:.5g}",
         f"- test loss {m['test_loss']:.5g}, test MAE {m['test_window_mae_pct']:.3f} %",
+        "",
+        "## Reproduce",
+        "",
+        f"`{card.get('command', '(command not recorded)')}`",
         "",
         "Table-1 figures (per trial kind and foot, false alarms, detection latency, inference",
         "time) come from `ddouble evaluate`.",

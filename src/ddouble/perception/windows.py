@@ -197,7 +197,7 @@ def load_trials(dataset, trial_ids: list[str] | None = None) -> list[Trial]:
 
 
 # -- features --------------------------------------------------------------------------------
-def _leg_cols(leg: int) -> tuple[list[int], list[int]]:
+def leg_columns(leg: int) -> tuple[list[int], list[int]]:
     """Indices in STATE_NAMES of one leg's q (abduction, hip, knee) and dq."""
     name = a1.LEGS[leg]
     q = [STATE_NAMES.index(f"q_{name}_{p}_rad") for p in _JOINT_PARTS]
@@ -217,14 +217,14 @@ def features(trial: Trial, spec: WindowSpec) -> np.ndarray:
         return np.concatenate(parts, axis=1).astype(np.float32)
     out = []
     for leg in range(a1.N_LEGS):
-        q, dq = _leg_cols(leg)
+        q, dq = leg_columns(leg)
         parts = [s[:, 0:3], s[:, q], s[:, dq]]
         if "force" in spec.extras:
             f = STATE_NAMES.index(f"foot_force_{a1.LEGS[leg]}_n")
             parts.append(s[:, f : f + 1])
         if "other_legs" in spec.extras:
             for other in (leg ^ 1, leg ^ 2, leg ^ 3):  # lateral, fore-aft, diagonal partner
-                oq, odq = _leg_cols(other)
+                oq, odq = leg_columns(other)
                 parts += [s[:, oq], s[:, odq]]
         if "contact" in spec.extras:
             parts.append(trial.contact[:, leg : leg + 1])
