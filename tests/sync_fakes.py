@@ -11,15 +11,16 @@ from collections.abc import Callable
 import numpy as np
 
 from ddouble.sync import protocol as P
-from ddouble.sync.server import ServerConfig, SyncServer
+from ddouble.sync.server import ServerConfig, SyncServer, new_event_loop
 
 
 class ServerThread:
-    """A :class:`SyncServer` on port 0 in an asyncio loop running in a background thread."""
+    """A :class:`SyncServer` on port 0 in an event loop (``config.event_loop``) running in a
+    background thread."""
 
     def __init__(self, config: ServerConfig | None = None) -> None:
         self.config = config or ServerConfig()
-        self.loop = asyncio.new_event_loop()
+        self.loop = new_event_loop(self.config.event_loop)
         self.server: SyncServer | None = None
         self.port = 0
         self._ready = threading.Event()

@@ -418,3 +418,37 @@ def test_frame_reader_reports_garbage_after_good_frames() -> None:
     assert len(reader.feed(P.encode(P.Ready(1)) + P.encode(P.Ready(2)))) == 2
     with pytest.raises(P.ProtocolError, match="bad magic"):
         reader.feed(b"GARBAGE!")
+
+
+# -- the synchronizer's fast path ------------------------------------------------------------
+@FUZZ
+@given(
+    st.integers(0, P.MAX_EXTRAS),
+    st.lists(st.tuples(st.integers(0, 10_000), st.integers(0, 255)), max_size=4),
+    st.integers(0, 64),
+)
+def test_state_step_accepts_and_refuses_exactly_what_decoding_does(
+    n_extras: int, flips: list[tuple[int, int]], cut: int
+) -> None:
+    """The server validates STATE payloads without decoding them; it must agree with the
+    full decoder on every (corrupted) payload: same step, or a ProtocolError from both."""
+    payload = bytearray(P.encode(make_state(step=41, n_extras=n_extras))[P.HEADER.size :])
+    for where, value in flips:
+        payload[where % len(payload)] = value
+    payload = bytes(payload[: len(payload) - cut])
+    try:
+        expected = P.decode_payload(P.MsgType.STATE, payload).step
+    except P.ProtocolError as exc:
+        with pytest.raises(P.ProtocolError) as got:
+            P.state_step(payload)
+        assert str(got.value) == str(exc)
+        return
+    assert P.state_step(payload) == expected
+
+
+def test_pair_from_forwarded_payloads_equals_an_encoded_pair() -> None:
+    real, double = make_state(10, 44, seed=1), make_state(10, 28, seed=2)
+    payloads = [P.encode(s)[P.HEADER.size :] for s in (real, double)]
+    assert P.encode_pair(*payloads) == P.encode(P.Pair(real, double))
+    assert P.encode_grant(77) == P.encode(P.Grant(77))
+

@@ -28,9 +28,10 @@ from sync_fakes import (
 )
 
 
-@pytest.fixture
-def srv() -> Iterator[ServerThread]:
-    s = ServerThread(ServerConfig(pair_every=5))
+@pytest.fixture(params=["uvloop", "asyncio"])
+def srv(request: pytest.FixtureRequest) -> Iterator[ServerThread]:
+    """The synchronizer on each of its event loops (uvloop is a base dependency)."""
+    s = ServerThread(ServerConfig(pair_every=5, event_loop=request.param))
     yield s
     s.stop()
 
@@ -402,13 +403,13 @@ def stalled_run() -> Iterator[dict]:
         sys.setswitchinterval(switch)
     wait_until(lambda: s.server.double_step == N_STALL_STEPS - 1, 10, "the double to finish")
     wait_until(lambda: pair_steps and pair_steps[-1] == N_STALL_STEPS - 1, 10, "the last pair")
-    stalled_peer = s.call(lambda: next(o for o in s.server.observers if o.writer is not None))
+    stalled_peer = s.call(lambda: next(o for o in s.server.observers if o.transport is not None))
     out = {
         "publish_s": publish_s,
         "pair_steps": list(pair_steps),
         "events": list(events),
         "stalled_dropped": stalled_peer.dropped,
-        "stalled_buffer": s.call(lambda: stalled_peer.writer.transport.get_write_buffer_size()),
+        "stalled_buffer": s.call(lambda: stalled_peer.transport.get_write_buffer_size()),
         "pair_bytes": len(P.encode(P.Pair(frames[0], frames[0]))),
         "link_dropped": link.stats.dropped,
         "stats": s.stats,

@@ -190,6 +190,7 @@ def _cmd_sync_server(args: argparse.Namespace) -> int:
         pair_every=args.pair_every,
         sync=not args.no_sync,
         exit_when_done=args.exit_when_done,
+        event_loop=args.event_loop,
     )
     try:
         cfg.validate()
@@ -890,6 +891,12 @@ def build_parser() -> argparse.ArgumentParser:
         help="publish every K-th paired step to observers (default 10: 50 Hz)",
     )
     srv.add_argument("--no-sync", action="store_true", help="let the double run free")
+    srv.add_argument(
+        "--event-loop",
+        choices=("auto", "uvloop", "asyncio"),
+        default="auto",
+        help="auto (default): uvloop when installed, else asyncio's own",
+    )
     srv.add_argument("--port-file", help=argparse.SUPPRESS)
     srv.add_argument(
         "--exit-when-done",

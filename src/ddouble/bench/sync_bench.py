@@ -88,12 +88,15 @@ class _Sock:
         self.sock.close()
 
 
-def _start_server(tmp: Path, pair_every: int) -> tuple[subprocess.Popen, int]:
+def _start_server(
+    tmp: Path, pair_every: int, event_loop: str = "auto"
+) -> tuple[subprocess.Popen, int]:
     port_file = tmp / "port"
     port_file.unlink(missing_ok=True)  # a previous server's file would give its port
     env = {**os.environ, "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"}
     args = [sys.executable, "-m", "ddouble.cli", "sync-server", "--port", "0"]
     args += ["--port-file", str(port_file), "--exit-when-done", "--pair-every", str(pair_every)]
+    args += ["--event-loop", event_loop]
     proc = subprocess.Popen(args, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     deadline = time.monotonic() + 30
     while not (port_file.exists() and port_file.read_text().strip()):
@@ -102,6 +105,15 @@ def _start_server(tmp: Path, pair_every: int) -> tuple[subprocess.Popen, int]:
             raise RuntimeError(f"synchronizer did not start: {proc.stderr.read().decode()}")
         time.sleep(0.01)
     return proc, int(port_file.read_text())
+
+
+def _cpu_s(pid: int) -> float | None:
+    """User + system CPU time of a process (Linux /proc; None elsewhere)."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except OSError:
+        return None
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
 def _frames(n: int, n_extras: int, side: float) -> list[P.State]:
@@ -122,6 +134,8 @@ def _percentiles_us(t_s: np.ndarray, prefix: str) -> dict[str, float]:
 
 
 def _round_trip_raw(port: int, steps: int, warmup: int) -> np.ndarray:
+    """The double as ``run_double_side`` drives it when caught up: its STATE n-1 and READY n
+    in one write; then the real side's STATE n; timed until GRANT n reaches the double."""
     from ddouble.double.sides import DOUBLE_EXTRAS, REAL_EXTRAS
 
     real = _Sock(port, P.Hello(P.Role.REAL, "a1", "", REAL_EXTRAS))
@@ -135,7 +149,8 @@ def _round_trip_raw(port: int, steps: int, warmup: int) -> np.ndarray:
     out = np.zeros(n_total)
     try:
         for n in range(n_total):
-            double.sock.sendall(P.encode(P.Ready(n)))
+            previous = double_frames[n - 1] if n else b""
+            double.sock.sendall(previous + P.encode(P.Ready(n)))
             frame = real_frames[n]
             t0 = time.perf_counter()
             real.sock.sendall(P.encode(frame))  # the real side's publish
@@ -144,7 +159,6 @@ def _round_trip_raw(port: int, steps: int, warmup: int) -> np.ndarray:
                 if isinstance(msg, P.Grant) and msg.step >= n:
                     break
             out[n] = time.perf_counter() - t0
-            double.sock.sendall(double_frames[n])
             observer.drain()
     finally:
         for s in (observer, double, real):
@@ -175,37 +189,47 @@ def _round_trip_clients(port: int, steps: int, warmup: int) -> np.ndarray:
                     raise RuntimeError(f"no GRANT for step {n}")
                 granted = got
             out[n] = time.perf_counter() - t0
-            double.send_state(double_frames[n])
+            double.send_state(double_frames[n])  # granted: the runtime sends it at once
     finally:
         real.close()
         double.close()
     return out[warmup:]
 
 
+def _serve_and_time(tmp: Path, event_loop: str, timed, steps: int, warmup: int):
+    """Start a synchronizer, run ``timed(port, steps, warmup)``; return its times and the
+    server's CPU time per step (µs, None where /proc is missing)."""
+    proc, port = _start_server(tmp, pair_every=10, event_loop=event_loop)
+    try:
+        cpu0 = _cpu_s(proc.pid)
+        times = timed(port, steps, warmup)
+        cpu1 = _cpu_s(proc.pid)
+    finally:
+        with contextlib.suppress(subprocess.TimeoutExpired):
+            proc.wait(timeout=10)
+        if proc.poll() is None:
+            proc.kill()
+    cpu_us = None if cpu0 is None or cpu1 is None else (cpu1 - cpu0) / (steps + warmup) * 1e6
+    return times, cpu_us
+
+
 def bench_round_trip(steps: int = 5000, warmup: int = 300, client_steps: int = 2000) -> dict:
-    """Synchronizer round trip per control step (µs), raw sockets and client classes."""
+    """Synchronizer round trip per control step (µs): raw sockets against the server on its
+    default event loop and on asyncio's own, and through the runtime's client classes."""
+    out: dict[str, Any] = {}
     with tempfile.TemporaryDirectory(prefix="ddouble-bench-") as tmp:
-        proc, port = _start_server(Path(tmp), pair_every=10)
-        try:
-            raw = _round_trip_raw(port, steps, warmup)
-        finally:
-            with contextlib.suppress(subprocess.TimeoutExpired):
-                proc.wait(timeout=10)
-            if proc.poll() is None:
-                proc.kill()
-        proc, port = _start_server(Path(tmp), pair_every=10)
-        try:
-            clients = _round_trip_clients(port, client_steps, warmup) if client_steps else None
-        finally:
-            with contextlib.suppress(subprocess.TimeoutExpired):
-                proc.wait(timeout=10)
-            if proc.poll() is None:
-                proc.kill()
-    out: dict[str, Any] = {"round_trip_steps": int(raw.size)}
-    out.update(_percentiles_us(raw, "round_trip"))
-    if clients is not None:
-        out["round_trip_clients_steps"] = int(clients.size)
-        out.update(_percentiles_us(clients, "round_trip_clients"))
+        runs = [("round_trip", "auto", _round_trip_raw, steps)]
+        runs.append(("round_trip_asyncio_loop", "asyncio", _round_trip_raw, steps))
+        if client_steps:
+            runs.append(("round_trip_clients", "auto", _round_trip_clients, client_steps))
+        for prefix, loop, timed, n in runs:
+            times, cpu_us = _serve_and_time(Path(tmp), loop, timed, n, warmup)
+            out[f"{prefix}_steps"] = int(times.size)
+            out.update(_percentiles_us(times, prefix))
+            out[f"{prefix}_server_cpu_per_step_us"] = cpu_us
+    from ddouble.sync.server import _has_uvloop
+
+    out["round_trip_event_loop"] = "uvloop" if _has_uvloop() else "asyncio"
     target = TARGETS["round_trip_median_us"]
     out["target_round_trip_median_us"] = target
     out["ratio_round_trip_median_vs_target"] = out["round_trip_median_us"] / target

@@ -242,11 +242,13 @@ def run_double_side(cfg: DoubleSideConfig) -> dict[str, Any]:
     period = cfg.loop_period_s or 1.0 / rate
     t0 = time.monotonic()
     command = cfg.spec.scenario.command_at(0.0)
+    frame: P.State | None = None  # the last step's state, when it waits to go with READY
     try:
         while not stop.requested and (cfg.max_steps is None or n < start + cfg.max_steps):
             if cfg.sync:
                 if n > granted:
-                    got = link.request(n)
+                    got = link.request(n, state=frame)
+                    frame = None
                     if got is None:
                         break  # the real side is gone
                     granted = got
@@ -259,8 +261,13 @@ def run_double_side(cfg: DoubleSideConfig) -> dict[str, Any]:
                 command = command_from_message(msg)
             cfg.camera.maybe_take(side.robot, n / rate, 1.0 / rate)
             frame = side.step(n, command)
-            link.send_state(frame)
             n += 1
+            if not (cfg.sync and n > granted):
+                link.send_state(frame)
+                frame = None
+            # else it goes out with the next READY: one write, one wake-up of the server
+        if frame is not None:
+            link.send_state(frame)
     except ConnectionError:
         pass
     finally:

@@ -57,8 +57,9 @@ class Connection:
         self._send_lock = threading.Lock()
         self.send(hello)
 
-    def send(self, msg: P.Message) -> None:
-        data = P.encode(msg)
+    def send(self, *msgs: P.Message) -> None:
+        """Send messages in one write (one wake-up of the synchronizer, not one each)."""
+        data = b"".join(P.encode(m) for m in msgs)
         with self._send_lock:
             self.sock.sendall(data)
 
@@ -246,9 +247,14 @@ class DoubleLink:
             self._absorb(msg)
         return None
 
-    def request(self, step: int, timeout_s: float = 5.0) -> int | None:
-        """Say READY(step); wait for a GRANT ≥ step; return it (None: real side gone)."""
-        self.conn.send(P.Ready(step))
+    def request(
+        self, step: int, timeout_s: float = 5.0, state: P.State | None = None
+    ) -> int | None:
+        """Say READY(step); wait for a GRANT ≥ step; return it (None: real side gone).
+
+        ``state`` (the double's STATE of the step before) goes out in the same write.
+        """
+        self.conn.send(*((P.Ready(step),) if state is None else (state, P.Ready(step))))
         t0 = time.monotonic()
         deadline = t0 + timeout_s
         try:

@@ -180,6 +180,7 @@ _VEC = struct.Struct(f"<{STATE_DIM}d")
 _CMD = struct.Struct("<QddddB")
 _STEP = struct.Struct("<Q")
 _ESTIMATE = struct.Struct("<Q4dd")
+_GRANT_HEADER = HEADER.pack(MAGIC, VERSION, int(MsgType.GRANT), _STEP.size)
 
 
 def _text(s: str) -> bytes:
@@ -218,26 +219,67 @@ def _encode_state(m: State) -> bytes:
     return head + vec.tobytes() + extras.tobytes()
 
 
-def _decode_state(buf: memoryview, pos: int = 0) -> tuple[State, int]:
+_CONTACTS = tuple(np.array([(bits >> i) & 1 for i in range(4)], dtype=bool) for bits in range(16))
+for _c in _CONTACTS:
+    _c.setflags(write=False)  # shared by every decoded STATE
+
+
+def _check_state(buf: memoryview, pos: int) -> tuple[tuple, np.ndarray, int]:
+    """Validate the STATE at ``pos`` (lengths, finite numbers) without building it.
+
+    Returns the header fields, a read-only view of the vector and extras, and the end
+    position.
+    """
     if pos + _STATE_HEAD.size + _VEC.size > len(buf):
         raise ProtocolError("truncated STATE")
-    step, t, wall, loop_dt, compute, bits, n_extra = _STATE_HEAD.unpack_from(buf, pos)
-    pos += _STATE_HEAD.size
+    head = _STATE_HEAD.unpack_from(buf, pos)
+    n_extra = head[6]
     if n_extra > MAX_EXTRAS:
         raise ProtocolError(f"STATE declares {n_extra} extras (max {MAX_EXTRAS})")
-    vec = np.frombuffer(buf, dtype="<f8", count=STATE_DIM, offset=pos).copy()
-    pos += _VEC.size
-    if pos + 8 * n_extra > len(buf):
+    start = pos + _STATE_HEAD.size
+    end = start + 8 * (STATE_DIM + n_extra)
+    if end > len(buf):
         raise ProtocolError("STATE extras exceed the payload")
-    extras = np.frombuffer(buf, dtype="<f8", count=n_extra, offset=pos).copy()
-    pos += 8 * n_extra
-    scalars = (t, wall, loop_dt, compute)
-    if not (all(math.isfinite(x) for x in scalars) and np.isfinite(vec).all()):
+    values = np.frombuffer(buf, dtype="<f8", count=STATE_DIM + n_extra, offset=start)
+    isfinite = math.isfinite
+    scalars_ok = isfinite(head[1]) and isfinite(head[2]) and isfinite(head[3])
+    # One reduction over vector and extras: the common case pays for one check.
+    if not (scalars_ok and isfinite(head[4]) and np.isfinite(values).all()):
+        if isfinite(head[4]) and scalars_ok and np.isfinite(values[:STATE_DIM]).all():
+            raise ProtocolError("STATE extras contain a non-finite number")
         raise ProtocolError("STATE contains a non-finite number")
-    if not np.isfinite(extras).all():
-        raise ProtocolError("STATE extras contain a non-finite number")
-    contact = np.array([(bits >> i) & 1 for i in range(4)], dtype=bool)
-    return State(step, t, wall, loop_dt, compute, vec, contact, extras), pos
+    return head, values, end
+
+
+def state_step(payload: bytes | memoryview) -> int:
+    """Validate a whole STATE payload as :func:`decode_payload` would; return its step.
+
+    The synchronizer's fast path: it needs the step to pace and pair, and forwards the
+    validated bytes as they are (see :func:`encode_pair`).
+    """
+    buf = memoryview(payload)
+    head, _values, end = _check_state(buf, 0)
+    _exact(buf, end, "STATE")
+    return head[0]
+
+
+def encode_grant(step: int) -> bytes:
+    """A GRANT frame (the synchronizer's hot path: no message object)."""
+    return _GRANT_HEADER + _STEP.pack(step)
+
+
+def encode_pair(real_payload: bytes, double_payload: bytes) -> bytes:
+    """A PAIR frame from two validated STATE payloads (no re-encoding)."""
+    length = len(real_payload) + len(double_payload)
+    return HEADER.pack(MAGIC, VERSION, int(MsgType.PAIR), length) + real_payload + double_payload
+
+
+def _decode_state(buf: memoryview, pos: int = 0) -> tuple[State, int]:
+    head, values, end = _check_state(buf, pos)
+    step, t, wall, loop_dt, compute, bits, _ = head
+    values = values.copy()  # own the numbers: the receive buffer is reused
+    vec, extras = values[:STATE_DIM], values[STATE_DIM:]
+    return State(step, t, wall, loop_dt, compute, vec, _CONTACTS[bits & 15], extras), end
 
 
 def encode(msg: Message) -> bytes:
@@ -284,11 +326,11 @@ def encode(msg: Message) -> bytes:
     return HEADER.pack(MAGIC, VERSION, int(kind), len(payload)) + payload
 
 
-def parse_header(data: bytes | memoryview) -> tuple[MsgType, int]:
-    """Validate a frame header; return (type, payload length)."""
-    if len(data) < HEADER.size:
-        raise ProtocolError(f"truncated header: {len(data)} of {HEADER.size} bytes")
-    magic, version, kind, length = HEADER.unpack_from(data, 0)
+def parse_header(data: bytes | bytearray | memoryview, offset: int = 0) -> tuple[MsgType, int]:
+    """Validate the frame header at ``offset``; return (type, payload length)."""
+    if len(data) - offset < HEADER.size:
+        raise ProtocolError(f"truncated header: {len(data) - offset} of {HEADER.size} bytes")
+    magic, version, kind, length = HEADER.unpack_from(data, offset)
     if magic != MAGIC:
         raise ProtocolError(f"bad magic {bytes(magic)!r} (not a ddouble sync frame)")
     if version != VERSION:
@@ -390,15 +432,24 @@ class FrameReader:
     def __init__(self) -> None:
         self._buf = bytearray()
 
+    def feed_frames(self, data: bytes) -> list[tuple[MsgType, bytes]]:
+        """Append received bytes; return the complete frames as (type, payload), with
+        their headers validated but not their payloads (raises ProtocolError)."""
+        buf = self._buf
+        buf += data
+        out: list[tuple[MsgType, bytes]] = []
+        pos, size = 0, len(buf)
+        while size - pos >= HEADER.size:
+            kind, length = parse_header(buf, pos)
+            end = pos + HEADER.size + length
+            if size < end:
+                break
+            out.append((kind, bytes(buf[pos + HEADER.size : end])))
+            pos = end
+        if pos:
+            del buf[:pos]
+        return out
+
     def feed(self, data: bytes) -> list[Message]:
         """Append received bytes; return the complete messages (raises ProtocolError)."""
-        self._buf += data
-        out: list[Message] = []
-        while len(self._buf) >= HEADER.size:
-            kind, length = parse_header(self._buf)
-            end = HEADER.size + length
-            if len(self._buf) < end:
-                break
-            out.append(decode_payload(kind, memoryview(self._buf)[HEADER.size : end]))
-            del self._buf[:end]
-        return out
+        return [decode_payload(kind, payload) for kind, payload in self.feed_frames(data)]

@@ -31,6 +31,26 @@ from ddouble.sync import protocol as P
 WRITE_LIMIT_BYTES = 256 * 1024
 
 
+EVENT_LOOPS = ("auto", "uvloop", "asyncio")
+
+
+def _has_uvloop() -> bool:
+    try:
+        import uvloop  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def new_event_loop(kind: str = "auto") -> asyncio.AbstractEventLoop:
+    """An event loop of ``kind`` (see :attr:`ServerConfig.event_loop`)."""
+    if kind == "uvloop" or (kind == "auto" and _has_uvloop()):
+        import uvloop
+
+        return uvloop.new_event_loop()
+    return asyncio.new_event_loop()
+
+
 def is_loopback(host: str) -> bool:
     """True for localhost / 127.0.0.0/8 / ::1."""
     if host in ("localhost", ""):
@@ -57,6 +77,9 @@ class ServerConfig:
         exit_when_done: close the server once a started session's real side has left and
             the double too (or ``linger_s`` after the real side left).
         linger_s: see ``exit_when_done``.
+        event_loop: ``"uvloop"`` (libuv: about a quarter less CPU per step than asyncio's
+            own loop, see ``ddouble bench sync``), ``"asyncio"``, or ``"auto"`` (uvloop when
+            installed).
     """
 
     host: str = "127.0.0.1"
@@ -67,6 +90,7 @@ class ServerConfig:
     sync: bool = True
     exit_when_done: bool = False
     linger_s: float = 3.0
+    event_loop: str = "auto"
 
     def validate(self) -> None:
         if not is_loopback(self.host) and not self.token:
@@ -76,24 +100,83 @@ class ServerConfig:
             )
         if self.pair_every < 1:
             raise ValueError("pair_every must be ≥ 1")
+        if self.event_loop not in EVENT_LOOPS:
+            raise ValueError(f"event_loop must be one of {EVENT_LOOPS}, got {self.event_loop!r}")
+        if self.event_loop == "uvloop" and not _has_uvloop():
+            raise ValueError("event_loop 'uvloop' needs the uvloop package (pip install uvloop)")
 
 
 @dataclass
 class _Peer:
     role: P.Role
-    writer: asyncio.StreamWriter
+    transport: asyncio.Transport
     hello: P.Hello
     dropped: int = 0
 
     def send(self, msg: P.Message) -> bool:
-        """Queue a frame without waiting; False if dropped (slow peer)."""
-        if self.writer.is_closing():
+        """Queue a message without waiting; False if dropped (slow peer)."""
+        return self.send_frame(P.encode(msg))
+
+    def send_frame(self, frame: bytes) -> bool:
+        """Queue an encoded frame without waiting; False if dropped (slow peer)."""
+        transport = self.transport
+        if transport.is_closing():
             return False
-        if self.writer.transport.get_write_buffer_size() > WRITE_LIMIT_BYTES:
+        if transport.get_write_buffer_size() > WRITE_LIMIT_BYTES:
             self.dropped += 1
             return False
-        self.writer.write(P.encode(msg))
+        transport.write(frame)
         return True
+
+
+class _Connection(asyncio.Protocol):
+    """One client connection: frames are handled as they arrive, in the event loop's read
+    callback (no per-connection coroutine to wake up: that hop was most of the latency)."""
+
+    def __init__(self, server: SyncServer) -> None:
+        self.server = server
+        self.frames = P.FrameReader()
+        self.peer: _Peer | None = None
+        self.transport: asyncio.Transport | None = None
+
+    def connection_made(self, transport: asyncio.BaseTransport) -> None:
+        self.transport = transport  # type: ignore[assignment]
+        sock = transport.get_extra_info("socket")
+        if sock is not None:
+            sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+
+    def data_received(self, data: bytes) -> None:
+        server = self.server
+        try:
+            for kind, payload in self.frames.feed_frames(data):
+                if kind == P.MsgType.STATE and self.peer is not None:
+                    server._on_state(self.peer, P.state_step(payload), payload)
+                    continue
+                msg = P.decode_payload(kind, payload)
+                if self.peer is None:
+                    self.peer = server._on_hello(msg, self.transport)
+                    continue
+                if isinstance(msg, P.Bye):
+                    self._close()
+                    return
+                server._dispatch(self.peer, msg)
+        except P.ProtocolError as exc:
+            server.stats.protocol_errors += 1
+            self._close(P.Error(f"protocol error: {exc}"))
+        except _Refused as exc:
+            self._close(P.Error(str(exc)))
+
+    def _close(self, reply: P.Message | None = None) -> None:
+        """Close after sending ``reply`` (a transport flushes what it holds before closing)."""
+        assert self.transport is not None
+        if reply is not None and not self.transport.is_closing():
+            self.transport.write(P.encode(reply))
+        self.transport.close()
+
+    def connection_lost(self, exc: Exception | None) -> None:
+        if self.peer is not None:
+            self.server._on_leave(self.peer)
+            self.peer = None
 
 
 @dataclass
@@ -124,10 +207,11 @@ class SyncServer:
         self.real_step = -1
         self.double_step = -1
         self.double_wants = 0
-        self._real_states: dict[int, P.State] = {}
-        self._double_states: dict[int, P.State] = {}
+        # Validated STATE payloads by step, in arrival (= step) order.
+        self._real_states: dict[int, bytes] = {}
+        self._double_states: dict[int, bytes] = {}
         self._granted = -1
-        self._latest_double: P.State | None = None
+        self._latest_double: bytes | None = None
         self.stats = SyncStats()
         self._server: asyncio.base_events.Server | None = None
         self.port = self.config.port
@@ -136,7 +220,10 @@ class SyncServer:
     # -- lifecycle -----------------------------------------------------------------------
     async def start(self) -> int:
         """Start listening; return the bound port."""
-        self._server = await asyncio.start_server(self._handle, self.config.host, self.config.port)
+        loop = asyncio.get_running_loop()
+        self._server = await loop.create_server(
+            lambda: _Connection(self), self.config.host, self.config.port
+        )
         sock = self._server.sockets[0]
         self.port = sock.getsockname()[1]
         return self.port
@@ -153,53 +240,18 @@ class SyncServer:
         if self._server is not None:
             self._server.close()
         for peer in [self.real, self.double, *self.observers]:
-            if peer is not None and not peer.writer.is_closing():
+            if peer is not None and not peer.transport.is_closing():
                 with contextlib.suppress(Exception):
-                    peer.writer.write(P.encode(P.Bye()))
-                    peer.writer.close()
+                    peer.transport.write(P.encode(P.Bye()))
+                    peer.transport.close()
 
     # -- connections -----------------------------------------------------------------------
-    async def _handle(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
-        sock = writer.get_extra_info("socket")
-        if sock is not None:
-            sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-        frames = P.FrameReader()
-        peer: _Peer | None = None
-        try:
-            while True:
-                data = await reader.read(65536)
-                if not data:
-                    break
-                for msg in frames.feed(data):
-                    if peer is None:
-                        peer = self._on_hello(msg, writer)
-                        continue
-                    self._dispatch(peer, msg)
-                    if isinstance(msg, P.Bye):
-                        raise ConnectionResetError
-        except P.ProtocolError as exc:
-            self.stats.protocol_errors += 1
-            with contextlib.suppress(Exception):
-                writer.write(P.encode(P.Error(f"protocol error: {exc}")))
-                await writer.drain()
-        except _Refused as exc:
-            with contextlib.suppress(Exception):
-                writer.write(P.encode(P.Error(str(exc))))
-                await writer.drain()
-        except (ConnectionResetError, BrokenPipeError, asyncio.IncompleteReadError):
-            pass
-        finally:
-            if peer is not None:
-                self._on_leave(peer)
-            with contextlib.suppress(Exception):
-                writer.close()
-
-    def _on_hello(self, msg: P.Message, writer: asyncio.StreamWriter) -> _Peer:
+    def _on_hello(self, msg: P.Message, transport: asyncio.Transport) -> _Peer:
         if not isinstance(msg, P.Hello):
             raise P.ProtocolError(f"expected HELLO first, got {type(msg).__name__}")
         if self.config.token and msg.token != self.config.token:
             raise _Refused("authentication failed: wrong or missing token")
-        peer = _Peer(msg.role, writer, msg)
+        peer = _Peer(msg.role, transport, msg)
         if msg.role == P.Role.REAL:
             if self.real is not None:
                 raise _Refused("a real side is already connected to this session")
@@ -252,14 +304,7 @@ class SyncServer:
 
     # -- messages --------------------------------------------------------------------------
     def _dispatch(self, peer: _Peer, msg: P.Message) -> None:
-        if isinstance(msg, P.State):
-            if peer is self.real:
-                self._on_real_state(msg)
-            elif peer is self.double:
-                self._on_double_state(msg)
-            else:
-                raise P.ProtocolError("observers do not send STATE")
-        elif isinstance(msg, P.Ready):
+        if isinstance(msg, P.Ready):
             if peer is not self.double:
                 raise P.ProtocolError("only the double sends READY")
             self.double_wants = msg.step
@@ -284,67 +329,80 @@ class SyncServer:
         elif isinstance(msg, P.Hello):
             raise P.ProtocolError("HELLO sent twice")
 
-    def _on_real_state(self, msg: P.State) -> None:
-        self.real_step = msg.step
+    def _on_state(self, peer: _Peer, step: int, payload: bytes) -> None:
+        """A validated STATE payload: kept as bytes, paired and forwarded as they are."""
+        if peer is self.real:
+            self._on_real_state(step, payload)
+        elif peer is self.double:
+            self._on_double_state(step, payload)
+        else:
+            raise P.ProtocolError("observers do not send STATE")
+
+    def _on_real_state(self, step: int, payload: bytes) -> None:
+        self.real_step = step
         self.stats.real_states += 1
-        self._real_states[msg.step] = msg
-        if len(self._real_states) > self.config.keep_steps:
-            for step in sorted(self._real_states)[
-                : len(self._real_states) - self.config.keep_steps
-            ]:
-                del self._real_states[step]
+        states = self._real_states
+        states[step] = payload
+        if len(states) > self.config.keep_steps:
+            del states[next(iter(states))]  # steps arrive in order: the first is the oldest
         if self.config.sync:
             self._grant()
-            self._pair(msg.step)
+            self._pair(step)
         elif self._latest_double is not None:
-            self._publish(msg, self._latest_double)
+            self._publish(step, payload, self._latest_double)
 
-    def _on_double_state(self, msg: P.State) -> None:
-        if msg.step > self.real_step:
+    def _on_double_state(self, step: int, payload: bytes) -> None:
+        if step > self.real_step:
             self.stats.double_ahead_violations += 1
-        self.double_step = msg.step
+        self.double_step = step
         self.stats.double_states += 1
-        lag = self.real_step - msg.step
-        self.stats.max_lag_steps = max(self.stats.max_lag_steps, lag)
+        lag = self.real_step - step
+        if lag > self.stats.max_lag_steps:
+            self.stats.max_lag_steps = lag
         if len(self.stats.lags) < 2_000_000:
             self.stats.lags.append(lag)
         if self.config.sync:
-            self._double_states[msg.step] = msg
-            self._pair(msg.step)
+            doubles = self._double_states
+            doubles[step] = payload
+            if len(doubles) > self.config.keep_steps:  # their real states are long gone
+                del doubles[next(iter(doubles))]
+            self._pair(step)
         else:
-            self._latest_double = msg
+            self._latest_double = payload
 
     def _grant(self) -> None:
         if self.double is None or not self.started:
             return
         if self.real_step >= self.double_wants and self.real_step > self._granted:
             self._granted = self.real_step
-            self.double.send(P.Grant(self.real_step))
+            self.double.send_frame(P.encode_grant(self.real_step))
             self.stats.grants += 1
 
     def _pair(self, step: int) -> None:
-        real = self._real_states.get(step)
-        double = self._double_states.get(step)
+        reals, doubles = self._real_states, self._double_states
+        real = reals.get(step)
+        double = doubles.get(step)
         if real is None or double is None:
             return
-        del self._real_states[step]
-        del self._double_states[step]
-        # Real states older than the double's progress will never be paired.
-        for old in [s for s in self._real_states if s < step]:
-            del self._real_states[old]
-        self._publish(real, double)
+        del doubles[step]
+        # Real states up to the double's progress are paired now or never (steps arrive
+        # in order, so they are the first ones).
+        while reals and (first := next(iter(reals))) <= step:
+            del reals[first]
+        self._publish(step, real, double)
 
-    def _publish(self, real: P.State, double: P.State) -> None:
-        if real.step % self.config.pair_every == 0 and self.observers:
-            pair = P.Pair(real, double)
+    def _publish(self, step: int, real: bytes, double: bytes) -> None:
+        if step % self.config.pair_every == 0 and self.observers:
+            frame = P.encode_pair(real, double)
             for obs in self.observers:
-                if self._offer(obs, pair):
+                if self._offer(obs, frame):
                     self.stats.pairs_published += 1
 
-    def _offer(self, peer: _Peer, msg: P.Message) -> bool:
-        """Send to a peer that may be slow; count drops and report them as EVENTs (at the
-        1st, 10th, 100th, … drop for that peer, so that reporting cannot flood anyone)."""
-        if peer.send(msg):
+    def _offer(self, peer: _Peer, msg: P.Message | bytes) -> bool:
+        """Send a message or an encoded frame to a peer that may be slow; count drops and
+        report them as EVENTs (at the 1st, 10th, 100th, … drop for that peer, so that
+        reporting cannot flood anyone)."""
+        if peer.send_frame(msg if isinstance(msg, bytes) else P.encode(msg)):
             return True
         self.stats.frames_dropped += 1
         if peer.dropped > 0 and math.log10(peer.dropped).is_integer():
@@ -380,7 +438,8 @@ def run_server(config: ServerConfig, on_ready=None) -> SyncStats:
         await server.serve_forever()
         return server.stats
 
-    return asyncio.run(main())
+    with asyncio.Runner(loop_factory=lambda: new_event_loop(config.event_loop)) as runner:
+        return runner.run(main())
 
 
 def now_s() -> float:
