@@ -451,4 +451,3 @@ def test_pair_from_forwarded_payloads_equals_an_encoded_pair() -> None:
     payloads = [P.encode(s)[P.HEADER.size :] for s in (real, double)]
     assert P.encode_pair(*payloads) == P.encode(P.Pair(real, double))
     assert P.encode_grant(77) == P.encode(P.Grant(77))
-
