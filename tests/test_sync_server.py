@@ -450,6 +450,62 @@ def test_frames_dropped_for_a_slow_observer_are_reported_as_events(stalled_run: 
 
 
 # -- client classes --------------------------------------------------------------------------
+def test_real_link_backlog_when_the_network_stalls_keeps_the_stream_whole() -> None:
+    """A synchronizer that stops reading: publish() goes on (the kernel buffer fills, then
+    the backlog, then whole frames are dropped, oldest first); once it reads again every
+    frame it gets decodes, in order, and none is lost without being counted."""
+    listener = socket.socket()
+    listener.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)  # inherited on accept
+    listener.bind(("127.0.0.1", 0))
+    listener.listen()
+    port = listener.getsockname()[1]
+    accepted: dict[str, socket.socket] = {}
+
+    def serve() -> None:
+        conn, _ = listener.accept()
+        accepted["conn"] = conn
+        conn.sendall(P.encode(P.Start(0)))
+
+    t = threading.Thread(target=serve, daemon=True)
+    t.start()
+    extras = tuple(f"x{i}" for i in range(P.MAX_EXTRAS))  # 2.3 kB frames
+    link = RealLink("127.0.0.1", port, extras, queue_size=50)
+    assert link.wait_start(5)
+    t.join(5)
+    link.conn.sock.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, 4096)
+    n_frames = 3000  # ≈ 7 MB, far more than the socket buffers hold
+    for n in range(n_frames):
+        link.publish(state(n, 1.0, n_extras=P.MAX_EXTRAS), n)
+    assert link.stats.dropped > 0, "the stalled peer should have overflowed the backlog"
+    conn = accepted["conn"]
+    conn.settimeout(5)
+    reader = P.FrameReader()
+    got: list[P.Message] = []
+
+    def read_all() -> None:
+        while True:
+            try:
+                data = conn.recv(1 << 16)
+            except OSError:
+                return
+            if not data:
+                return
+            got.extend(reader.feed(data))
+
+    r = threading.Thread(target=read_all, daemon=True)
+    r.start()
+    link.close(timeout_s=5)
+    r.join(10)
+    conn.close()
+    listener.close()
+    steps = [m.step for m in got if isinstance(m, P.State)]
+    assert isinstance(got[0], P.Hello) and isinstance(got[-1], P.Bye)
+    assert steps == sorted(steps) and len(set(steps)) == len(steps)
+    assert steps[0] == 0 and steps[-1] == n_frames - 1
+    assert len(steps) + link.stats.dropped == n_frames
+    assert link.stats.sent == len(steps)
+
+
 def test_real_link_carries_on_when_the_synchronizer_goes_away() -> None:
     s = ServerThread()
     double = RawPeer(s.port, P.Role.DOUBLE)

@@ -2,12 +2,16 @@
 and the in-process lockstep's throughput.
 
 1. Round trip per control step on loopback: the synchronizer runs as its own process (as
-   in ``ddouble run``); a fake real side publishes STATE n and a fake double that said
-   READY n waits for GRANT n.  Timed from the real side's publish (encode + send) to the
-   double's receipt of the grant.  The double then sends its STATE n and an observer is
-   attached, so the server pairs and publishes as in a session.  Measured with raw
-   sockets (the synchronizer alone) and with the runtime's client classes (``RealLink``'s
-   sender thread, ``DoubleLink.request``).
+   in ``ddouble run``); a real side publishes STATE n and a double that said READY n (with
+   its STATE n-1, in one write) waits for GRANT n.  Timed from the real side's publish
+   (encode + send) to the double's receipt of the grant.  An observer is attached, so the
+   server pairs and publishes as in a session.  Measured
+   * back to back (the synchronizer alone, one process playing both sides with raw
+     sockets; also on asyncio's own event loop, and through the client classes);
+   * paced as deployed: the real side in its own process publishing through ``RealLink``
+     at 500 Hz, the double (``DoubleLink``) computing 0.7 ms per step, so every wake-up
+     starts from an idle CPU; once free, once pinned (real side on CPU 0, synchronizer and
+     double on the last CPU).
 2. A real ``run_session`` on the flat scenario: did both sides sustain 500 Hz (mean
    period from the logged wall clocks, loop periods of the logged steps, overruns)?
 3. Lockstep throughput: simulated seconds per wall second of ``run_lockstep`` (both robots
@@ -17,6 +21,7 @@ and the in-process lockstep's throughput.
 from __future__ import annotations
 
 import contextlib
+import functools
 import glob
 import json
 import os
@@ -196,10 +201,119 @@ def _round_trip_clients(port: int, steps: int, warmup: int) -> np.ndarray:
     return out[warmup:]
 
 
-def _serve_and_time(tmp: Path, event_loop: str, timed, steps: int, warmup: int):
-    """Start a synchronizer, run ``timed(port, steps, warmup)``; return its times and the
-    server's CPU time per step (µs, None where /proc is missing)."""
+def _pin(cpu: int | None) -> None:
+    if cpu is not None and hasattr(os, "sched_setaffinity"):
+        os.sched_setaffinity(0, {cpu})
+
+
+def _paced_real_side(port: int, n_total: int, period_s: float, cpu: int | None, conn) -> None:
+    """A real side in its own process: STATE n published through ``RealLink`` every
+    ``period_s``; sends its publish times (perf_counter, system-wide on Linux) back."""
+    from ddouble.double.sides import REAL_EXTRAS
+    from ddouble.sync.client import RealLink
+
+    _pin(cpu)
+    link = RealLink("127.0.0.1", port, REAL_EXTRAS)
+    published = np.full(n_total, np.nan)
+    try:
+        if not link.wait_start(10):
+            raise RuntimeError("no START from the synchronizer")
+        frames = _frames(n_total, len(REAL_EXTRAS), 1.0)
+        t0 = time.perf_counter() + 0.05
+        for n in range(n_total):
+            deadline = t0 + n * period_s
+            while (remaining := deadline - time.perf_counter()) > 0:
+                time.sleep(remaining - 0.0003 if remaining > 0.0006 else 0)
+            published[n] = time.perf_counter()
+            link.publish(frames[n], n)
+    finally:
+        link.close()
+        conn.send(published)
+        conn.close()
+
+
+def _round_trip_paced(
+    port: int,
+    steps: int,
+    warmup: int,
+    period_s: float = 0.002,
+    compute_s: float = 0.0007,
+    pinned: bool = False,
+) -> np.ndarray:
+    """As deployed: the real side (own process, ``RealLink``) publishes at the control rate;
+    the double (``DoubleLink``, this process) computes for ``compute_s`` per step, then sends
+    its STATE with READY for the next step and waits.  Timed from the real side's publish of
+    step n to the double's receipt of GRANT n, for the steps the double was waiting for.
+
+    ``pinned``: the real side on CPU 0, this process (the double) on the last CPU (the
+    synchronizer is pinned there by the caller).
+    """
+    import multiprocessing as mp
+
+    from ddouble.double.sides import DOUBLE_EXTRAS
+    from ddouble.sync.client import DoubleLink, ObserverLink
+
+    n_total = warmup + steps
+    cpus = os.cpu_count() or 1
+    ctx = mp.get_context("spawn")
+    parent, child = ctx.Pipe()
+    real = ctx.Process(
+        target=_paced_real_side,
+        args=(port, n_total, period_s, 0 if pinned else None, child),
+        daemon=True,
+    )
+    affinity = os.sched_getaffinity(0) if hasattr(os, "sched_getaffinity") else None
+    if pinned:
+        _pin(cpus - 1)
+    double = DoubleLink("127.0.0.1", port, DOUBLE_EXTRAS)
+    observer = ObserverLink("127.0.0.1", port)
+    real.start()
+    ready = np.full(n_total, np.nan)
+    granted_at = np.full(n_total, np.nan)
+    try:
+        if double.wait_start(30) is None:
+            raise RuntimeError("no START from the synchronizer")
+        frames = _frames(n_total, len(DOUBLE_EXTRAS), 2.0)
+        granted, previous = -1, None
+        for n in range(n_total):
+            if n > granted:
+                ready[n] = time.perf_counter()
+                got = double.request(n, timeout_s=10, state=previous)
+                if got is None:
+                    raise RuntimeError(f"no GRANT for step {n}")
+                granted_at[n] = time.perf_counter()
+                granted = got
+            elif previous is not None:
+                double.send_state(previous)
+            end = time.perf_counter() + compute_s  # the double's controller and physics
+            while time.perf_counter() < end:
+                pass
+            previous = frames[n]
+            with contextlib.suppress(ConnectionError):
+                while observer.recv(0.0) is not None:
+                    pass
+        if not parent.poll(30):
+            raise RuntimeError("the real side did not report")
+        published = parent.recv()
+    finally:
+        double.close()
+        observer.close()
+        real.join(10)
+        if affinity is not None:
+            os.sched_setaffinity(0, affinity)
+    waited = np.isfinite(granted_at) & (ready < published)
+    waited[:warmup] = False
+    return (granted_at - published)[waited]
+
+
+def _serve_and_time(
+    tmp: Path, event_loop: str, timed, steps: int, warmup: int, server_cpu: int | None = None
+):
+    """Start a synchronizer (pinned to ``server_cpu``), run ``timed(port, steps, warmup)``;
+    return its times and the server's CPU time per step (µs, None where /proc is missing)."""
     proc, port = _start_server(tmp, pair_every=10, event_loop=event_loop)
+    if server_cpu is not None and hasattr(os, "sched_setaffinity"):
+        os.sched_setaffinity(proc.pid, {server_cpu})
     try:
         cpu0 = _cpu_s(proc.pid)
         times = timed(port, steps, warmup)
@@ -213,17 +327,28 @@ def _serve_and_time(tmp: Path, event_loop: str, timed, steps: int, warmup: int):
     return times, cpu_us
 
 
-def bench_round_trip(steps: int = 5000, warmup: int = 300, client_steps: int = 2000) -> dict:
-    """Synchronizer round trip per control step (µs): raw sockets against the server on its
-    default event loop and on asyncio's own, and through the runtime's client classes."""
+def bench_round_trip(
+    steps: int = 5000, warmup: int = 300, client_steps: int = 2000, paced_steps: int = 3000
+) -> dict:
+    """Synchronizer round trip per control step (µs), back to back and paced (see the
+    module docstring), with the server's CPU time per step."""
     out: dict[str, Any] = {}
+    last_cpu = (os.cpu_count() or 1) - 1
+    can_pin = hasattr(os, "sched_setaffinity") and last_cpu > 0
     with tempfile.TemporaryDirectory(prefix="ddouble-bench-") as tmp:
-        runs = [("round_trip", "auto", _round_trip_raw, steps)]
-        runs.append(("round_trip_asyncio_loop", "asyncio", _round_trip_raw, steps))
+        runs: list[tuple[str, str, Any, int, int | None]] = [
+            ("round_trip", "auto", _round_trip_raw, steps, None),
+            ("round_trip_asyncio_loop", "asyncio", _round_trip_raw, steps, None),
+        ]
         if client_steps:
-            runs.append(("round_trip_clients", "auto", _round_trip_clients, client_steps))
-        for prefix, loop, timed, n in runs:
-            times, cpu_us = _serve_and_time(Path(tmp), loop, timed, n, warmup)
+            runs.append(("round_trip_clients", "auto", _round_trip_clients, client_steps, None))
+        if paced_steps:
+            runs.append(("round_trip_paced", "auto", _round_trip_paced, paced_steps, None))
+            if can_pin:
+                pinned = functools.partial(_round_trip_paced, pinned=True)
+                runs.append(("round_trip_paced_pinned", "auto", pinned, paced_steps, last_cpu))
+        for prefix, loop, timed, n, server_cpu in runs:
+            times, cpu_us = _serve_and_time(Path(tmp), loop, timed, n, warmup, server_cpu)
             out[f"{prefix}_steps"] = int(times.size)
             out.update(_percentiles_us(times, prefix))
             out[f"{prefix}_server_cpu_per_step_us"] = cpu_us
@@ -234,6 +359,8 @@ def bench_round_trip(steps: int = 5000, warmup: int = 300, client_steps: int = 2
     out["target_round_trip_median_us"] = target
     out["ratio_round_trip_median_vs_target"] = out["round_trip_median_us"] / target
     out["meets_round_trip_median"] = out["round_trip_median_us"] <= target
+    if paced_steps:
+        out["ratio_round_trip_paced_median_vs_target"] = out["round_trip_paced_median_us"] / target
     return out
 
 
@@ -306,24 +433,31 @@ def bench_session(duration_s: float = 4.0, scenario: str = "flat") -> dict:
 
 # -- 3. lockstep -------------------------------------------------------------------------------
 def bench_lockstep(duration_s: float = 4.0, scenario: str = "flat") -> dict:
-    """Simulated seconds per wall second of the in-process lockstep."""
+    """Simulated seconds per wall second of the in-process lockstep: over the whole run
+    (building both worlds included) and while stepping (from the progress ticks)."""
     from ddouble.double.lockstep import LockstepConfig, run_lockstep
     from ddouble.sim.scenario import load_scenario
 
     cfg = LockstepConfig(load_scenario(scenario), duration_s=duration_s)
+    ticks: list[tuple[float, float]] = []  # (simulated s, wall s)
     t0 = time.perf_counter()
-    res = run_lockstep(cfg)
+    res = run_lockstep(cfg, on_progress=lambda sim_s: ticks.append((sim_s, time.perf_counter())))
     wall = time.perf_counter() - t0
     sim_s = res.steps / cfg.control_rate_hz
     target = TARGETS["lockstep_sim_s_per_wall_s"]
     speed = sim_s / wall
+    (sim_a, wall_a), (sim_b, wall_b) = ticks[0], ticks[-1]
+    stepping = (sim_b - sim_a) / (wall_b - wall_a)
     return {
         "lockstep_sim_s": sim_s,
         "lockstep_wall_s": wall,
+        "lockstep_setup_s": ticks[0][1] - t0,
         "lockstep_sim_s_per_wall_s": speed,
-        "lockstep_step_pair_ms": wall / res.steps * 1e3,
+        "lockstep_stepping_sim_s_per_wall_s": stepping,
+        "lockstep_step_pair_ms": 1e3 / (stepping * cfg.control_rate_hz),
         "target_lockstep_sim_s_per_wall_s": target,
         "ratio_lockstep_vs_target": speed / target,
+        "ratio_lockstep_stepping_vs_target": stepping / target,
         "meets_lockstep_throughput": speed >= target,
     }
 

@@ -49,6 +49,19 @@ REAL_EXTRAS: tuple[str, ...] = (
     *_BASE_EXTRAS,
 )
 DOUBLE_EXTRAS: tuple[str, ...] = _BASE_EXTRAS
+#: Where :meth:`Side._extras` writes each value before picking the requested ones.
+_SOURCE_NAMES: tuple[str, ...] = (
+    *(f"c_gt_{leg}" for leg in a1.LEGS),
+    *(f"sinking_{leg}_m" for leg in a1.LEGS),
+    *(f"k_gt_{leg}_n_m" for leg in a1.LEGS),
+    *(f"gt_contact_{leg}" for leg in a1.LEGS),
+    *(f"true_{axis}_m" for axis in "xyz"),
+    *(f"true_v{axis}_m_s" for axis in "xyz"),
+    *(f"est_{axis}_m" for axis in "xyz"),
+    *(f"est_v{axis}_m_s" for axis in "xyz"),
+    *(f"stance_{leg}" for leg in a1.LEGS),
+    *(f"tau_{n.removesuffix('_joint')}_nm" for n in a1.JOINT_NAMES),
+)
 
 
 @dataclass
@@ -131,6 +144,11 @@ class Side:
             ControllerConfig(control_rate_hz=control_rate_hz)
         )
         self.dt_s = 1.0 / control_rate_hz
+        index = {name: i for i, name in enumerate(_SOURCE_NAMES)}
+        # Unknown names read the last slot, which stays 0.
+        self._take = np.array([index.get(n, len(_SOURCE_NAMES)) for n in extras], dtype=np.intp)
+        self._source = np.zeros(len(_SOURCE_NAMES) + 1)
+        self._wants_gt = "c_gt_FL" in extras
         self.state: RobotState | None = None
         self._prev_wall: float | None = None
         self.fell = False
@@ -171,30 +189,27 @@ class Side:
         )
 
     def _extras(self, measured: RobotState, true) -> np.ndarray:
-        values: dict[str, float] = {}
+        """The extra values named in ``self.extras_names`` (0 where a value is unknown):
+        one gather from a fixed-layout source vector (see :data:`_SOURCE_NAMES`)."""
+        src = self._source
+        src.fill(0.0)
         gt = getattr(self.robot, "ground_truth", None)
-        if gt is not None and "c_gt_FL" in self.extras_names:
+        if gt is not None and self._wants_gt:
             g = gt()
-            for i, leg in enumerate(a1.LEGS):
-                values[f"c_gt_{leg}"] = g.c_gt[i]
-                values[f"sinking_{leg}_m"] = g.sinking_m[i]
-                values[f"k_gt_{leg}_n_m"] = g.k_gt_n_m[i]
-                values[f"gt_contact_{leg}"] = float(g.in_contact[i])
+            src[0:4], src[4:8], src[8:12], src[12:16] = (
+                g.c_gt,
+                g.sinking_m,
+                g.k_gt_n_m,
+                g.in_contact,
+            )
         if true is not None:
-            tb = true
-            for axis, p, v in zip("xyz", tb.position_world_m, tb.lin_vel_world_m_s, strict=True):
-                values[f"true_{axis}_m"], values[f"true_v{axis}_m_s"] = p, v
+            src[16:19], src[19:22] = true.position_world_m, true.lin_vel_world_m_s
         tel = self.controller.telemetry
         if tel is not None:
-            e = tel.estimate
-            for i, axis in enumerate("xyz"):
-                values[f"est_{axis}_m"] = e.position_world_m[i]
-                values[f"est_v{axis}_m_s"] = e.lin_vel_world_m_s[i]
-            for i, leg in enumerate(a1.LEGS):
-                values[f"stance_{leg}"] = float(tel.phase.stance[i])
-        for j, name in enumerate(a1.JOINT_NAMES):
-            values[f"tau_{name.removesuffix('_joint')}_nm"] = measured.tau_measured_nm[j]
-        return np.array([float(values.get(k, 0.0)) for k in self.extras_names])
+            src[22:25], src[25:28] = tel.estimate.position_world_m, tel.estimate.lin_vel_world_m_s
+            src[28:32] = tel.phase.stance
+        src[32:44] = measured.tau_measured_nm
+        return src[self._take]
 
     def close(self) -> None:
         self.robot.close()

@@ -2,8 +2,9 @@
 
 from __future__ import annotations
 
+import collections
 import contextlib
-import queue
+import os
 import socket
 import threading
 import time
@@ -111,17 +112,31 @@ class LinkStats:
 class RealLink:
     """The real side's link: publishing never blocks the control loop.
 
-    Frames go through a bounded queue to a sender thread (the oldest frame is dropped if
-    the network cannot keep up); a receiver thread collects START and observer COMMANDs
-    (the reflex).  If the synchronizer goes away the real side carries on.
+    A frame is written straight from the control loop with a non-blocking send when nothing
+    is waiting before it (no thread hand-off on the real robot's critical path).  Whatever
+    the kernel does not take at once goes to a bounded backlog that a sender thread writes
+    out in order (whole frames are dropped, oldest first, when the network cannot keep up;
+    the rest of a frame already begun is never dropped, so the stream stays well-formed).
+    A receiver thread collects START, observer COMMANDs (the reflex) and ESTIMATEs.  If the
+    synchronizer goes away the real side carries on.
     """
 
     def __init__(
         self, host: str, port: int, extras: tuple[str, ...], token: str = "", queue_size: int = 1000
     ) -> None:
         self.conn = Connection(host, port, P.Hello(P.Role.REAL, "a1", token, extras))
+        # A second handle on the same socket that never waits: a Python socket with a
+        # timeout polls before sending, this one (non-blocking, MSG_DONTWAIT) does not.
+        self._tx = socket.socket(fileno=os.dup(self.conn.sock.fileno()))
+        self._tx.setblocking(False)
         self.stats = LinkStats()
-        self._queue: queue.Queue[P.Message | None] = queue.Queue(maxsize=queue_size)
+        self._queue_size = queue_size
+        # Backlog of (bytes, droppable); guarded by _tx_lock with _sender_busy.
+        self._backlog: collections.deque[tuple[bytes, bool]] = collections.deque()
+        self._tx_lock = threading.Condition()
+        self._droppable = 0  # whole frames in the backlog
+        self._sender_busy = False  # the sender thread is writing an item it took
+        self._stop_sender = False
         self._started = threading.Event()  # START received, or the link was lost
         self._got_start = False
         self._closed = threading.Event()
@@ -151,18 +166,36 @@ class RealLink:
         return started
 
     def publish(self, msg: P.Message, step: int) -> None:
-        """Queue a frame for sending; never blocks."""
+        """Send a frame now if the socket takes it, else queue it; never blocks."""
         self._step = step
         if self._closed.is_set():
             return
-        try:
-            self._queue.put_nowait(msg)
-        except queue.Full:
-            with contextlib.suppress(queue.Empty):
-                self._queue.get_nowait()
-            self.stats.dropped += 1
-            with contextlib.suppress(queue.Full):
-                self._queue.put_nowait(msg)
+        data = P.encode(msg)
+        with self._tx_lock:
+            if not self._backlog and not self._sender_busy:
+                try:
+                    sent = self._tx.send(data, socket.MSG_DONTWAIT)
+                except (BlockingIOError, InterruptedError):
+                    sent = 0
+                except OSError as exc:
+                    self._lost(f"send failed: {exc}")
+                    return
+                if sent == len(data):
+                    self.stats.sent += 1
+                    return
+                if sent:  # the rest of a frame already begun: must follow, whole
+                    self._backlog.append((data[sent:], False))
+                    self._tx_lock.notify()
+                    return
+            if self._droppable >= self._queue_size:
+                # The oldest whole frame: first or second (after a frame's rest).
+                i = next(i for i, (_, whole) in enumerate(self._backlog) if whole)
+                del self._backlog[i]
+                self._droppable -= 1
+                self.stats.dropped += 1
+            self._backlog.append((data, True))
+            self._droppable += 1
+            self._tx_lock.notify()
 
     def take_estimates(self) -> list[P.Estimate]:
         """ESTIMATEs received from observers since the last call."""
@@ -178,15 +211,24 @@ class RealLink:
 
     def _send_loop(self) -> None:
         while True:
-            msg = self._queue.get()
-            if msg is None:
-                return
+            with self._tx_lock:
+                while not self._backlog and not self._stop_sender:
+                    self._tx_lock.wait()
+                if not self._backlog:
+                    return
+                data, whole = self._backlog.popleft()
+                self._droppable -= whole
+                self._sender_busy = True
             try:
-                self.conn.send(msg)
-                self.stats.sent += 1
+                with self.conn._send_lock:
+                    self.conn.sock.sendall(data)
+                self.stats.sent += 1  # every item ends a frame (whole, or the rest of one)
             except OSError as exc:
                 self._lost(f"send failed: {exc}")
                 return
+            finally:
+                with self._tx_lock:
+                    self._sender_busy = False
 
     def _recv_loop(self) -> None:
         while not self._closed.is_set():
@@ -218,13 +260,19 @@ class RealLink:
     def close(self, timeout_s: float = 2.0) -> None:
         """Flush queued frames (bounded wait), say BYE, close."""
         deadline = time.monotonic() + timeout_s
-        while not self._queue.empty() and time.monotonic() < deadline and self.alive:
+        while time.monotonic() < deadline and self.alive:
+            with self._tx_lock:
+                if not self._backlog and not self._sender_busy:
+                    break
             time.sleep(0.002)
-        with contextlib.suppress(queue.Full):
-            self._queue.put_nowait(None)
+        with self._tx_lock:
+            self._stop_sender = True
+            self._tx_lock.notify()
         self._sender.join(timeout=1.0)
         self._closed.set()
         self.conn.close()
+        with contextlib.suppress(OSError):
+            self._tx.close()
 
 
 class DoubleLink:
