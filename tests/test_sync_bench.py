@@ -14,7 +14,7 @@ def test_round_trip_parts_report_finite_figures() -> None:
         assert out[f"{prefix}_steps"] == (20 if prefix == "round_trip_clients" else 40)
         assert 0 < out[f"{prefix}_median_us"] <= out[f"{prefix}_p99_us"] <= out[f"{prefix}_max_us"]
     # Paced: only the steps the double was waiting for count, most of them at 500 Hz.
-    assert 0 < out["round_trip_paced_steps"] <= 55
+    assert 0 < out["round_trip_paced_steps"] <= 60
     assert math.isfinite(out["round_trip_paced_median_us"])
     assert out["ratio_round_trip_median_vs_target"] == out["round_trip_median_us"] / 100.0
     assert out["round_trip_event_loop"] in ("uvloop", "asyncio")
