@@ -77,6 +77,10 @@ class ContactLogic:
             zeros = np.zeros(N_LEGS, dtype=bool)
             return ContactDecision(planned.copy(), zeros, zeros.copy(), np.zeros(N_LEGS))
         early, touched, felt_ticks = self._early, self._touched, self._felt_ticks
+        prev_planned = self._prev_planned
+        # (The config's values as locals: read four times per leg.)
+        debounce, early_after = cfg.debounce_ticks, cfg.early_after_progress
+        grace, late_window = cfg.grace, cfg.late_window
         stance: list[bool] = []
         searching: list[bool] = []
         late_s: list[float] = []
@@ -86,24 +90,24 @@ class ContactLogic:
             touch = bool(felt_now)
             # An early contact must be felt for a few consecutive ticks (force sensors are
             # noisy); any touch confirms a planned one.
-            felt_ticks[i] = felt_ticks[i] + 1 if touch else 0
-            felt = felt_ticks[i] >= cfg.debounce_ticks
+            felt_ticks[i] = ticks = felt_ticks[i] + 1 if touch else 0
             # A new planned swing clears the touchdown memory of that leg.
-            if self._prev_planned[i] and not down:
-                touched[i] = False
+            was_touched = touched[i] and not (prev_planned[i] and not down)
             if down:
-                early[i] = False
-            early[i] = early[i] or (not down and progress >= cfg.early_after_progress and felt)
-            touched[i] = touched[i] or ((down or early[i]) and touch)
+                is_early = False
+            else:
+                is_early = early[i] or (progress >= early_after and ticks >= debounce)
+            early[i] = is_early
+            was_touched = was_touched or ((down or is_early) and touch)
             # A planned foot is assumed down during a short grace period (it lands within a
             # few milliseconds of the schedule); only then does a foot that felt nothing
             # search.
-            search = down and cfg.grace <= progress < cfg.late_window and not touched[i]
-            touched[i] = touched[i] or (down and progress >= cfg.late_window)
-            self._prev_planned[i] = down
-            stance.append((down and not search) or early[i])
+            search = down and grace <= progress < late_window and not was_touched
+            touched[i] = was_touched or (down and progress >= late_window)
+            prev_planned[i] = down
+            stance.append((down and not search) or is_early)
             searching.append(search)
-            late_s.append((progress - cfg.grace) * stance_s if search else 0.0)
+            late_s.append((progress - grace) * stance_s if search else 0.0)
         return ContactDecision(
             np.array(stance, dtype=bool),
             np.array(early, dtype=bool),

@@ -8,7 +8,7 @@ optional ``timer`` (e.g. ``time.perf_counter``) is only used to report where tim
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -21,13 +21,27 @@ from ddouble.control.swing import (
     SwingConfig,
     raibert_foothold,
     searching_trajectory,
-    swing_trajectory,
+    swing_trajectory_values,
 )
 from ddouble.control.wbc import WBCConfig, WBCTargets, WholeBodyController
 from ddouble.robot import a1_constants as a1
-from ddouble.robot.fastmath import clamp, clip, cross, moment_sum, solve_small, wrap_angle
-from ddouble.robot.model import A1Model, leg_inverse_kinematics
+from ddouble.robot.fastmath import (
+    clamp,
+    clip,
+    clip_float,
+    moment_sum,
+    solve_small,
+    wrap_angle,
+)
+from ddouble.robot.model import A1Model, KinematicsSnapshot, leg_inverse_kinematics
 from ddouble.robot.types import Command, JointCommand, RobotState, quat_to_matrix
+
+#: Constants of the step, built once (read-only: copied where a step fills them in).
+_NAN_FEET = np.full((a1.N_LEGS, 3), np.nan)
+_NAN_FEET.flags.writeable = False
+_GRAVITY_ACC_L = (0.0, 0.0, -a1.GRAVITY_M_S2)
+_NEG_DQ_LIMIT = -a1.JOINT_VELOCITY_LIMIT_RAD_S
+_NEG_DQ_LIMIT.flags.writeable = False
 
 
 @dataclass
@@ -138,6 +152,9 @@ class Controller:
         self._inv_inertia_base = np.linalg.inv(self.inertia_base)
         self.trot_gait: Gait = trot(cfg.gait_period_s, cfg.gait_duty)
         self._stand_gait: Gait = stand()  # (frozen: one instance serves every request)
+        self._gains_key: tuple[tuple[float, ...], tuple[float, ...]] | None = None
+        self._gains: tuple[list[float], list[float]] = ([], [])
+        self._gain_patterns: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}
         self.reset()
 
     def reset(self) -> None:
@@ -155,7 +172,8 @@ class Controller:
         self._forces = np.zeros((a1.N_LEGS, 3))
         self._ground_z = 0.0
         self._vel_est = np.zeros(3)
-        self._vel_int = np.zeros(3)
+        # (Python floats: updated per axis at every step.)
+        self._vel_int = [0.0, 0.0, 0.0]
         self.telemetry: ControllerTelemetry | None = None
         self.fault: str = ""
 
@@ -187,6 +205,16 @@ class Controller:
                 self._idle_since = t_s
             if self.config.stand_when_idle and t_s - self._idle_since >= self.config.idle_delay_s:
                 self.gait.request(self._stand_gait, t_s)
+
+    def _base_gains(self) -> tuple[list[float], list[float]]:
+        """``base_kp`` and ``base_kd`` of the config as lists of Python numbers (the values
+        numpy would use), converted again only when the config's tuples are replaced."""
+        kp, kd = self.config.base_kp, self.config.base_kd
+        cached = self._gains_key
+        if cached is None or kp is not cached[0] or kd is not cached[1]:
+            self._gains_key = (kp, kd)
+            self._gains = (np.asarray(kp).tolist(), np.asarray(kd).tolist())
+        return self._gains
 
     def _damping(self, state: RobotState, reason: str) -> JointCommand:
         self.fault = reason
@@ -247,25 +275,41 @@ class Controller:
             -cfg.max_yaw_error_rad,
             cfg.max_yaw_error_rad,
         )
-        c, s = np.cos(yaw), np.sin(yaw)
-        v_des = np.array([c * cmd.vx_m_s - s * cmd.vy_m_s, s * cmd.vx_m_s + c * cmd.vy_m_s, 0.0])
+        # (np.cos / np.sin as before; the products below on Python floats are the same
+        # IEEE operations as on numpy scalars, only cheaper.)
+        c, s = float(np.cos(yaw)), float(np.sin(yaw))
+        # The 3-vector arithmetic of the desired motion on Python floats: element by
+        # element the IEEE operations of the array form, in the same order (numpy's
+        # per-call overhead on 3-element arrays cost more than the arithmetic).
+        dt = self.dt_s
+        px, py, _pz = p.tolist()
+        vx, vy, _vz = v.tolist()
+        vdx = c * cmd.vx_m_s - s * cmd.vy_m_s
+        vdy = s * cmd.vx_m_s + c * cmd.vy_m_s
+        v_des = np.array([vdx, vdy, 0.0])
         # Integral action on the velocity error removes the steady-state lag of the
         # single-rigid-body model (swing-leg reactions, foot rolling) at high speed.
         # It is kept in the heading frame so that it turns with the robot.
+        vel_int = self._vel_int
         if self.gait.gait.duty < 1.0:
-            ex, ey = v_des[0] - v[0], v_des[1] - v[1]
-            self._vel_int[0] += cfg.velocity_ki * (c * ex + s * ey) * self.dt_s
-            self._vel_int[1] += cfg.velocity_ki * (-s * ex + c * ey) * self.dt_s
-            norm = float(np.hypot(self._vel_int[0], self._vel_int[1]))
+            ex, ey = vdx - vx, vdy - vy
+            vel_int[0] += cfg.velocity_ki * (c * ex + s * ey) * dt
+            vel_int[1] += cfg.velocity_ki * (-s * ex + c * ey) * dt
+            norm = float(np.hypot(vel_int[0], vel_int[1]))
             if norm > cfg.velocity_integral_max_m_s:
-                self._vel_int *= cfg.velocity_integral_max_m_s / norm
+                scale = cfg.velocity_integral_max_m_s / norm
+                vel_int[:] = [x * scale for x in vel_int]
         else:
-            self._vel_int *= 0.99
-        ix, iy = self._vel_int[0], self._vel_int[1]
-        v_ref = v_des + np.array([c * ix - s * iy, s * ix + c * iy, 0.0])
-        p_des = self._p_des + v_des * self.dt_s
+            vel_int[:] = [x * 0.99 for x in vel_int]
+        ix, iy = vel_int[0], vel_int[1]
+        # (v_des + [c ix − s iy, s ix + c iy, 0]; its z is 0.0 + 0.0.)
+        vrx, vry = vdx + (c * ix - s * iy), vdy + (s * ix + c * iy)
+        v_ref = np.array([vrx, vry, 0.0])
+        pdx, pdy, _pdz = self._p_des.tolist()
         lim = cfg.max_position_error_m
-        p_des[:2] = p[:2] + clip(p_des[:2] - p[:2], -lim, lim)
+        # p_des[:2] = p[:2] + clip(p_des[:2] + v_des[:2] dt − p[:2], −lim, lim).
+        pdx = px + clip_float(pdx + vdx * dt - px, -lim, lim)
+        pdy = py + clip_float(pdy + vdy * dt - py, -lim, lim)
         # Per-leg flags as Python lists: indexing 4-element numpy arrays one element at a
         # time, or reducing them, costs more than the logic.
         stance_l = stance.tolist()
@@ -275,7 +319,7 @@ class Controller:
             heights = feet[:, 2].tolist()
             ground = sum(heights[i] for i in down) / len(down) - a1.FOOT_RADIUS_M
             self._ground_z += 0.02 * (ground - self._ground_z)
-        p_des[2] = self._ground_z + cmd.body_height_m
+        p_des = np.array([pdx, pdy, self._ground_z + cmd.body_height_m])
         self._p_des = p_des
 
         # Lift-off bookkeeping for swing trajectories.
@@ -318,17 +362,25 @@ class Controller:
 
         # Swing feet: trajectory + Cartesian feedback.
         foot_acc = np.zeros((a1.N_LEGS, 3))
-        foot_targets = np.full((a1.N_LEGS, 3), np.nan)
-        foot_vel_targets = np.zeros((a1.N_LEGS, 3))
+        foot_targets = _NAN_FEET.copy()
         swing_s = self.trot_gait.swing_s
         progress_l = phase.progress.tolist()
+        swing_pos: dict[int, Sequence[float]] = {}
+        swing_vel: dict[int, Sequence[float]] = {}
+        if swinging:
+            feet_l = feet.tolist()
+            foot_vel_l = snap.foot_velocity_world_m_s.tolist()
+            kp_foot, kd_foot = cfg.swing_foot_kp, cfg.swing_foot_kd
         for leg in swinging:
             if late_l[leg]:
-                pos, vel, acc = searching_trajectory(
-                    self._touchdown_target[leg], float(contact.late_s[leg]), cfg.swing
+                pos, vel, acc = (
+                    a.tolist()
+                    for a in searching_trajectory(
+                        self._touchdown_target[leg], float(contact.late_s[leg]), cfg.swing
+                    )
                 )
             else:
-                pos, vel, acc = swing_trajectory(
+                pos, vel, acc = swing_trajectory_values(
                     self._liftoff[leg],
                     footholds[leg],
                     progress_l[leg],
@@ -336,28 +388,59 @@ class Controller:
                     cfg.swing,
                 )
                 self._touchdown_target[leg] = footholds[leg]
-            foot_targets[leg], foot_vel_targets[leg] = pos, vel
-            foot_acc[leg] = (
-                acc
-                + cfg.swing_foot_kp * (pos - feet[leg])
-                + cfg.swing_foot_kd * (vel - snap.foot_velocity_world_m_s[leg])
-            )
+            foot_targets[leg] = pos
+            swing_pos[leg], swing_vel[leg] = pos, vel
+            # acc + kp (pos − foot) + kd (vel − foot velocity), per axis on floats.
+            foot_acc[leg] = [
+                a + kp_foot * (x - f) + kd_foot * (dx - df)
+                for a, x, f, dx, df in zip(acc, pos, feet_l[leg], vel, foot_vel_l[leg], strict=True)
+            ]
         t3 = self._now()
         timings["swing"] = t3 - t2
 
         # Base acceleration implied by the planned forces, plus feedback.
         mass = self.model.mass_kg
         com = snap.com_offset_world_m
-        f_sum = self._forces.sum(axis=0)
-        lin_acc = f_sum / mass + np.array([0.0, 0.0, -a1.GRAVITY_M_S2])
+        f_sum = np.add.reduce(self._forces, axis=0).tolist()  # (what .sum(axis=0) calls)
         torque = moment_sum(feet - (p + com), self._forces)
-        ang_acc = rot @ (self._inv_inertia_base @ (rot.T @ torque))
-        kp, kd = np.asarray(cfg.base_kp), np.asarray(cfg.base_kd)
-        omega_world = rot @ state.gyro_rad_s
-        rot_err = _rotation_error(rot, state.base_rpy_rad, self._yaw_des)
-        lin_acc = lin_acc + kp[:3] * (p_des - p) + kd[:3] * (v_ref - v)
-        omega_des = np.array([0.0, 0.0, cmd.yaw_rate_rad_s])
-        ang_acc = ang_acc + kp[3:] * rot_err + kd[3:] * (omega_des - omega_world)
+        ang_ff = (rot @ (self._inv_inertia_base @ (rot.T @ torque))).tolist()
+        kp, kd = self._base_gains()
+        omega_l = (rot @ state.gyro_rad_s).tolist()
+        rot_err = _rotation_error(rot, self._yaw_des)
+        # lin_acc = f_sum / m + g + kp (p_des − p) + kd (v_ref − v), and ang_acc = the
+        # forces' angular acceleration + kp rot_err + kd (ω_des − ω): per axis on floats
+        # (the operations of the array form, in its order).
+        p_l, v_l = (px, py, _pz), (vx, vy, _vz)
+        lin_acc = np.array(
+            [
+                f / mass + g + kp_i * (pd - p_i) + kd_i * (vr - v_i)
+                for f, g, kp_i, pd, p_i, kd_i, vr, v_i in zip(
+                    f_sum,
+                    _GRAVITY_ACC_L,
+                    kp[:3],
+                    p_des.tolist(),
+                    p_l,
+                    kd[:3],
+                    (vrx, vry, 0.0),
+                    v_l,
+                    strict=True,
+                )
+            ]
+        )
+        ang_acc = np.array(
+            [
+                a + kp_i * e + kd_i * (w_des - w)
+                for a, kp_i, e, kd_i, w_des, w in zip(
+                    ang_ff,
+                    kp[3:],
+                    rot_err,
+                    kd[3:],
+                    (0.0, 0.0, cmd.yaw_rate_rad_s),
+                    omega_l,
+                    strict=True,
+                )
+            ]
+        )
         wbc = self.wbc.solve(
             snap,
             WBCTargets(stance, self._forces, lin_acc, ang_acc, foot_acc),
@@ -366,16 +449,7 @@ class Controller:
         timings["wbc"] = t4 - t3
 
         joint_cmd = self._joint_command(
-            state,
-            snap,
-            wbc.tau_nm,
-            swinging,
-            foot_targets,
-            foot_vel_targets,
-            p,
-            v,
-            rot,
-            omega_world,
+            state, snap, wbc.tau_nm, swinging, swing_pos, swing_vel, p_l, v_l, rot, omega_l
         )
         self.telemetry = ControllerTelemetry(
             estimate=est,
@@ -436,28 +510,71 @@ class Controller:
             self._forces[stance_now, 2] = self.model.mass_kg * a1.GRAVITY_M_S2 / n_st
         return sol.ok
 
-    def _joint_command(
-        self, state, snap, tau, swinging, foot_targets, foot_vel_targets, p, v, rot, omega_world
-    ):
+    def _joint_gains(self, swinging: list[int]) -> tuple[np.ndarray, np.ndarray]:
+        """Fresh (kp, kd) joint gains for the swinging legs (built from a cached pattern)."""
         cfg = self.config
+        key = (
+            tuple(swinging),
+            cfg.swing_kp_nm_per_rad,
+            cfg.swing_kd_nm_s_per_rad,
+            cfg.stance_kd_nm_s_per_rad,
+        )
+        gains = self._gain_patterns.get(key)
+        if gains is None:
+            kp = np.zeros(a1.N_JOINTS)
+            kd = np.full(a1.N_JOINTS, cfg.stance_kd_nm_s_per_rad)
+            for leg in swinging:
+                kp[3 * leg : 3 * leg + 3] = cfg.swing_kp_nm_per_rad
+                kd[3 * leg : 3 * leg + 3] = cfg.swing_kd_nm_s_per_rad
+            gains = self._gain_patterns[key] = (kp, kd)
+        return gains[0].copy(), gains[1].copy()
+
+    def _joint_command(
+        self,
+        state: RobotState,
+        snap: KinematicsSnapshot,
+        tau: np.ndarray,
+        swinging: list[int],
+        swing_pos: dict[int, Sequence[float]],
+        swing_vel: dict[int, Sequence[float]],
+        p_l: Sequence[float],
+        v_l: Sequence[float],
+        rot: np.ndarray,
+        omega_l: Sequence[float],
+    ) -> JointCommand:
+        """Joint command: stance legs by torque, swing legs by PD around their IK targets.
+
+        ``swing_pos`` / ``swing_vel`` are the swing feet's targets and ``p_l``, ``v_l``,
+        ``omega_l`` the base position, velocity and world angular velocity, as floats.
+        """
         q_des = state.q_rad.copy()
         dq_des = state.dq_rad_s.copy()
-        kp = np.zeros(a1.N_JOINTS)
-        kd = np.full(a1.N_JOINTS, cfg.stance_kd_nm_s_per_rad)
+        kp, kd = self._joint_gains(swinging)
         rot_t = rot.T
+        px, py, pz = p_l
+        vx, vy, vz = v_l
+        wx, wy, wz = omega_l
         for leg in swinging:
             sl = slice(3 * leg, 3 * leg + 3)
-            lever = foot_targets[leg] - p
-            q_des[sl] = leg_inverse_kinematics(leg, rot_t @ lever)
-            rel_world = foot_vel_targets[leg] - v - cross(omega_world, lever)
+            # lever = target − p; rel = target velocity − v − ω × lever, per axis on
+            # floats (the operations of the array form and of fastmath.cross).
+            tx, ty, tz = swing_pos[leg]
+            lx, ly, lz = tx - px, ty - py, tz - pz
+            q_des[sl] = leg_inverse_kinematics(leg, rot_t @ np.array([lx, ly, lz]))
+            fx, fy, fz = swing_vel[leg]
+            rel_world = np.array(
+                [
+                    fx - vx - (wy * lz - wz * ly),
+                    fy - vy - (wz * lx - wx * lz),
+                    fz - vz - (wx * ly - wy * lx),
+                ]
+            )
             j_leg = rot_t @ snap.foot_jacobian_world[leg][:, 6 + 3 * leg : 9 + 3 * leg]
             try:
                 dq_des[sl] = solve_small(j_leg, rot_t @ rel_world)
             except np.linalg.LinAlgError:
                 dq_des[sl] = 0.0
-            kp[sl] = cfg.swing_kp_nm_per_rad
-            kd[sl] = cfg.swing_kd_nm_s_per_rad
-        dq_des = clip(dq_des, -a1.JOINT_VELOCITY_LIMIT_RAD_S, a1.JOINT_VELOCITY_LIMIT_RAD_S)
+        dq_des = clip(dq_des, _NEG_DQ_LIMIT, a1.JOINT_VELOCITY_LIMIT_RAD_S)
         return JointCommand(
             tau_ff_nm=tau,
             q_des_rad=q_des,
@@ -467,14 +584,14 @@ class Controller:
         )
 
 
-def _rotation_error(rot: np.ndarray, rpy: np.ndarray, yaw_des: float) -> np.ndarray:
-    """World-frame orientation error (3,) towards level attitude at ``yaw_des`` (small angle)."""
+def _rotation_error(rot: np.ndarray, yaw_des: float) -> list[float]:
+    """World-frame orientation error (3 floats) towards level attitude at ``yaw_des``
+    (small angle)."""
     c, s = np.cos(yaw_des), np.sin(yaw_des)
-    r_des = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    # (A flat list reshaped: the same C-ordered matrix, built faster than from nested lists.)
+    r_des = np.array([c, -s, 0.0, s, c, 0.0, 0.0, 0.0, 1.0]).reshape(3, 3)
     e = (r_des @ rot.T).tolist()  # (element access on lists is much cheaper)
-    return np.array(
-        [0.5 * (e[2][1] - e[1][2]), 0.5 * (e[0][2] - e[2][0]), 0.5 * (e[1][0] - e[0][1])]
-    )
+    return [0.5 * (e[2][1] - e[1][2]), 0.5 * (e[0][2] - e[2][0]), 0.5 * (e[1][0] - e[0][1])]
 
 
 __all__ = ["Controller", "ControllerConfig", "ControllerTelemetry", "quat_to_matrix"]

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ddouble.robot.a1_constants import FOOT_RADIUS_M, GRAVITY_M_S2, N_LEGS
-from ddouble.robot.fastmath import solve_spd
+from ddouble.robot.fastmath import add_to_diagonal, solve_spd
 
 
 @dataclass
@@ -77,8 +77,10 @@ class StateEstimator:
         self._rows = np.array(
             [[*range(3 * i, 3 * i + 3), *range(12 + 3 * i, 15 + 3 * i)] for i in range(N_LEGS)]
         )
-        self._meas_noise = np.array(
-            [self.config.foot_pos_meas_noise, self.config.foot_vel_meas_noise]
+        # (As the float64 values the filter used as an array, now Python floats.)
+        self._meas_noise: tuple[float, float] = (
+            float(self.config.foot_pos_meas_noise),
+            float(self.config.foot_vel_meas_noise),
         )
         self._rows_cache: dict[tuple[int, ...], tuple[np.ndarray, np.ndarray]] = {}
         self._q_diag = np.empty(n)
@@ -133,17 +135,34 @@ class StateEstimator:
         if not self.initialized:
             self.reset(foot_offset_world_m)
         cfg, dt = self.config, self.dt_s
-        acc_world = rotation_world_base @ accel_m_s2
-        acc_world[2] -= GRAVITY_M_S2
+        ax, ay, az = (rotation_world_base @ accel_m_s2).tolist()
+        az -= GRAVITY_M_S2
+        # p += dt v + ½ dt² a and v += dt a, per axis on Python floats (the operations of
+        # the 3-vector form, in its order).
+        half_dt2 = 0.5 * dt * dt
+        px, py, pz, vx, vy, vz = self.x[0:6].tolist()
         x = self.x.copy()
-        x[0:3] += dt * x[3:6] + (0.5 * dt * dt) * acc_world
-        x[3:6] += dt * acc_world
+        x[0:6] = [
+            px + (dt * vx + half_dt2 * ax),
+            py + (dt * vy + half_dt2 * ay),
+            pz + (dt * vz + half_dt2 * az),
+            vx + dt * ax,
+            vy + dt * ay,
+            vz + dt * az,
+        ]
 
         w = max(cfg.trust_window, 1e-6)
-        trust = [
-            min(max(min(p, 1.0 - p) / w, 0.0), 1.0) if st else 0.0
-            for st, p in zip(stance.tolist(), stance_progress.tolist(), strict=True)
-        ]
+        # min(max(min(p, 1 − p) / w, 0), 1) per stance leg, the builtins written as the
+        # conditionals they evaluate (the same value, NaN and signed zeros included).
+        trust = []
+        for st, p in zip(stance.tolist(), stance_progress.tolist(), strict=True):
+            if not st:
+                trust.append(0.0)
+                continue
+            r = 1.0 - p
+            t = (r if r < p else p) / w
+            t = 0.0 if 0.0 > t else t
+            trust.append(1.0 if 1.0 < t else t)
         # Per-leg scalars in Python floats (the same IEEE operations as the array form).
         inflate = [1.0 + (1.0 - tr) * cfg.swing_inflation for tr in trust]
 
@@ -154,23 +173,24 @@ class StateEstimator:
         P = self.P
         P[0:3] += dt * P[3:6]
         P[:, 0:3] += dt * P[:, 3:6]
-        P.flat[:: self.N + 1] += q_diag
+        add_to_diagonal(P, q_diag)
 
         # Only legs with some trust are measured: the others would carry no information.
-        legs = tuple(i for i, tr in enumerate(trust) if tr > 0.0)
+        legs = tuple([i for i, tr in enumerate(trust) if tr > 0.0])
         if legs:
             rows, C = self._measurement_rows(legs)
-            y_all = np.concatenate([foot_offset_world_m.ravel(), -foot_rel_vel_world_m_s.ravel()])
+            # [offsets.ravel(), −velocities.ravel()]: one (8, 3) stack, flattened row by row.
+            y_all = np.concatenate((foot_offset_world_m, -foot_rel_vel_world_m_s)).ravel()
             # Per measured leg: 3 offset rows then 3 velocity rows (the order of _rows).
-            pos_noise, vel_noise = self._meas_noise.tolist()
+            pos_noise, vel_noise = self._meas_noise
             r_rows: list[float] = []
             for i in legs:
                 r_rows += [pos_noise * inflate[i]] * 3 + [vel_noise * inflate[i]] * 3
             PCt = P @ C.T
             S = C @ PCt
-            S.flat[:: rows.size + 1] += r_rows
+            add_to_diagonal(S, r_rows)
             K = solve_spd(S, PCt.T).T
-            x = x + K @ (y_all[rows] - C @ x)
+            x = x + K @ (y_all.take(rows) - C @ x)  # (take: y_all[rows], cheaper)
             P = P - K @ PCt.T
             P = 0.5 * (P + P.T)
         self.P = P

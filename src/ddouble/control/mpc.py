@@ -14,6 +14,7 @@ import numpy as np
 
 from ddouble.control.qp import INF, solve_dense
 from ddouble.robot.a1_constants import GRAVITY_M_S2, N_LEGS
+from ddouble.robot.fastmath import add_to_diagonal
 
 
 @dataclass
@@ -103,6 +104,7 @@ class ConvexMPC:
         self._inertia_cache: tuple[bytes, np.ndarray] | None = None
         self._mass_cache: tuple[float, np.ndarray] | None = None
         self._templates: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = {}
+        self._columns_cache: dict[tuple, tuple[np.ndarray, list[int], list[np.ndarray]]] = {}
 
     def _inverse_inertia(self, inertia: np.ndarray) -> np.ndarray:
         key = inertia.tobytes()
@@ -114,6 +116,32 @@ class ConvexMPC:
         if self._mass_cache is None or self._mass_cache[0] != mass_kg:
             self._mass_cache = (mass_kg, np.tile(np.eye(3) / mass_kg, (1, N_LEGS)))
         return self._mass_cache[1]
+
+    def _stance_columns(
+        self, contact: np.ndarray
+    ) -> tuple[np.ndarray, list[int], list[np.ndarray]]:
+        """Force columns of a (horizon, 4) contact schedule (cached: schedules repeat).
+
+        Returns the flat indices into the (horizon · 12) force vector of the stance
+        forces, their count per step, and each step's column indices into its 12 forces.
+        """
+        key = (contact.shape, contact.tobytes())
+        cached = self._columns_cache.get(key)
+        if cached is None:
+            # (step, 12) flags of the stance-force columns.
+            col_mask = np.repeat(np.asarray(contact, dtype=bool), 3, axis=1)
+            cached = (
+                np.flatnonzero(col_mask.reshape(-1)),
+                col_mask.sum(axis=1).tolist(),
+                [np.flatnonzero(row) for row in col_mask],
+            )
+            cached[0].flags.writeable = False  # (shared by every solve of this schedule)
+            for step_cols in cached[2]:
+                step_cols.flags.writeable = False
+            if len(self._columns_cache) >= 4096:
+                self._columns_cache.clear()  # (a bound; trotting uses a few dozen)
+            self._columns_cache[key] = cached
+        return cached
 
     def _template(self, n_f: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Friction-pyramid rows and bounds for ``n_f`` stance forces (cached)."""
@@ -165,29 +193,28 @@ class ConvexMPC:
         powers = np.empty((n + 1, 13, 13))
         powers[0] = _EYE13
         for m in range(1, n + 1):
-            powers[m] = Ad @ powers[m - 1]
+            # (The same product, written in place instead of into a temporary.)
+            np.matmul(Ad, powers[m - 1], out=powers[m])
         Aqp = powers[1:].reshape(n * 13, 13)
 
         # Condensed input matrix restricted to stance-force columns: the column block of
         # step j holds Ad^(k-j) Bd_j in the row block of every step k >= j.
-        contact = problem.contact
-        # (step, 12) flags of the stance-force columns, computed once for all steps.
-        col_mask = np.repeat(contact, 3, axis=1)
-        counts = col_mask.sum(axis=1).tolist()
-        cols = np.flatnonzero(col_mask.reshape(-1))
+        cols, counts, step_cols = self._stance_columns(problem.contact)
         Bqp = np.zeros((n * 13, cols.size))
         start = 0
         for j in range(n):
             c_j = counts[j]
             if c_j == 0:
                 continue
-            bd = Bd[j][:, col_mask[j]]
+            # Bd[j][:, mask_j] as the boolean index builds it (an F-ordered copy: the
+            # layout is kept so that the product below runs the same BLAS kernel).
+            bd = Bd[j].T.take(step_cols[j], axis=0).T
             Bqp[j * 13 :, start : start + c_j] = (powers[: n - j] @ bd).reshape(-1, c_j)
             start += c_j
         Bw = Bqp * self._q_sqrt[:, None]
         err0 = (Aqp @ problem.x0 - problem.x_ref.reshape(-1)) * self._q_sqrt
         H = 2.0 * (Bw.T @ Bw)
-        H.flat[:: cols.size + 1] += 2.0 * cfg.force_weight  # the diagonal
+        add_to_diagonal(H, 2.0 * cfg.force_weight)
         g = 2.0 * Bw.T @ err0
 
         n_f = cols.size // 3

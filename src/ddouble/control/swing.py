@@ -103,6 +103,22 @@ def swing_trajectory(
     of speed at 1.5 m/s: the swing legs' reactions slow the body).  The descent ends with a small
     downward speed so that a late ground contact is still found.
     """
+    pos, vel, acc = swing_trajectory_values(start_m, end_m, progress, duration_s, config)
+    return np.array(pos), np.array(vel), np.array(acc)
+
+
+Vec3 = tuple[float, float, float]
+
+
+def swing_trajectory_values(
+    start_m: np.ndarray,
+    end_m: np.ndarray,
+    progress: float,
+    duration_s: float,
+    config: SwingConfig,
+) -> tuple[Vec3, Vec3, Vec3]:
+    """:func:`swing_trajectory` as tuples of floats (for callers that go on computing per
+    axis: no arrays to build and take apart again)."""
     # Scalar arithmetic on Python floats (the same operations, element by element, as the
     # 3-vector form: this runs for every swinging leg at 500 Hz).
     T = max(duration_s, 1e-3)
@@ -127,9 +143,9 @@ def swing_trajectory(
         # Blend in a constant descent speed over the last part of the swing.
         w = min(max((progress - 0.8) / 0.2, 0.0), 1.0)
         vz -= config.touchdown_speed_m_s * w
-    pos = np.array([sx + dx * b, sy + dy * b, z0 + (z1 - z0) * h])
-    vel = np.array([dx * vscale, dy * vscale, vz])
-    acc = np.array([dx * ascale, dy * ascale, (z1 - z0) * ddh * zs * zs])
+    pos = (sx + dx * b, sy + dy * b, z0 + (z1 - z0) * h)
+    vel = (dx * vscale, dy * vscale, vz)
+    acc = (dx * ascale, dy * ascale, (z1 - z0) * ddh * zs * zs)
     return pos, vel, acc
 
 

@@ -20,7 +20,7 @@ from ddouble.control.mpc import friction_pyramid_matrix
 from ddouble.control.qp import INF as _INF
 from ddouble.control.qp import solve_dense
 from ddouble.robot.a1_constants import N_JOINTS, N_LEGS, TORQUE_LIMIT_NM
-from ddouble.robot.fastmath import clip, cross
+from ddouble.robot.fastmath import clip
 from ddouble.robot.model import KinematicsSnapshot
 
 
@@ -88,12 +88,46 @@ class WBCResult:
     ok: bool
 
 
+@dataclass(frozen=True)
+class _StancePattern:
+    """Constants of one stance pattern.
+
+    Attributes:
+        legs: (n_c,) indices of the stance legs.
+        sqrt_w_jac: (4, 1, 1) square-root task weight per foot (for the Jacobians).
+        sqrt_w_vec: (4, 1) the same weights (for the task vectors).
+        swing: (4, 1) 1.0 for swing feet, 0.0 for stance feet.
+    """
+
+    legs: np.ndarray
+    sqrt_w_jac: np.ndarray
+    sqrt_w_vec: np.ndarray
+    swing: np.ndarray
+
+
 class WholeBodyController:
     """Weighted-QP whole-body controller on pinocchio dynamics."""
 
     def __init__(self, config: WBCConfig | None = None) -> None:
         self.config = config or WBCConfig()
         self._templates: dict[int, tuple[np.ndarray, ...]] = {}
+        self._patterns: dict[tuple[bool, ...], _StancePattern] = {}
+
+    def _pattern(self, stance: tuple[bool, ...]) -> _StancePattern:
+        """Per-stance-pattern constants (cached: there are at most 16 patterns)."""
+        pat = self._patterns.get(stance)
+        if pat is None:
+            cfg = self.config
+            legs = np.array([i for i in range(N_LEGS) if stance[i]], dtype=np.intp)
+            # (math.sqrt and np.sqrt are both correctly rounded: the same weights.)
+            w_contact, w_swing = math.sqrt(cfg.contact_weight), math.sqrt(cfg.swing_weight)
+            sqrt_w = np.array([w_contact if st else w_swing for st in stance])
+            # ~stance as the 1.0 / 0.0 factors numpy casts the bool mask to when multiplying.
+            swing = np.array([not st for st in stance], dtype=float)[:, None]
+            pat = self._patterns[stance] = _StancePattern(
+                legs, sqrt_w[:, None, None], sqrt_w[:, None], swing
+            )
+        return pat
 
     def _template(self, nv: int, nc: int) -> tuple[np.ndarray, ...]:
         """Constant parts of the QP for ``nc`` stance feet (cached)."""
@@ -122,9 +156,11 @@ class WholeBodyController:
         """Joint torques realising the targets under the floating-base dynamics."""
         cfg = self.config
         nv = snap.mass_matrix.shape[0]
-        stance = targets.stance.tolist()
-        legs = [i for i in range(N_LEGS) if stance[i]]
-        nc = len(legs)
+        # Index arrays and weights of this stance pattern, cached (``take`` with an index
+        # array gives the values of fancy indexing with a list, without converting it).
+        pat = self._pattern(tuple(targets.stance.tolist()))
+        legs = pat.legs
+        nc = legs.size
         nx = nv + 3 * nc
         M, h, J = snap.mass_matrix, snap.nonlinear_effects, snap.foot_jacobian_world
         rot = snap.rotation_world_base
@@ -133,22 +169,26 @@ class WholeBodyController:
         # Cost: base tasks (pinocchio's local free-flyer coordinates), foot tasks (stance
         # feet still, swing feet on their trajectories), forces close to the MPC's.
         g = np.zeros(nx)
-        g[0:3] = -cfg.base_linear_weight * (
-            rot.T @ targets.base_lin_acc_world_m_s2 - cross(snap.v[3:6], snap.v[0:3])
-        )
-        g[3:6] = -cfg.base_angular_weight * (rot.T @ targets.base_ang_acc_world_rad_s2)
-        # (math.sqrt and np.sqrt are both correctly rounded: the same weights.)
-        w_contact, w_swing = math.sqrt(cfg.contact_weight), math.sqrt(cfg.swing_weight)
-        sqrt_w = np.array([w_contact if st else w_swing for st in stance])
-        b_feet = targets.foot_acc_world_m_s2 * ~targets.stance[:, None] - snap.foot_drift_world_m_s2
-        Jw = (J * sqrt_w[:, None, None]).reshape(3 * N_LEGS, nv)
+        # g[0:3] = −w_lin (Rᵀ a_lin − ω × v) and g[3:6] = −w_ang Rᵀ a_ang, per axis on floats
+        # (the operations of the array form and of fastmath.cross).
+        bx, by, bz, wx, wy, wz = snap.v[0:6].tolist()
+        ax, ay, az = (rot.T @ targets.base_lin_acc_world_m_s2).tolist()
+        w_lin, w_ang = -cfg.base_linear_weight, -cfg.base_angular_weight
+        g[0:6] = [
+            w_lin * (ax - (wy * bz - wz * by)),
+            w_lin * (ay - (wz * bx - wx * bz)),
+            w_lin * (az - (wx * by - wy * bx)),
+            *(w_ang * a for a in (rot.T @ targets.base_ang_acc_world_rad_s2).tolist()),
+        ]
+        b_feet = targets.foot_acc_world_m_s2 * pat.swing - snap.foot_drift_world_m_s2
+        Jw = (J * pat.sqrt_w_jac).reshape(3 * N_LEGS, nv)
         H = h_reg.copy()
         H[:nv, :nv] += Jw.T @ Jw
-        g[:nv] -= Jw.T @ (b_feet * sqrt_w[:, None]).reshape(-1)
-        g[nv:] = -cfg.force_weight * targets.forces_world_n[legs].reshape(-1)
+        g[:nv] -= Jw.T @ (b_feet * pat.sqrt_w_vec).reshape(-1)
+        g[nv:] = -cfg.force_weight * targets.forces_world_n.take(legs, axis=0).reshape(-1)
 
         # Constraints: floating-base dynamics (equality), friction, torque limits.
-        Jc_t = J[legs].reshape(3 * nc, nv).T
+        Jc_t = J.take(legs, axis=0).reshape(3 * nc, nv).T
         A = A_tpl.copy()
         A[0:6, :nv] = M[0:6]
         A[0:6, nv:] = -Jc_t[0:6]
@@ -170,7 +210,7 @@ class WholeBodyController:
         if not res.ok:
             # No QP solution at all: fall back to the MPC forces through the Jacobian
             # transpose plus the legs' bias forces (the common "Jᵀf" controller).
-            f_ref = targets.forces_world_n[legs].reshape(-1)
+            f_ref = targets.forces_world_n.take(legs, axis=0).reshape(-1)
             tau = np.clip(h[6:] - Jc_t[6:] @ f_ref, -lim, lim)
             forces = np.zeros((N_LEGS, 3))
             forces[legs] = f_ref.reshape(nc, 3)

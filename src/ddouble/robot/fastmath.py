@@ -12,8 +12,13 @@ from scipy.linalg.lapack import dposv as _posv
 def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Cross product of (..., 3) arrays (broadcasting), without numpy's axis handling."""
     if a.ndim == 1 and b.ndim == 1:
-        a0, a1, a2 = float(a[0]), float(a[1]), float(a[2])
-        b0, b1, b2 = float(b[0]), float(b[1]), float(b[2])
+        if a.dtype.kind == "f" and b.dtype.kind == "f":
+            # tolist gives the elements as Python floats at a fraction of six float() calls.
+            a0, a1, a2 = a.tolist()
+            b0, b1, b2 = b.tolist()
+        else:
+            a0, a1, a2 = float(a[0]), float(a[1]), float(a[2])
+            b0, b1, b2 = float(b[0]), float(b[1]), float(b[2])
         return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
     ax, ay, az = a[..., 0], a[..., 1], a[..., 2]
     bx, by, bz = b[..., 0], b[..., 1], b[..., 2]
@@ -30,6 +35,17 @@ def moment_sum(r: np.ndarray, f: np.ndarray) -> np.ndarray:
     return np.array([m[1, 2] - m[2, 1], m[2, 0] - m[0, 2], m[0, 1] - m[1, 0]])
 
 
+def add_to_diagonal(m: np.ndarray, d: np.ndarray | list[float] | float) -> None:
+    """``m.flat[:: n + 1] += d`` for a square (n, n) ``m``, in place: the same additions,
+    through a strided view of a C-contiguous ``m`` (``flat`` costs more than the work)."""
+    step = m.shape[1] + 1
+    if m.flags.c_contiguous:
+        diag = m.reshape(-1)[::step]
+        diag += d
+    else:
+        m.flat[::step] += d
+
+
 def clamp(x: float, lo: float, hi: float) -> float:
     """``x`` limited to [lo, hi] (scalar)."""
     return lo if x < lo else hi if x > hi else x
@@ -42,6 +58,17 @@ def clip(x: np.ndarray, lo: float, hi: float) -> np.ndarray:
     elements; ``minimum(maximum(x, lo), hi)`` is its definition (NaN propagates alike).
     """
     return np.minimum(np.maximum(x, lo), hi)
+
+
+def clip_float(x: float, lo: float, hi: float) -> float:
+    """:func:`clip` of one float: ``minimum(maximum(x, lo), hi)`` as numpy computes it.
+
+    numpy's maximum / minimum return the second operand on a tie (so ``maximum(-0.0,
+    0.0)`` is ``0.0``) and propagate NaN; the conditionals below do the same, so the
+    result is bit-identical to the array form, signed zeros and NaN included.
+    """
+    x = x if (x > lo or x != x) else lo
+    return x if (x < hi or x != x) else hi
 
 
 def wrap_angle(a: float) -> float:

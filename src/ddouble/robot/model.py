@@ -112,33 +112,38 @@ class A1Model:
             dq_rad_s: (12,) joint velocities.
         """
         model, data = self.model, self.data
-        q = self._q
-        q[:3] = 0.0
-        qx, qy, qz, qw = map(float, quat_xyzw)
-        q[3:7] = quat_xyzw / math.sqrt(qx * qx + qy * qy + qz * qz + qw * qw)
+        q = self._q  # (its base position, q[:3], stays at pin.neutral's zeros)
+        # The normalisation on Python floats (the same divisions as the array form), used
+        # both for pinocchio and for the rotation matrix.
+        qx, qy, qz, qw = np.asarray(quat_xyzw, float).tolist()
+        norm = math.sqrt(qx * qx + qy * qy + qz * qz + qw * qw)
+        unit = [qx / norm, qy / norm, qz / norm, qw / norm]
+        q[3:7] = unit
         q[7:] = q_rad
-        rot = quat_to_matrix(q[3:7].tolist())
+        rot = quat_to_matrix(unit)
         v = self.generalized_velocity(rot, base_lin_vel_world_m_s, gyro_rad_s, dq_rad_s)
         pin.computeAllTerms(model, data, q, v)
         # Second-order kinematics with zero acceleration give the J̇v drift terms.
         pin.forwardKinematics(model, data, q, v, self._zero_a)
-        pin.updateFramePlacements(model, data)
         offsets = np.empty((4, 3))
         jac6 = np.empty((4, 6, model.nv))
         drifts = np.empty((4, 3))
-        # Each `data.oMf` access builds a new proxy: fetch it once.  (With pinocchio 4,
-        # `.translation` is cheaper than `.homogeneous[:3, 3]`; both copy the same doubles.)
-        placements = data.oMf
         for i, fid in enumerate(self.foot_frame_ids):
-            offsets[i] = placements[fid].translation
+            # Only the feet's placements are needed: ``updateFramePlacement`` computes the
+            # one frame (oMi · placement, as ``updateFramePlacements`` does for all of
+            # them).  The frame Jacobians and accelerations compute their placements
+            # themselves.  (``.translation`` copies the same doubles as
+            # ``.homogeneous[:3, 3]``, more cheaply.)
+            offsets[i] = pin.updateFramePlacement(model, data, fid).translation
             jac6[i] = pin.getFrameJacobian(model, data, fid, _LWA)
             drifts[i] = pin.getFrameClassicalAcceleration(model, data, fid, _LWA).linear
         twists = jac6 @ v  # (4, 6): linear and angular velocity of each foot frame
         vels = twists[:, :3]
-        # Point of the sphere touching the ground: v + ω × (0, 0, −r).
-        contact_vels = vels.copy()
-        contact_vels[:, 0] -= a1.FOOT_RADIUS_M * twists[:, 4]
-        contact_vels[:, 1] += a1.FOOT_RADIUS_M * twists[:, 3]
+        # Point of the sphere touching the ground: v + ω × (0, 0, −r) = v + r (−ω_y, ω_x, 0),
+        # per foot on Python floats (the operations of the column updates
+        # ``c[:, 0] -= r ω_y``, ``c[:, 1] += r ω_x``, without their array temporaries).
+        r = a1.FOOT_RADIUS_M
+        contact_vels = np.array([[t[0] - r * t[4], t[1] + r * t[3], t[2]] for t in twists.tolist()])
         jacs = jac6[:, :3]
         return KinematicsSnapshot(
             rotation_world_base=rot,
@@ -196,7 +201,10 @@ def leg_inverse_kinematics(leg: int, foot_in_base_m: np.ndarray) -> np.ndarray:
     s = _SIDE_SIGN[leg]
     l1, l2, l3 = a1.THIGH_OFFSET_M, a1.THIGH_LENGTH_M, a1.CALF_LENGTH_M
     hx, hy, hz = _HIP_OFFSETS[leg]
-    fx, fy, fz = map(float, foot_in_base_m)
+    if isinstance(foot_in_base_m, np.ndarray):
+        fx, fy, fz = foot_in_base_m.tolist()  # (much cheaper than map(float, ·))
+    else:
+        fx, fy, fz = map(float, foot_in_base_m)
     px, py, pz = fx - hx, fy - hy, fz - hz
     r_yz2 = max(py * py + pz * pz, l1 * l1 + 1e-6)
     z_leg = -math.sqrt(r_yz2 - l1 * l1)

@@ -31,13 +31,20 @@ def quat_to_rpy(quat_xyzw: np.ndarray) -> np.ndarray:
 def quat_to_matrix(quat_xyzw: np.ndarray) -> np.ndarray:
     """Rotation matrix (3, 3) world←base of a unit quaternion ``(x, y, z, w)``."""
     x, y, z, w = map(float, quat_xyzw)
+    # A flat list reshaped: the same C-ordered matrix, built faster than from nested lists.
     return np.array(
         [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+            1 - 2 * (y * y + z * z),
+            2 * (x * y - z * w),
+            2 * (x * z + y * w),
+            2 * (x * y + z * w),
+            1 - 2 * (x * x + z * z),
+            2 * (y * z - x * w),
+            2 * (x * z - y * w),
+            2 * (y * z + x * w),
+            1 - 2 * (x * x + y * y),
         ]
-    )
+    ).reshape(3, 3)
 
 
 @dataclass
@@ -76,17 +83,19 @@ class RobotState:
         """True when every numeric field is finite (no NaN / inf from a sensor)."""
         # A sum is NaN/inf iff an element is (or the values are absurdly large): one
         # reduction per array is much cheaper than elementwise checks at 500 Hz.
-        total = np.concatenate(
-            (
-                self.base_quat_xyzw,
-                self.base_rpy_rad,
-                self.gyro_rad_s,
-                self.accel_m_s2,
-                self.q_rad,
-                self.dq_rad_s,
-                self.foot_force_n,
+        total = np.add.reduce(  # (what ndarray.sum calls, without its Python wrapper)
+            np.concatenate(
+                (
+                    self.base_quat_xyzw,
+                    self.base_rpy_rad,
+                    self.gyro_rad_s,
+                    self.accel_m_s2,
+                    self.q_rad,
+                    self.dq_rad_s,
+                    self.foot_force_n,
+                )
             )
-        ).sum()
+        )
         return math.isfinite(float(total)) and math.isfinite(self.time_s)
 
     def copy(self) -> RobotState:

@@ -69,9 +69,14 @@ class GroundTruthTracker:
 
     def __init__(self, built: BuiltTerrain) -> None:
         self.built = built
-        self._element = np.full(a1.N_LEGS, GROUND)
-        self._sinking = np.zeros(a1.N_LEGS)
-        self._k = np.full(a1.N_LEGS, RIGID_STIFFNESS_N_M)
+        # Per-foot memory as Python lists (the logic is per foot and scalar; numpy's
+        # per-element access cost more than the logic).  The values are those the (4,)
+        # arrays held: ints for the elements, floats for sinking and stiffness.
+        self._element: list[int] = [GROUND] * a1.N_LEGS
+        self._sinking: list[float] = [0.0] * a1.N_LEGS
+        self._k: list[float] = [RIGID_STIFFNESS_N_M] * a1.N_LEGS
+        # FootContact is immutable: one instance per rigid element serves every step.
+        self._rigid_contacts: dict[int, FootContact] = {}
 
     def update(
         self, client: int, robot_id: int, foot_link_ids: list[int], foot_positions_m: np.ndarray
@@ -87,6 +92,8 @@ class GroundTruthTracker:
         by_link: dict[int, list] = {}
         for p in pb.getContactPoints(bodyA=robot_id, physicsClientId=client):
             by_link.setdefault(p[3], []).append(p)
+        element_of_body = self.built.element_of_body
+        tiles = self.built.tiles
         contacts: list[FootContact | None] = []
         for link in foot_link_ids:
             pts = by_link.get(link)
@@ -95,17 +102,20 @@ class GroundTruthTracker:
                 continue
             # The contact carrying the largest normal force decides what the foot is on.
             body = max(pts, key=lambda p: p[9])[2]
-            if body not in self.built.element_of_body:
+            element = element_of_body.get(body)
+            if element is None:
                 contacts.append(FootContact(NOTHING))
                 continue
-            tile = self.built.tiles.get(body)
-            contacts.append(
-                FootContact(
-                    self.built.element_of_body[body],
-                    None if tile is None else tile.sinking(client)[0],
-                    None if tile is None else tile.spec.stiffness_n_m,
+            tile = tiles.get(body)
+            if tile is None:
+                contact = self._rigid_contacts.get(element)
+                if contact is None:
+                    contact = self._rigid_contacts[element] = FootContact(element)
+                contacts.append(contact)
+            else:
+                contacts.append(
+                    FootContact(element, tile.sinking(client)[0], tile.spec.stiffness_n_m)
                 )
-            )
         return self.label(contacts, foot_positions_m)
 
     def label(
@@ -113,7 +123,8 @@ class GroundTruthTracker:
     ) -> FootGroundTruth:
         """Engine-independent labelling from what each foot touches (None: nothing)."""
         terrain = self.built.terrain
-        in_contact = np.zeros(a1.N_LEGS, dtype=bool)
+        element_of, sinking_of, k_of = self._element, self._sinking, self._k
+        in_contact = [False] * a1.N_LEGS
         for i, contact in enumerate(contacts):
             if contact is None:
                 self._label_hole(i, foot_positions_m[i])
@@ -122,36 +133,44 @@ class GroundTruthTracker:
             if idx == NOTHING:
                 continue
             in_contact[i] = True
-            self._element[i] = idx
+            element_of[i] = idx
             if idx < 0:
-                self._sinking[i], self._k[i] = 0.0, RIGID_STIFFNESS_N_M
+                sinking_of[i], k_of[i] = 0.0, RIGID_STIFFNESS_N_M
                 continue
             element = terrain.elements[idx]
             if contact.tile_sinking_m is not None:
-                self._sinking[i] = max(contact.tile_sinking_m, 0.0)
-                self._k[i] = float(contact.tile_stiffness_n_m)
+                sinking_of[i] = float(max(contact.tile_sinking_m, 0.0))
+                k_of[i] = float(contact.tile_stiffness_n_m)
             elif isinstance(element, Pit | SoftTile):
                 # On a pit's (or a tile recess') floor: depth below the nominal surface.
                 nominal = terrain.nominal_height(*foot_positions_m[i, :2])
                 bottom = foot_positions_m[i, 2] - a1.FOOT_RADIUS_M
-                self._sinking[i] = max(nominal - bottom, 0.0)
-                self._k[i] = 0.0
+                sinking_of[i] = float(max(nominal - bottom, 0.0))
+                k_of[i] = 0.0
             else:
-                self._sinking[i], self._k[i] = 0.0, RIGID_STIFFNESS_N_M
+                sinking_of[i], k_of[i] = 0.0, RIGID_STIFFNESS_N_M
+        # np.clip(sinking / X_MAX_M, 0, 1) per foot on Python floats (np.clip's Python-level
+        # overhead was most of this method's cost).  The conditionals keep x on a tie, as
+        # np.clip does (−0.0 stays −0.0, where maximum(x, 0.0) would give +0.0); NaN
+        # propagates alike.
+        c_gt = []
+        for sinking in sinking_of:
+            c = sinking / X_MAX_M
+            c_gt.append(0.0 if c < 0.0 else 1.0 if c > 1.0 else c)
         return FootGroundTruth(
-            in_contact=in_contact,
-            element=self._element.copy(),
-            sinking_m=self._sinking.copy(),
-            c_gt=np.clip(self._sinking / X_MAX_M, 0.0, 1.0),
-            k_gt_n_m=self._k.copy(),
+            in_contact=np.array(in_contact, dtype=bool),
+            element=np.array(element_of, dtype=np.int_),
+            sinking_m=np.array(sinking_of, dtype=float),
+            c_gt=np.array(c_gt, dtype=float),
+            k_gt_n_m=np.array(k_of, dtype=float),
         )
 
     def _label_hole(self, leg: int, foot_m: np.ndarray) -> None:
         """A foot touching nothing, below the nominal surface of a hole, is sinking into it
         (stepping into a pit has no ground contact until the floor or a fall)."""
         terrain = self.built.terrain
-        x, y = float(foot_m[0]), float(foot_m[1])
-        bottom = float(foot_m[2]) - a1.FOOT_RADIUS_M
+        x, y, z = foot_m.tolist()
+        bottom = z - a1.FOOT_RADIUS_M
         for idx, element in enumerate(terrain.elements):
             is_hole = isinstance(element, Pit) or (isinstance(element, SoftTile) and element.flush)
             if not is_hole or not element.contains_xy(x, y):
@@ -160,6 +179,8 @@ class GroundTruthTracker:
             if depth > _HOLE_MARGIN_M:
                 same = self._element[leg] == idx
                 self._element[leg] = idx
-                self._sinking[leg] = max(self._sinking[leg], depth) if same else depth
-                self._k[leg] = element.stiffness_n_m if isinstance(element, SoftTile) else 0.0
+                self._sinking[leg] = float(max(self._sinking[leg], depth) if same else depth)
+                self._k[leg] = (
+                    float(element.stiffness_n_m) if isinstance(element, SoftTile) else 0.0
+                )
             return

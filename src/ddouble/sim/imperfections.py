@@ -99,30 +99,81 @@ class SensorModel:
 
     def apply(self, state: RobotState, contact_threshold_n: float) -> RobotState:
         """A noisy copy of ``state``."""
+        s = state.copy()
+        return self.noisy_state(
+            time_s=s.time_s,
+            step=s.step,
+            quat_xyzw=s.base_quat_xyzw,
+            rpy_rad=s.base_rpy_rad,
+            gyro_rad_s=s.gyro_rad_s,
+            accel_m_s2=s.accel_m_s2,
+            q_rad=s.q_rad,
+            dq_rad_s=s.dq_rad_s,
+            tau_measured_nm=s.tau_measured_nm,
+            tau_commanded_nm=s.tau_commanded_nm,
+            foot_force_n=s.foot_force_n,
+            contact_threshold_n=contact_threshold_n,
+        )
+
+    def noisy_state(
+        self,
+        *,
+        time_s: float,
+        step: int,
+        quat_xyzw: np.ndarray,
+        rpy_rad: np.ndarray | None,
+        gyro_rad_s: np.ndarray,
+        accel_m_s2: np.ndarray,
+        q_rad: np.ndarray,
+        dq_rad_s: np.ndarray,
+        tau_measured_nm: np.ndarray,
+        tau_commanded_nm: np.ndarray,
+        foot_force_n: np.ndarray,
+        contact_threshold_n: float,
+    ) -> RobotState:
+        """The noisy reading of noiseless sensor values, as a new state.
+
+        The arrays passed in are never written to; those without noise (the torques, and
+        the orientation when it has none) are used as they are, so pass arrays the new
+        state may own.  ``rpy_rad`` of the noiseless orientation may be None: it is then
+        computed when needed (with orientation noise it is always recomputed).  This is
+        :meth:`apply` without building and copying an intermediate state, for the
+        simulators' 500 Hz sensing.
+        """
         imp = self.imp
         n = self._draw()
-        s = state.copy()
-        s.gyro_rad_s = s.gyro_rad_s + self.gyro_bias + n[0:3]
-        s.accel_m_s2 = s.accel_m_s2 + self.accel_bias + n[3:6]
         if imp.orientation_noise_rad > 0:
-            s.base_quat_xyzw = _perturb_quat(s.base_quat_xyzw, n[6:9])
-            s.base_rpy_rad = quat_to_rpy(s.base_quat_xyzw)
-        s.q_rad = s.q_rad + n[9:21]
-        s.dq_rad_s = s.dq_rad_s + n[21:33]
-        force = s.foot_force_n * self.force_gain + self.force_offset + n[33:37]
-        s.foot_force_n = np.maximum(force, 0.0)
-        s.foot_contact = s.foot_force_n > contact_threshold_n
-        return s
+            quat_xyzw = _perturb_quat(quat_xyzw, n[6:9])
+            rpy_rad = quat_to_rpy(quat_xyzw.tolist())
+        elif rpy_rad is None:
+            rpy_rad = quat_to_rpy(quat_xyzw.tolist())
+        force = np.maximum(foot_force_n * self.force_gain + self.force_offset + n[33:37], 0.0)
+        return RobotState(
+            time_s=time_s,
+            step=step,
+            base_quat_xyzw=quat_xyzw,
+            base_rpy_rad=rpy_rad,
+            gyro_rad_s=gyro_rad_s + self.gyro_bias + n[0:3],
+            accel_m_s2=accel_m_s2 + self.accel_bias + n[3:6],
+            q_rad=q_rad + n[9:21],
+            dq_rad_s=dq_rad_s + n[21:33],
+            tau_measured_nm=tau_measured_nm,
+            tau_commanded_nm=tau_commanded_nm,
+            foot_force_n=force,
+            foot_contact=force > contact_threshold_n,
+        )
 
 
 def _perturb_quat(quat_xyzw: np.ndarray, rotvec: np.ndarray) -> np.ndarray:
     angle = math.sqrt(float(rotvec @ rotvec))
     if angle < 1e-12:
         return quat_xyzw
-    axis = rotvec / angle
-    dq = np.array([*(axis * np.sin(angle / 2)), np.cos(angle / 2)])
-    x1, y1, z1, w1 = dq
-    x2, y2, z2, w2 = quat_xyzw
+    # The quaternion product on Python floats: the same IEEE operations, one by one, as
+    # on numpy scalars (np.sin / np.cos are kept: math's may differ in the last bit).
+    sin_half = float(np.sin(angle / 2))
+    x1, y1, z1 = (r / angle * sin_half for r in rotvec.tolist())
+    w1 = float(np.cos(angle / 2))
+    x2, y2, z2, w2 = np.asarray(quat_xyzw, float).tolist()
     out = np.array(
         [
             w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,

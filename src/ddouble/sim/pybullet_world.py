@@ -81,6 +81,20 @@ class TrueBaseState:
     ang_vel_world_rad_s: np.ndarray
 
 
+def _command_rows(command: JointCommand) -> list[tuple[float, float, float, float, float]]:
+    """Per joint ``(tau_ff, kp, q_des, kd, dq_des)`` of ``command`` as Python floats."""
+    return list(
+        zip(
+            np.asarray(command.tau_ff_nm).tolist(),
+            np.asarray(command.kp_nm_per_rad).tolist(),
+            np.asarray(command.q_des_rad).tolist(),
+            np.asarray(command.kd_nm_s_per_rad).tolist(),
+            np.asarray(command.dq_des_rad_s).tolist(),
+            strict=True,
+        )
+    )
+
+
 class PyBulletA1:
     """The A1 in a headless PyBullet world; implements ``RobotInterface``."""
 
@@ -200,6 +214,7 @@ class PyBulletA1:
         self._last_tau = np.zeros(a1.N_JOINTS)
         self._last_cmd = JointCommand()
         self._active_cmd = JointCommand()
+        self._active_rows = _command_rows(self._active_cmd)
         self._incoming: list[tuple[int, JointCommand]] = []
         self._prev_vel_world = None
         self.time_s = 0.0
@@ -207,6 +222,8 @@ class PyBulletA1:
         self._sensors = None if imp.is_ideal() else SensorModel(imp)
         self._tracker = GroundTruthTracker(self.built_terrain)
         self._timing_rng = np.random.default_rng(imp.seed + 1)
+        self._late_draws: list[float] = []
+        self._late_row = 0
         return self.read_state()
 
     def set_base_pose(self, position_world_m: np.ndarray, quat_xyzw: np.ndarray) -> None:
@@ -236,20 +253,36 @@ class PyBulletA1:
         in the same order), computed on PyBullet's tuples: at the physics rate numpy's
         per-call overhead on 12-element arrays cost more than the arithmetic.
         """
+        return self._torques_from_rows(_command_rows(command), limit_nm)
+
+    def _torques_from_rows(
+        self, rows: list[tuple[float, float, float, float, float]], limit_nm: float
+    ) -> list[float]:
+        """:meth:`_motor_torques` of a command already converted by :func:`_command_rows`.
+
+        The clip is written as conditionals: the values of ``min(max(τ, lo), hi)`` (NaN
+        propagates alike, an equal bound returns τ) without two builtin calls per joint.
+        """
         states = pb.getJointStates(self.robot_id, self.joint_ids, physicsClientId=self.client)
         lo, hi = -limit_nm, limit_nm
-        return [
-            min(max(ff + kp * (q_des - s[0]) + kd * (dq_des - s[1]), lo), hi)
-            for ff, kp, q_des, kd, dq_des, s in zip(
-                np.asarray(command.tau_ff_nm).tolist(),
-                np.asarray(command.kp_nm_per_rad).tolist(),
-                np.asarray(command.q_des_rad).tolist(),
-                np.asarray(command.kd_nm_s_per_rad).tolist(),
-                np.asarray(command.dq_des_rad_s).tolist(),
-                states,
-                strict=True,
-            )
+        taus = [
+            ff + kp * (q_des - s[0]) + kd * (dq_des - s[1])
+            for (ff, kp, q_des, kd, dq_des), s in zip(rows, states, strict=True)
         ]
+        return [lo if tau < lo else hi if tau > hi else tau for tau in taus]
+
+    def _late_command(self) -> bool:
+        """Does this tick's command arrive one physics step late (a 5 % jitter draw)?
+
+        The uniform draws come from a block of the generator's output consumed in order:
+        the same values as one ``random()`` call per tick, without its per-call cost.
+        """
+        if self._late_row >= len(self._late_draws):
+            self._late_draws = self._timing_rng.random(512).tolist()
+            self._late_row = 0
+        u = self._late_draws[self._late_row]
+        self._late_row += 1
+        return u < self.imperfections.late_command_probability
 
     def step(self, command: JointCommand) -> RobotState:
         """Apply ``command`` for one control period (PD evaluated every physics step)."""
@@ -257,16 +290,18 @@ class PyBulletA1:
         imp = self.imperfections
         self._last_cmd = command
         delay = imp.actuator_delay_physics_steps
-        if (
-            imp.late_command_probability
-            and self._timing_rng.random() < imp.late_command_probability
-        ):
+        if imp.late_command_probability and self._late_command():
             delay += 1
         self._incoming.append((self._physics_step + delay, command))
+        tau: list[float] = []
         for _ in range(self.config.substeps):
-            while self._incoming and self._incoming[0][0] <= self._physics_step:
-                self._active_cmd = self._incoming.pop(0)[1]
-            tau = self._motor_torques(self._active_cmd, imp.torque_limit_nm)
+            if self._incoming and self._incoming[0][0] <= self._physics_step:
+                while self._incoming and self._incoming[0][0] <= self._physics_step:
+                    self._active_cmd = self._incoming.pop(0)[1]
+                # Converted once when it takes effect (the drivers latch it then), not at
+                # every physics step.
+                self._active_rows = _command_rows(self._active_cmd)
+            tau = self._torques_from_rows(self._active_rows, imp.torque_limit_nm)
             pb.setJointMotorControlArray(
                 self.robot_id,
                 self.joint_ids,
@@ -277,7 +312,8 @@ class PyBulletA1:
             self.before_physics_step()
             pb.stepSimulation(physicsClientId=c)
             self._physics_step += 1
-            self._last_tau = np.array(tau)
+        # Only the last physics step's torques are reported (as measured torques).
+        self._last_tau = np.array(tau)
         self._step += 1
         self.time_s = self._step / self.config.control_rate_hz
         return self.read_state()
@@ -315,13 +351,15 @@ class PyBulletA1:
 
     def foot_contact_forces(self) -> np.ndarray:
         """(4,) normal force on each foot, summed over its contact points, N."""
-        forces = np.zeros(a1.N_LEGS)
+        # Summed on Python floats (the same additions, in the same order, as into a float64
+        # array, without numpy's per-element access).
+        forces = [0.0] * a1.N_LEGS
         index = self._foot_index
         for p in pb.getContactPoints(bodyA=self.robot_id, physicsClientId=self.client):
             leg = index.get(p[3])
             if leg is not None:
                 forces[leg] += p[9]
-        return forces
+        return np.array(forces)
 
     def ground_truth(self) -> FootGroundTruth:
         """Per-foot ground truth now (see :mod:`ddouble.sim.ground_truth`)."""

@@ -42,20 +42,39 @@ def measure_state(
         acc_world = np.zeros(3)
     else:
         acc_world = (true_lin_vel_world_m_s - prev_lin_vel_world_m_s) / dt_s
-    state = RobotState(
+    rot_t = rot.T
+    gyro = rot_t @ true_ang_vel_world_rad_s
+    accel = rot_t @ (acc_world + _GRAVITY)
+    tau_measured = np.array(tau_applied_nm, float)
+    tau_commanded = np.array(tau_commanded_nm, float)
+    if sensors is not None:
+        # Straight to the noisy state: no noiseless state to build and copy first (the
+        # noisy joint readings are new arrays: no copies of the inputs needed).
+        return sensors.noisy_state(
+            time_s=time_s,
+            step=step,
+            quat_xyzw=quat,
+            rpy_rad=None,
+            gyro_rad_s=gyro,
+            accel_m_s2=accel,
+            q_rad=np.asarray(q_rad, float),
+            dq_rad_s=np.asarray(dq_rad_s, float),
+            tau_measured_nm=tau_measured,
+            tau_commanded_nm=tau_commanded,
+            foot_force_n=foot_force_n,
+            contact_threshold_n=contact_threshold_n,
+        )
+    return RobotState(
         time_s=time_s,
         step=step,
         base_quat_xyzw=quat,
         base_rpy_rad=quat_to_rpy(quat_l),
-        gyro_rad_s=rot.T @ true_ang_vel_world_rad_s,
-        accel_m_s2=rot.T @ (acc_world + _GRAVITY),
+        gyro_rad_s=gyro,
+        accel_m_s2=accel,
         q_rad=np.array(q_rad, float),
         dq_rad_s=np.array(dq_rad_s, float),
-        tau_measured_nm=np.array(tau_applied_nm, float),
-        tau_commanded_nm=np.array(tau_commanded_nm, float),
+        tau_measured_nm=tau_measured,
+        tau_commanded_nm=tau_commanded,
         foot_force_n=foot_force_n,
         foot_contact=foot_force_n > contact_threshold_n,
     )
-    if sensors is not None:
-        state = sensors.apply(state, contact_threshold_n)
-    return state
