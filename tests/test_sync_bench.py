@@ -4,13 +4,17 @@ figures themselves are machine-dependent and belong to the benchmark, not to tes
 from __future__ import annotations
 
 import math
+import os
 
 from ddouble.bench.sync_bench import bench_lockstep, bench_round_trip
 
 
 def test_round_trip_parts_report_finite_figures() -> None:
     out = bench_round_trip(steps=40, warmup=5, client_steps=20, paced_steps=60)
-    for prefix in ("round_trip", "round_trip_asyncio_loop", "round_trip_clients"):
+    prefixes = ["round_trip", "round_trip_asyncio_loop", "round_trip_clients"]
+    if hasattr(os, "sched_setaffinity") and (os.cpu_count() or 1) > 1:
+        prefixes.append("round_trip_same_cpu")  # needs a CPU to pin to
+    for prefix in prefixes:
         assert out[f"{prefix}_steps"] == (20 if prefix == "round_trip_clients" else 40)
         assert 0 < out[f"{prefix}_median_us"] <= out[f"{prefix}_p99_us"] <= out[f"{prefix}_max_us"]
     # Paced: only the steps the double was waiting for count, most of them at 500 Hz.

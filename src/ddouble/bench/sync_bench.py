@@ -7,7 +7,9 @@ and the in-process lockstep's throughput.
    (encode + send) to the double's receipt of the grant.  An observer is attached, so the
    server pairs and publishes as in a session.  Measured
    * back to back (the synchronizer alone, one process playing both sides with raw
-     sockets; also on asyncio's own event loop, and through the client classes);
+     sockets; also on asyncio's own event loop, with that process and the synchronizer on
+     one CPU — what is left without cross-CPU wake-ups, each of which costs this 2-vCPU
+     machine ~20 µs inside the waking send — and through the client classes);
    * paced as deployed: the real side in its own process publishing through ``RealLink``
      at 500 Hz, the double (``DoubleLink``) computing 0.7 ms per step, so every wake-up
      starts from an idle CPU; once free, once pinned (real side on CPU 0, synchronizer and
@@ -206,6 +208,16 @@ def _pin(cpu: int | None) -> None:
         os.sched_setaffinity(0, {cpu})
 
 
+def _pinned_call(cpu: int, fn, *args, **kwargs):
+    """``fn(*args, **kwargs)`` with this process pinned to ``cpu`` (restored after)."""
+    affinity = os.sched_getaffinity(0)
+    _pin(cpu)
+    try:
+        return fn(*args, **kwargs)
+    finally:
+        os.sched_setaffinity(0, affinity)
+
+
 def _paced_real_side(port: int, n_total: int, period_s: float, cpu: int | None, conn) -> None:
     """A real side in its own process: STATE n published through ``RealLink`` every
     ``period_s``; sends its publish times (perf_counter, system-wide on Linux) back."""
@@ -340,6 +352,9 @@ def bench_round_trip(
             ("round_trip", "auto", _round_trip_raw, steps, None),
             ("round_trip_asyncio_loop", "asyncio", _round_trip_raw, steps, None),
         ]
+        if can_pin:  # the synchronizer's own cost: no wake-up crosses CPUs
+            same_cpu = functools.partial(_pinned_call, last_cpu, _round_trip_raw)
+            runs.append(("round_trip_same_cpu", "auto", same_cpu, steps, last_cpu))
         if client_steps:
             runs.append(("round_trip_clients", "auto", _round_trip_clients, client_steps, None))
         if paced_steps:

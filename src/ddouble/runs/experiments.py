@@ -159,16 +159,14 @@ def _loop_figures(log, figures: dict[str, Any]) -> dict[str, Any]:
 
 def estimator_effect(model: str | None, duration_s: float = 6.0) -> dict[str, Any]:
     """The real robot's loop times on flat ground with and without the online estimator
-    (same scenario, seed and loop period; the estimator's only link to the real side is
-    the ESTIMATE frames it sends)."""
+    (same scenario, seed and the nominal 2 ms loop period; the estimator's only link to the
+    real side is the ESTIMATE frames it sends)."""
     from ddouble.double.session import SessionConfig, run_session
     from ddouble.perception.online import default_model_path
 
     results = {}
     for name, m in (("without", None), ("with", model or str(default_model_path()))):
-        session = run_session(
-            SessionConfig("flat", duration_s=duration_s, real_loop_period_ms=2.5, model=m)
-        )
+        session = run_session(SessionConfig("flat", duration_s=duration_s, model=m))
         results[name] = _loop_figures(session.log, session.side_figures.get("real", {}))
         results[name]["estimates_received"] = session.side_figures.get("real", {}).get(
             "estimates_received"

@@ -61,10 +61,8 @@ class PerceiveConfig:
         imperfect: give the simulated real robot its imperfections.
         threshold: Ĉ at which a foot counts as on collapsing ground (the reflex's).
         snapshots_s: simulated times of side-by-side pictures of real robot and double.
-        real_loop_period_ms: wall-clock period of the simulated real robot's loop.  2.5 ms
-            by default, the paper's measured real-robot loop (its double took 2.0 ms): the
-            double needs that headroom to catch up when it falls behind, and on a 2-core
-            machine running both robots it has none at 2.0 ms.  None: the nominal 2.0 ms.
+        real_loop_period_ms: wall-clock period of the simulated real robot's loop (None,
+            the default: the nominal 2.0 ms, 500 Hz; 2.5 is the paper's measured A1 loop).
         live_port: stream the run live to Foxglove on 127.0.0.1:PORT (None: no stream;
             needs the ``live`` extra).
         a1_address, a1_confirm: the A1 (or its emulator) when ``real == "a1"``.
@@ -80,7 +78,7 @@ class PerceiveConfig:
     imperfect: bool = True
     threshold: float = 0.2
     snapshots_s: tuple[float, ...] = ()
-    real_loop_period_ms: float | None = 2.5
+    real_loop_period_ms: float | None = None
     live_port: int | None = None
     a1_address: str = ""
     a1_confirm: bool = False
