@@ -53,3 +53,14 @@ def test_argparse_errors_exit_2(capsys: pytest.CaptureFixture[str]) -> None:
 
 def test_bench_accepts_sync() -> None:
     assert build_parser().parse_args(["bench", "sync"]).what == "sync"
+
+
+@pytest.mark.parametrize("command", ["demo", "run", "assess-sync"])
+def test_real_loop_period_option(command: str) -> None:
+    extra = ["--scenario", "flat"] if command == "run" else []
+    parser = build_parser()
+    default = parser.parse_args([command, *extra]).real_loop_ms
+    assert default == (2.5 if command == "assess-sync" else None)  # None: nominal 2 ms
+    assert parser.parse_args([command, *extra, "--real-loop-ms", "2.2"]).real_loop_ms == 2.2
+    with pytest.raises(SystemExit):
+        parser.parse_args([command, *extra, "--real-loop-ms", "-1"])

@@ -215,6 +215,18 @@ def _camera(args: argparse.Namespace, name: str):
     return Camera(times, args.snapshot_dir or ".", name)
 
 
+def _add_real_loop_arg(p: argparse.ArgumentParser, default: float | None = None) -> None:
+    what = "the nominal 2.0" if default is None else str(default)
+    p.add_argument(
+        "--real-loop-ms",
+        type=_positive_float,
+        default=default,
+        metavar="MS",
+        help=f"wall-clock loop period of the simulated real robot (default {what}; "
+        "2.5 is the paper's measured A1 loop)",
+    )
+
+
 def _add_camera_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--snapshots", metavar="T1,T2,...", help="pictures at these simulated times")
     p.add_argument("--snapshot-dir", default=None, metavar="DIR", help="where (default .)")
@@ -375,6 +387,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
             duration_s=args.duration,
             seed=args.seed,
             imperfect=not args.no_imperfections,
+            real_loop_period_ms=args.real_loop_ms,
         )
         cfg.live_port = args.live
         cfg.a1_address, cfg.a1_confirm = args.a1_address, args.a1_confirm
@@ -409,6 +422,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
         )
         cfg.a1_address, cfg.a1_confirm = args.a1_address, args.a1_confirm
         cfg.live_port = args.live
+        cfg.real_loop_period_ms = args.real_loop_ms
         if not _live_ready(args.live, "ddouble run"):
             return 2
         from ddouble.report.foxglove_io import LiveError
@@ -635,6 +649,7 @@ def _cmd_demo(args: argparse.Namespace) -> int:
         seed=args.seed,
         snapshots_s=(2.5, 3.5, 6.5),
         live_port=args.live,
+        real_loop_period_ms=args.real_loop_ms,
     )
     return _perceive(cfg, Path(args.out or "runs/demo"), args.json, "ddouble demo")
 
@@ -971,18 +986,14 @@ def build_parser() -> argparse.ArgumentParser:
         help="run the online estimator and the reflex with this model (default: shipped)",
     )
     run.add_argument("--no-reflex", action="store_true", help="with --model: never react")
+    _add_real_loop_arg(run)
     _add_live_arg(run)
     add_scenario_args(run)
     run.set_defaults(func=_cmd_run)
 
     assess = sub.add_parser("assess-sync", help="sync quality with and without sync (Figs. 5-6)")
     assess.add_argument("--duration", type=_positive_float, default=6.0, metavar="S")
-    assess.add_argument(
-        "--real-loop-ms",
-        type=_positive_float,
-        default=2.5,
-        help="wall-clock loop period of the simulated real robot (default 2.5)",
-    )
+    _add_real_loop_arg(assess, 2.5)
     assess.add_argument("--seed", type=int, default=0)
     assess.add_argument("--out", metavar="DIR")
     assess.add_argument("--json", action="store_true")
@@ -1111,6 +1122,7 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--model", default=None, metavar="PATH", help="default: the shipped model")
     demo.add_argument("--no-reflex", action="store_true", help="estimate but never react")
     demo.add_argument("--seed", type=int, default=0)
+    _add_real_loop_arg(demo)
     _add_live_arg(demo)
     demo.set_defaults(func=_cmd_demo)
 
