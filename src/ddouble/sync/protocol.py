@@ -211,8 +211,8 @@ def _encode_state(m: State) -> bytes:
     if extras.size > MAX_EXTRAS:
         raise ProtocolError(f"at most {MAX_EXTRAS} extras")
     bits = 0
-    for i, c in enumerate(np.asarray(m.contact, dtype=bool)[:4]):
-        bits |= int(bool(c)) << i
+    for i, c in enumerate(np.asarray(m.contact, dtype=bool)[:4].tolist()):
+        bits |= c << i
     head = _STATE_HEAD.pack(
         m.step, m.time_s, m.wall_time_s, m.loop_dt_s, m.compute_s, bits, extras.size
     )
@@ -337,17 +337,25 @@ def parse_header(data: bytes | bytearray | memoryview, offset: int = 0) -> tuple
         raise ProtocolError(
             f"protocol version {version} not supported (this side speaks {VERSION})"
         )
-    try:
-        kind = MsgType(kind)
-    except ValueError:
-        raise ProtocolError(f"unknown message type {kind}") from None
+    msg_type = _MSG_TYPES.get(kind)  # (a dict lookup: MsgType(kind) costs several times more)
+    if msg_type is None:
+        raise ProtocolError(f"unknown message type {kind}")
     if length > MAX_PAYLOAD:
         raise ProtocolError(f"payload of {length} bytes exceeds the {MAX_PAYLOAD}-byte limit")
-    return kind, length
+    return msg_type, length
+
+
+_MSG_TYPES = {int(t): t for t in MsgType}
+_STEP_MESSAGES = {MsgType.READY: Ready, MsgType.START: Start, MsgType.GRANT: Grant}
 
 
 def decode_payload(kind: MsgType, payload: bytes | memoryview) -> Message:
     """Decode and validate one payload of a known type."""
+    step_message = _STEP_MESSAGES.get(kind)
+    if step_message is not None:  # the synchronizer's most frequent frames first
+        if len(payload) != _STEP.size:
+            raise ProtocolError(f"{kind.name} payload is {len(payload)} bytes, expected 8")
+        return step_message(_STEP.unpack_from(payload, 0)[0])
     buf = memoryview(payload)
     try:
         if kind == MsgType.HELLO:
@@ -372,10 +380,6 @@ def decode_payload(kind: MsgType, payload: bytes | memoryview) -> Message:
                 extras.append(name)
             _exact(buf, pos, "HELLO")
             return Hello(role, model, token, tuple(extras), version)
-        if kind in (MsgType.READY, MsgType.START, MsgType.GRANT):
-            _exact(buf, _STEP.size, kind.name)
-            (step,) = _STEP.unpack_from(buf, 0)
-            return {MsgType.READY: Ready, MsgType.START: Start, MsgType.GRANT: Grant}[kind](step)
         if kind == MsgType.STATE:
             state, pos = _decode_state(buf)
             _exact(buf, pos, "STATE")
