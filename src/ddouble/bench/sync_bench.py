@@ -257,8 +257,8 @@ def _round_trip_paced(
     its STATE with READY for the next step and waits.  Timed from the real side's publish of
     step n to the double's receipt of GRANT n, for the steps the double was waiting for.
 
-    ``pinned``: the real side on CPU 0, this process (the double) on the last CPU (the
-    synchronizer is pinned there by the caller).
+    ``pinned``: the real side on CPU 0 (the caller pins the double, this process, and the
+    synchronizer to the last CPU).
     """
     import multiprocessing as mp
 
@@ -266,7 +266,6 @@ def _round_trip_paced(
     from ddouble.sync.client import DoubleLink, ObserverLink
 
     n_total = warmup + steps
-    cpus = os.cpu_count() or 1
     ctx = mp.get_context("spawn")
     parent, child = ctx.Pipe()
     real = ctx.Process(
@@ -274,9 +273,6 @@ def _round_trip_paced(
         args=(port, n_total, period_s, 0 if pinned else None, child),
         daemon=True,
     )
-    affinity = os.sched_getaffinity(0) if hasattr(os, "sched_getaffinity") else None
-    if pinned:
-        _pin(cpus - 1)
     double = DoubleLink("127.0.0.1", port, DOUBLE_EXTRAS)
     observer = ObserverLink("127.0.0.1", port)
     real.start()
@@ -311,8 +307,6 @@ def _round_trip_paced(
         double.close()
         observer.close()
         real.join(10)
-        if affinity is not None:
-            os.sched_setaffinity(0, affinity)
     waited = np.isfinite(granted_at) & (ready < published)
     waited[:warmup] = False
     return (granted_at - published)[waited]
@@ -360,16 +354,17 @@ def bench_round_trip(
         if paced_steps:
             runs.append(("round_trip_paced", "auto", _round_trip_paced, paced_steps, None))
             if can_pin:
-                pinned = functools.partial(_round_trip_paced, pinned=True)
+                paced_pinned = functools.partial(_round_trip_paced, pinned=True)
+                pinned = functools.partial(_pinned_call, last_cpu, paced_pinned)
                 runs.append(("round_trip_paced_pinned", "auto", pinned, paced_steps, last_cpu))
         for prefix, loop, timed, n, server_cpu in runs:
             times, cpu_us = _serve_and_time(Path(tmp), loop, timed, n, warmup, server_cpu)
             out[f"{prefix}_steps"] = int(times.size)
             out.update(_percentiles_us(times, prefix))
             out[f"{prefix}_server_cpu_per_step_us"] = cpu_us
-    from ddouble.sync.server import _has_uvloop
+    from ddouble.sync.server import uvloop_available
 
-    out["round_trip_event_loop"] = "uvloop" if _has_uvloop() else "asyncio"
+    out["round_trip_event_loop"] = "uvloop" if uvloop_available() else "asyncio"
     target = TARGETS["round_trip_median_us"]
     out["target_round_trip_median_us"] = target
     out["ratio_round_trip_median_vs_target"] = out["round_trip_median_us"] / target

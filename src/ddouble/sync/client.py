@@ -131,7 +131,7 @@ class RealLink:
         self._tx.setblocking(False)
         self.stats = LinkStats()
         self._queue_size = queue_size
-        # Backlog of (bytes, droppable); guarded by _tx_lock with _sender_busy.
+        # Backlog of (bytes, is a whole frame); guarded by _tx_lock, as is _sender_busy.
         self._backlog: collections.deque[tuple[bytes, bool]] = collections.deque()
         self._tx_lock = threading.Condition()
         self._droppable = 0  # whole frames in the backlog
@@ -302,7 +302,8 @@ class DoubleLink:
 
         ``state`` (the double's STATE of the step before) goes out in the same write.
         """
-        self.conn.send(*((P.Ready(step),) if state is None else (state, P.Ready(step))))
+        msgs = (P.Ready(step),) if state is None else (state, P.Ready(step))
+        self.conn.send(*msgs)
         t0 = time.monotonic()
         deadline = t0 + timeout_s
         try:

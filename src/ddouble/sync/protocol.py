@@ -353,8 +353,7 @@ def decode_payload(kind: MsgType, payload: bytes | memoryview) -> Message:
     """Decode and validate one payload of a known type."""
     step_message = _STEP_MESSAGES.get(kind)
     if step_message is not None:  # the synchronizer's most frequent frames first
-        if len(payload) != _STEP.size:
-            raise ProtocolError(f"{kind.name} payload is {len(payload)} bytes, expected 8")
+        _exact(payload, _STEP.size, kind.name)
         return step_message(_STEP.unpack_from(payload, 0)[0])
     buf = memoryview(payload)
     try:
@@ -425,7 +424,7 @@ def decode_payload(kind: MsgType, payload: bytes | memoryview) -> Message:
     raise ProtocolError(f"unknown message type {kind}")
 
 
-def _exact(buf: memoryview, expected: int, name: str) -> None:
+def _exact(buf: bytes | memoryview, expected: int, name: str) -> None:
     if len(buf) != expected:
         raise ProtocolError(f"{name} payload is {len(buf)} bytes, expected {expected}")
 

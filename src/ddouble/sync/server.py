@@ -34,7 +34,8 @@ WRITE_LIMIT_BYTES = 256 * 1024
 EVENT_LOOPS = ("auto", "uvloop", "asyncio")
 
 
-def _has_uvloop() -> bool:
+def uvloop_available() -> bool:
+    """Is the uvloop package installed?"""
     try:
         import uvloop  # noqa: F401
     except ImportError:
@@ -44,7 +45,7 @@ def _has_uvloop() -> bool:
 
 def new_event_loop(kind: str = "auto") -> asyncio.AbstractEventLoop:
     """An event loop of ``kind`` (see :attr:`ServerConfig.event_loop`)."""
-    if kind == "uvloop" or (kind == "auto" and _has_uvloop()):
+    if kind == "uvloop" or (kind == "auto" and uvloop_available()):
         import uvloop
 
         return uvloop.new_event_loop()
@@ -102,7 +103,7 @@ class ServerConfig:
             raise ValueError("pair_every must be ≥ 1")
         if self.event_loop not in EVENT_LOOPS:
             raise ValueError(f"event_loop must be one of {EVENT_LOOPS}, got {self.event_loop!r}")
-        if self.event_loop == "uvloop" and not _has_uvloop():
+        if self.event_loop == "uvloop" and not uvloop_available():
             raise ValueError("event_loop 'uvloop' needs the uvloop package (pip install uvloop)")
 
 
@@ -131,7 +132,8 @@ class _Peer:
 
 class _Connection(asyncio.Protocol):
     """One client connection: frames are handled as they arrive, in the event loop's read
-    callback (no per-connection coroutine to wake up: that hop was most of the latency)."""
+    callback (no per-connection coroutine to wake up: that hop cost about a fifth of the
+    round trip)."""
 
     def __init__(self, server: SyncServer) -> None:
         self.server = server
