@@ -6,6 +6,7 @@ The trial is demo-like and not in any training set (its own seed and speed): the
 
 from __future__ import annotations
 
+import hashlib
 import json
 from pathlib import Path
 
@@ -76,6 +77,11 @@ def test_shipped_weights_carry_their_card():
     datasets = json.loads(meta["datasets"])
     assert {d["protocol"] for d in datasets} == {"paper", "randomized"}
     assert all(len(d["checksum"]) == 64 for d in datasets)
+    joined = "\n".join(d["checksum"] for d in datasets)
+    assert meta["data_checksum"] == hashlib.sha256(joined.encode()).hexdigest()
+    config = json.loads(meta["config"])
+    assert config["model_class"] == "PaperCNN" and config["window"]["length"] == 26
+    assert len(config["normalization"]["mean"]) == 9 and config["training"] == training
     command = json.loads(meta["command"])
     assert command.startswith("ddouble train --model cnn") and "--loss l1" in command
     card = json.loads(path.with_suffix(".json").read_text())

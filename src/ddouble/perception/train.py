@@ -493,10 +493,16 @@ def save_checkpoint(model: torch.nn.Module, card: dict[str, Any], out: str | Pat
     for key in ("training", "metrics", "command"):
         if key in card:
             metadata[key] = json.dumps(card[key], default=str)
+    # The model's config: what a loader needs to rebuild it and feed it.
+    config_keys = ("model_class", "model_args", "window", "normalization", "training")
+    metadata["config"] = json.dumps({k: card[k] for k in config_keys if k in card}, default=str)
     if "datasets" in card:
-        metadata["datasets"] = json.dumps(
-            [{k: d.get(k) for k in ("root", "protocol", "checksum")} for d in card["datasets"]]
-        )
+        keys = ("root", "protocol", "checksum")
+        datasets = [{k: d.get(k) for k in keys} for d in card["datasets"]]
+        metadata["datasets"] = json.dumps(datasets)
+        # One checksum over the training data: the manifests' checksums, in training order.
+        joined = "\n".join(str(d["checksum"]) for d in datasets)
+        metadata["data_checksum"] = hashlib.sha256(joined.encode()).hexdigest()
     save_file(state, str(tmp), metadata=metadata)
     tmp.replace(weights)
     card = {**card, "weights_file": weights.name, "weights_sha256": _sha256(weights)}
