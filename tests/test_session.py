@@ -59,6 +59,9 @@ def test_session_log_is_paired_in_step(session: SessionResult) -> None:
     assert log.column("time_s")[-1] >= 1.8
     assert not log.column("gap_before").any()
     assert session.exit_codes == {"server": 0, "double": 0, "real": 0}
+    # The default double blocks for its grants (it shares the CPUs with the real robot).
+    assert session.side_figures["double"]["spin_s"] == 0.0
+    assert session.side_figures["double"]["wait_s"] > 0.0
     texts = [e[2] for e in session.events]
     assert "start" in texts and "real side left" in texts
 

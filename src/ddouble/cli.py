@@ -227,6 +227,20 @@ def _add_real_loop_arg(p: argparse.ArgumentParser, default: float | None = None)
     )
 
 
+def _add_grant_wait_arg(p: argparse.ArgumentParser, default: str) -> None:
+    from ddouble.sync.grant_wait import GRANT_WAITS
+
+    p.add_argument(
+        "--grant-wait",
+        choices=tuple(GRANT_WAITS),
+        default=default,
+        help="how the double waits for its grants: poll its socket in a short window around "
+        "the predicted arrival (about half the round trip, for about 5%% of a CPU; for a host "
+        "whose real robot runs elsewhere) or block (leaves the CPUs to a real robot's loop "
+        f"on the same machine) (default {default})",
+    )
+
+
 def _add_camera_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--snapshots", metavar="T1,T2,...", help="pictures at these simulated times")
     p.add_argument("--snapshot-dir", default=None, metavar="DIR", help="where (default .)")
@@ -236,6 +250,7 @@ def _cmd_double(args: argparse.Namespace) -> int:
     from ddouble.double.runtime import DoubleSideConfig, run_double_side
     from ddouble.double.sides import SideSpec
     from ddouble.sync.client import parse_address
+    from ddouble.sync.grant_wait import grant_wait_named
 
     scenario = _scenario_or_exit(args, "double")
     try:
@@ -248,6 +263,7 @@ def _cmd_double(args: argparse.Namespace) -> int:
                 args.token,
                 sync=not args.no_sync,
                 camera=_camera(args, "double"),
+                grant_wait=grant_wait_named(args.grant_wait),
             )
         )
     except (ValueError, ConnectionError, TimeoutError) as exc:
@@ -391,6 +407,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
         )
         cfg.live_port = args.live
         cfg.a1_address, cfg.a1_confirm = args.a1_address, args.a1_confirm
+        cfg.grant_wait = args.grant_wait
         return _perceive(cfg, out, args.json, f"ddouble run {args.scenario}")
     if args.lockstep and args.live is not None:
         print("ddouble run: error: --live streams a networked run (no --lockstep)", file=sys.stderr)
@@ -423,6 +440,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
         cfg.a1_address, cfg.a1_confirm = args.a1_address, args.a1_confirm
         cfg.live_port = args.live
         cfg.real_loop_period_ms = args.real_loop_ms
+        cfg.grant_wait = args.grant_wait
         if not _live_ready(args.live, "ddouble run"):
             return 2
         from ddouble.report.foxglove_io import LiveError
@@ -924,6 +942,7 @@ def build_parser() -> argparse.ArgumentParser:
     dbl.add_argument("--connect", required=True, metavar="HOST:PORT")
     dbl.add_argument("--token", default="")
     dbl.add_argument("--no-sync", action="store_true", help="run free, not paced by the real")
+    _add_grant_wait_arg(dbl, "poll")  # split deployment: the real robot runs elsewhere
     _add_camera_args(dbl)
     add_scenario_args(dbl)
     dbl.set_defaults(func=_cmd_double)
@@ -986,6 +1005,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="run the online estimator and the reflex with this model (default: shipped)",
     )
     run.add_argument("--no-reflex", action="store_true", help="with --model: never react")
+    _add_grant_wait_arg(run, "block")  # all on this machine, with the real robot's loop
     _add_real_loop_arg(run)
     _add_live_arg(run)
     add_scenario_args(run)

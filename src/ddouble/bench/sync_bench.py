@@ -5,14 +5,18 @@ and the in-process lockstep's throughput.
    in ``ddouble run``); a real side publishes STATE n and a double that said READY n (with
    its STATE n-1, in one write) waits for GRANT n.  Timed from the real side's publish
    (encode + send) to the double's receipt of the grant.  An observer is attached, so the
-   server pairs and publishes as in a session.  Measured
+   server pairs and publishes as in a session.  The double waits for a due grant as
+   ``run_double_side`` does, polling its socket (:mod:`ddouble.sync.grant_wait`); each run
+   that blocks instead says so.  Measured
    * back to back (the synchronizer alone, one process playing both sides with raw
-     sockets; also on asyncio's own event loop, with that process and the synchronizer on
-     one CPU — what is left without cross-CPU wake-ups, each of which costs this 2-vCPU
-     machine ~20 µs inside the waking send — and through the client classes);
+     sockets; every grant is due at once): polling (the headline), blocking, on asyncio's
+     own event loop, blocking with that process and the synchronizer on one CPU (what is
+     left without cross-CPU wake-ups, each of which costs this 2-vCPU machine ~20 µs
+     inside the waking send), and through the client classes;
    * paced as deployed: the real side in its own process publishing through ``RealLink``
-     at 500 Hz, the double (``DoubleLink``) computing 0.7 ms per step, so every wake-up
-     starts from an idle CPU; once free, once pinned (real side on CPU 0, synchronizer and
+     at 500 Hz, the double (``DoubleLink``) computing 0.7 ms per step and waiting with its
+     default window around the predicted grant; every step starts from idle CPUs.  Free,
+     free with a blocking double, and pinned (real side and synchronizer on CPU 0, the
      double on the last CPU).
 2. A real ``run_session`` on the flat scenario: did both sides sustain 500 Hz (mean
    period from the logged wall clocks, loop periods of the logged steps, overruns)?
@@ -38,6 +42,7 @@ from typing import Any
 import numpy as np
 
 from ddouble.sync import protocol as P
+from ddouble.sync.grant_wait import BLOCK, POLL, GrantWait
 
 TARGETS = {
     "round_trip_median_us": 100.0,
@@ -61,12 +66,23 @@ class _Sock:
         self.pending: list[P.Message] = []
         self.sock.sendall(P.encode(hello))
 
-    def next(self) -> P.Message:
-        while not self.pending:
-            data = self.sock.recv(1 << 16)
-            if not data:
-                raise ConnectionError("synchronizer closed the connection")
-            self.pending += self.reader.feed(data)
+    def next(self, poll: bool = False) -> P.Message:
+        """The next message; ``poll``: without sleeping (as the double waits for a grant
+        that is due, :mod:`ddouble.sync.grant_wait`)."""
+        if poll:
+            self.sock.setblocking(False)
+        try:
+            while not self.pending:
+                try:
+                    data = self.sock.recv(1 << 16)
+                except BlockingIOError:
+                    continue
+                if not data:
+                    raise ConnectionError("synchronizer closed the connection")
+                self.pending += self.reader.feed(data)
+        finally:
+            if poll:
+                self.sock.settimeout(10)
         msg = self.pending.pop(0)
         if isinstance(msg, P.Error):
             raise ConnectionError(f"synchronizer refused: {msg.reason}")
@@ -140,9 +156,12 @@ def _percentiles_us(t_s: np.ndarray, prefix: str) -> dict[str, float]:
     }
 
 
-def _round_trip_raw(port: int, steps: int, warmup: int) -> np.ndarray:
+def _round_trip_raw(port: int, steps: int, warmup: int, poll: bool = True) -> np.ndarray:
     """The double as ``run_double_side`` drives it when caught up: its STATE n-1 and READY n
-    in one write; then the real side's STATE n; timed until GRANT n reaches the double."""
+    in one write; then the real side's STATE n; timed until GRANT n reaches the double.
+
+    ``poll``: the double polls for its grant, as the deployed double does while a grant is
+    due (here every grant is due at once); otherwise it blocks."""
     from ddouble.double.sides import DOUBLE_EXTRAS, REAL_EXTRAS
 
     real = _Sock(port, P.Hello(P.Role.REAL, "a1", "", REAL_EXTRAS))
@@ -162,7 +181,7 @@ def _round_trip_raw(port: int, steps: int, warmup: int) -> np.ndarray:
             t0 = time.perf_counter()
             real.sock.sendall(P.encode(frame))  # the real side's publish
             while True:
-                msg = double.next()
+                msg = double.next(poll)
                 if isinstance(msg, P.Grant) and msg.step >= n:
                     break
             out[n] = time.perf_counter() - t0
@@ -178,7 +197,7 @@ def _round_trip_clients(port: int, steps: int, warmup: int) -> np.ndarray:
     from ddouble.sync.client import DoubleLink, RealLink
 
     real = RealLink("127.0.0.1", port, REAL_EXTRAS)
-    double = DoubleLink("127.0.0.1", port, DOUBLE_EXTRAS)
+    double = DoubleLink("127.0.0.1", port, DOUBLE_EXTRAS, wait=POLL)
     if not real.wait_start(10) or double.wait_start(10) is None:
         raise RuntimeError("no START from the synchronizer")
     n_total = warmup + steps
@@ -221,6 +240,7 @@ def _pinned_call(cpu: int, fn, *args, **kwargs):
 def _paced_real_side(port: int, n_total: int, period_s: float, cpu: int | None, conn) -> None:
     """A real side in its own process: STATE n published through ``RealLink`` every
     ``period_s``; sends its publish times (perf_counter, system-wide on Linux) back."""
+    from ddouble.double.runtime import sleep_until
     from ddouble.double.sides import REAL_EXTRAS
     from ddouble.sync.client import RealLink
 
@@ -231,11 +251,9 @@ def _paced_real_side(port: int, n_total: int, period_s: float, cpu: int | None, 
         if not link.wait_start(10):
             raise RuntimeError("no START from the synchronizer")
         frames = _frames(n_total, len(REAL_EXTRAS), 1.0)
-        t0 = time.perf_counter() + 0.05
+        t0 = time.monotonic() + 0.05
         for n in range(n_total):
-            deadline = t0 + n * period_s
-            while (remaining := deadline - time.perf_counter()) > 0:
-                time.sleep(remaining - 0.0003 if remaining > 0.0006 else 0)
+            sleep_until(t0 + n * period_s)  # paced as run_real_side paces the real robot
             published[n] = time.perf_counter()
             link.publish(frames[n], n)
     finally:
@@ -251,14 +269,15 @@ def _round_trip_paced(
     period_s: float = 0.002,
     compute_s: float = 0.0007,
     pinned: bool = False,
+    wait: GrantWait = POLL,
 ) -> np.ndarray:
     """As deployed: the real side (own process, ``RealLink``) publishes at the control rate;
     the double (``DoubleLink``, this process) computes for ``compute_s`` per step, then sends
     its STATE with READY for the next step and waits.  Timed from the real side's publish of
     step n to the double's receipt of GRANT n, for the steps the double was waiting for.
 
-    ``pinned``: the real side on CPU 0 (the caller pins the double, this process, and the
-    synchronizer to the last CPU).
+    ``pinned``: the real side on CPU 0 (the caller pins the synchronizer there too, and the
+    double, this process, to the last CPU).  ``wait``: how the double waits.
     """
     import multiprocessing as mp
 
@@ -273,7 +292,7 @@ def _round_trip_paced(
         args=(port, n_total, period_s, 0 if pinned else None, child),
         daemon=True,
     )
-    double = DoubleLink("127.0.0.1", port, DOUBLE_EXTRAS)
+    double = DoubleLink("127.0.0.1", port, DOUBLE_EXTRAS, period_s=period_s, wait=wait)
     observer = ObserverLink("127.0.0.1", port)
     real.start()
     ready = np.full(n_total, np.nan)
@@ -342,21 +361,26 @@ def bench_round_trip(
     last_cpu = (os.cpu_count() or 1) - 1
     can_pin = hasattr(os, "sched_setaffinity") and last_cpu > 0
     with tempfile.TemporaryDirectory(prefix="ddouble-bench-") as tmp:
+        blocking = functools.partial(_round_trip_raw, poll=False)
         runs: list[tuple[str, str, Any, int, int | None]] = [
             ("round_trip", "auto", _round_trip_raw, steps, None),
+            ("round_trip_blocking", "auto", blocking, steps, None),
             ("round_trip_asyncio_loop", "asyncio", _round_trip_raw, steps, None),
         ]
-        if can_pin:  # the synchronizer's own cost: no wake-up crosses CPUs
-            same_cpu = functools.partial(_pinned_call, last_cpu, _round_trip_raw)
+        if can_pin:  # the synchronizer's own cost: no wake-up crosses CPUs (and no polling,
+            # which would take the one CPU from the synchronizer)
+            same_cpu = functools.partial(_pinned_call, last_cpu, blocking)
             runs.append(("round_trip_same_cpu", "auto", same_cpu, steps, last_cpu))
         if client_steps:
             runs.append(("round_trip_clients", "auto", _round_trip_clients, client_steps, None))
         if paced_steps:
+            paced_blocking = functools.partial(_round_trip_paced, wait=BLOCK)
             runs.append(("round_trip_paced", "auto", _round_trip_paced, paced_steps, None))
-            if can_pin:
+            runs.append(("round_trip_paced_blocking", "auto", paced_blocking, paced_steps, None))
+            if can_pin:  # real side and synchronizer on CPU 0, the double on the last one
                 paced_pinned = functools.partial(_round_trip_paced, pinned=True)
                 pinned = functools.partial(_pinned_call, last_cpu, paced_pinned)
-                runs.append(("round_trip_paced_pinned", "auto", pinned, paced_steps, last_cpu))
+                runs.append(("round_trip_paced_pinned", "auto", pinned, paced_steps, 0))
         for prefix, loop, timed, n, server_cpu in runs:
             times, cpu_us = _serve_and_time(Path(tmp), loop, timed, n, warmup, server_cpu)
             out[f"{prefix}_steps"] = int(times.size)
@@ -387,20 +411,23 @@ def _child_figures(run_dirs: set[str], name: str) -> dict[str, Any]:
     return {}
 
 
-def bench_session(duration_s: float = 4.0, scenario: str = "flat") -> dict:
+def bench_session(
+    duration_s: float = 4.0, scenario: str = "flat", grant_wait: str = "poll"
+) -> dict:
     """Did both sides of a real ``run_session`` sustain the control rate?"""
     from ddouble.double.record import mean_period_ms
     from ddouble.double.session import SessionConfig, run_session
 
     pattern = os.path.join(tempfile.gettempdir(), "ddouble-run-*")
     before = set(glob.glob(pattern))
-    res = run_session(SessionConfig(scenario, duration_s=duration_s))
+    res = run_session(SessionConfig(scenario, duration_s=duration_s, grant_wait=grant_wait))
     new_dirs = set(glob.glob(pattern)) - before
     log = res.log
     rate = TARGETS["control_rate_hz"]
     period_ms = 1e3 / rate
     out: dict[str, Any] = {
         "session_scenario": scenario,
+        "session_grant_wait": grant_wait,
         "session_duration_s": duration_s,
         "session_wall_s": res.wall_s,
         "session_pairs": len(log),
@@ -434,6 +461,10 @@ def bench_session(duration_s: float = 4.0, scenario: str = "flat") -> dict:
     out["real_side_overruns"] = real.get("overruns")
     out["real_side_dropped_frames"] = real.get("dropped_frames")
     out["double_wait_for_grants_s"] = double.get("wait_s")
+    out["double_polling_s"] = double.get("spin_s")
+    if double.get("spin_s") is not None and res.wall_s > 0:
+        # The share of one CPU the double's polling took (the rest of its wait slept).
+        out["double_polling_cpu_fraction"] = double["spin_s"] / res.wall_s
     out["target_period_ms"] = period_ms
     out["ratio_real_period_vs_target"] = out["real_period_mean_ms"] / period_ms
     out["ratio_double_period_vs_target"] = out["double_period_mean_ms"] / period_ms

@@ -32,6 +32,7 @@ from ddouble.double.sides import (
 from ddouble.robot.types import Command
 from ddouble.sync import protocol as P
 from ddouble.sync.client import DoubleLink, RealLink
+from ddouble.sync.grant_wait import BLOCK, GrantWait
 
 
 @dataclass
@@ -125,7 +126,9 @@ class _Stop:
         self.requested = True
 
 
-def _sleep_until(deadline: float) -> None:
+def sleep_until(deadline: float) -> None:
+    """Sleep until ``time.monotonic()`` reaches ``deadline`` (s): one long sleep, then
+    short ones, since a sleep may overshoot by a good part of a millisecond."""
     while (remaining := deadline - time.monotonic()) > 0:
         time.sleep(min(remaining, 0.0005) if remaining < 0.001 else remaining - 0.0005)
 
@@ -154,7 +157,7 @@ def run_real_side(cfg: RealSideConfig) -> dict[str, Any]:
         for n in range(n_steps):
             if stop.requested:
                 break
-            _sleep_until(t0 + n * period)
+            sleep_until(t0 + n * period)
             if time.monotonic() - (t0 + n * period) > period:
                 overruns += 1
             t = n / rate
@@ -210,6 +213,8 @@ class DoubleSideConfig:
         sync: wait for grants (False: run free at ``loop_period_s``).
         loop_period_s: wall-clock period when running free.
         max_steps: stop after this many steps (None: until the real side is gone).
+        grant_wait: how the double waits for its grants (default ``BLOCK``; ``POLL`` where
+            the real robot's loop runs on other CPUs).
     """
 
     spec: SideSpec
@@ -220,6 +225,7 @@ class DoubleSideConfig:
     loop_period_s: float | None = None
     max_steps: int | None = None
     camera: Camera = field(default_factory=lambda: Camera(name="double"))
+    grant_wait: GrantWait = BLOCK
 
 
 def run_double_side(cfg: DoubleSideConfig) -> dict[str, Any]:
@@ -232,7 +238,9 @@ def run_double_side(cfg: DoubleSideConfig) -> dict[str, Any]:
         control_rate_hz=rate,
     )
     side.reset()
-    link = DoubleLink(cfg.host, cfg.port, DOUBLE_EXTRAS, cfg.token)
+    link = DoubleLink(
+        cfg.host, cfg.port, DOUBLE_EXTRAS, cfg.token, period_s=1.0 / rate, wait=cfg.grant_wait
+    )
     start = link.wait_start(60.0)
     if start is None:
         link.close()
@@ -254,7 +262,7 @@ def run_double_side(cfg: DoubleSideConfig) -> dict[str, Any]:
                     granted = got
                 msg = link.command_at(n)
             else:
-                _sleep_until(t0 + (n - start) * period)
+                sleep_until(t0 + (n - start) * period)
                 link.poll()
                 msg = link.commands.latest()
             if msg is not None:
@@ -275,4 +283,9 @@ def run_double_side(cfg: DoubleSideConfig) -> dict[str, Any]:
         with contextlib.suppress(Exception):
             cfg.camera.develop(side.robot)
         side.close()
-    return {"steps": n - start, "wait_s": link.wait_s_total, "fell": bool(side.fell)}
+    return {
+        "steps": n - start,
+        "wait_s": link.wait_s_total,
+        "spin_s": link.spin_s_total,
+        "fell": bool(side.fell),
+    }

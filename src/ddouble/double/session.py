@@ -29,6 +29,7 @@ from ddouble.double.sides import DOUBLE_EXTRAS, REAL_EXTRAS
 from ddouble.robot import a1_constants as a1
 from ddouble.sync import protocol as P
 from ddouble.sync.client import ObserverLink
+from ddouble.sync.grant_wait import grant_wait_named
 
 
 @dataclass
@@ -52,6 +53,8 @@ class SessionConfig:
         a1_confirm: allow torque to a non-loopback A1.
         live_port: stream the run live to Foxglove on 127.0.0.1:PORT (0: any free port;
             None: no stream).  Needs the ``live`` extra.
+        grant_wait: how the double waits for its grants (``poll`` or ``block``, see
+            :mod:`ddouble.sync.grant_wait`).
     """
 
     scenario: str
@@ -69,6 +72,7 @@ class SessionConfig:
     a1_address: str = ""
     a1_confirm: bool = False
     live_port: int | None = None
+    grant_wait: str = "block"
 
 
 @dataclass
@@ -207,7 +211,12 @@ class Recorder(threading.Thread):
 def run_session(
     cfg: SessionConfig, on_progress: Callable[[dict[str, Any]], None] | None = None
 ) -> SessionResult:
-    """Start the synchronizer, the double, the real side and the recorder; run; stop."""
+    """Start the synchronizer, the double, the real side and the recorder; run; stop.
+
+    Raises:
+        ValueError: an unknown ``grant_wait`` (before any process starts).
+    """
+    grant_wait_named(cfg.grant_wait)
     t_start = time.monotonic()
     live = None
     if cfg.live_port is not None:  # before any process: a taken port fails fast
@@ -276,6 +285,7 @@ def run_session(
             camera = ["--snapshots", ",".join(f"{t:g}" for t in cfg.snapshots_s)]
             camera += ["--snapshot-dir", str(tmp)]
         double_args = ["double", "--connect", address, *scen, *camera]
+        double_args += ["--grant-wait", cfg.grant_wait]
         if not cfg.sync:
             double_args.append("--no-sync")
         procs["double"] = subprocess.Popen(

@@ -66,6 +66,7 @@ class PerceiveConfig:
         live_port: stream the run live to Foxglove on 127.0.0.1:PORT (None: no stream;
             needs the ``live`` extra).
         a1_address, a1_confirm: the A1 (or its emulator) when ``real == "a1"``.
+        grant_wait: how the double waits for its grants (``poll`` or ``block``).
     """
 
     scenario: str = DEMO_SCENARIO
@@ -82,6 +83,7 @@ class PerceiveConfig:
     live_port: int | None = None
     a1_address: str = ""
     a1_confirm: bool = False
+    grant_wait: str = "block"
 
 
 @dataclass
@@ -116,6 +118,7 @@ def run_perceive(
             live_port=cfg.live_port,
             a1_address=cfg.a1_address,
             a1_confirm=cfg.a1_confirm,
+            grant_wait=cfg.grant_wait,
         ),
         on_progress,
     )

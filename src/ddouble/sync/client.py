@@ -5,12 +5,14 @@ from __future__ import annotations
 import collections
 import contextlib
 import os
+import select
 import socket
 import threading
 import time
 from dataclasses import dataclass
 
 from ddouble.sync import protocol as P
+from ddouble.sync.grant_wait import BLOCK, GrantClock, GrantWait
 
 
 def parse_address(text: str) -> tuple[str, int]:
@@ -88,6 +90,43 @@ class Connection:
                 if remaining <= 0:
                     return None
                 self.sock.settimeout(remaining)
+
+    def wait_readable(self, timeout_s: float) -> bool:
+        """Whether a message is buffered or data arrives within ``timeout_s`` (s; µs
+        resolution, where a socket timeout rounds up to whole milliseconds)."""
+        if self._pending:
+            return True
+        try:
+            readable, _, _ = select.select((self.sock,), (), (), max(timeout_s, 0.0))
+        except (OSError, ValueError) as exc:
+            raise ConnectionError(f"synchronizer connection lost: {exc}") from exc
+        return bool(readable)
+
+    def spin(self, until_s: float) -> P.Message | None:
+        """Poll without sleeping until a message arrives (returned) or ``time.monotonic()``
+        reaches ``until_s`` (None).  Keeps this CPU awake, so use it for short windows."""
+        if self._pending:
+            return self._checked(self._pending.pop(0))
+        sock = self.sock
+        timeout = sock.gettimeout()
+        sock.setblocking(False)
+        try:
+            while True:
+                try:
+                    data = sock.recv(65536)
+                except BlockingIOError:
+                    if time.monotonic() >= until_s:
+                        return None
+                    continue
+                except OSError as exc:
+                    raise ConnectionError(f"synchronizer connection lost: {exc}") from exc
+                if not data:
+                    raise ConnectionError("synchronizer closed the connection")
+                self._pending.extend(self.reader.feed(data))
+                if self._pending:
+                    return self._checked(self._pending.pop(0))
+        finally:
+            sock.settimeout(timeout)
 
     @staticmethod
     def _checked(msg: P.Message) -> P.Message:
@@ -276,13 +315,31 @@ class RealLink:
 
 
 class DoubleLink:
-    """The double's link: asks for steps and waits to be granted them."""
+    """The double's link: asks for steps and waits to be granted them.
 
-    def __init__(self, host: str, port: int, extras: tuple[str, ...], token: str = "") -> None:
+    Args:
+        host, port, token: the synchronizer.
+        extras: names of the extra state values the double sends.
+        period_s: nominal control period (s): the first guess of the grants' pace.
+        wait: how to wait for a grant (default: block; see :mod:`ddouble.sync.grant_wait`).
+    """
+
+    def __init__(
+        self,
+        host: str,
+        port: int,
+        extras: tuple[str, ...],
+        token: str = "",
+        period_s: float = 0.002,
+        wait: GrantWait = BLOCK,
+    ) -> None:
         self.conn = Connection(host, port, P.Hello(P.Role.DOUBLE, "a1", token, extras))
         self.commands = CommandHistory()
         self.start_step = 0
         self.wait_s_total = 0.0
+        self.spin_s_total = 0.0
+        self.wait = wait
+        self.clock = GrantClock(period_s)
 
     def wait_start(self, timeout_s: float = 30.0) -> int | None:
         """Block until START; return the start step (None on timeout)."""
@@ -301,15 +358,31 @@ class DoubleLink:
         """Say READY(step); wait for a GRANT ≥ step; return it (None: real side gone).
 
         ``state`` (the double's STATE of the step before) goes out in the same write.
+        While the grant is due (see :class:`GrantWait`) the socket is polled, otherwise
+        the wait blocks.
         """
         msgs = (P.Ready(step),) if state is None else (state, P.Ready(step))
         self.conn.send(*msgs)
         t0 = time.monotonic()
         deadline = t0 + timeout_s
+        due = self.clock.due(step) if self.wait.spins else None
+        spin_from = spin_until = t0  # no prediction: block at once
+        if due is not None:
+            spin_from = due - self.wait.spin_before_s
+            spin_until = min(due + self.wait.spin_after_s, deadline)
         try:
-            while (remaining := deadline - time.monotonic()) > 0:
-                msg = self.conn.recv(remaining)
+            while (now := time.monotonic()) < deadline:
+                if now < spin_from:  # not due yet: sleep, unless it comes early
+                    if not self.conn.wait_readable(spin_from - now):
+                        continue
+                    msg = self.conn.recv(0.0)
+                elif now < spin_until:
+                    msg = self.conn.spin(spin_until)
+                    self.spin_s_total += time.monotonic() - now
+                else:
+                    msg = self.conn.recv(deadline - now)
                 if isinstance(msg, P.Grant) and msg.step >= step:
+                    self.clock.observe(msg.step, time.monotonic())
                     return msg.step
                 if isinstance(msg, P.Bye):
                     return None
