@@ -241,6 +241,23 @@ def _add_grant_wait_arg(p: argparse.ArgumentParser, default: str) -> None:
     )
 
 
+def _add_anchor_arg(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--anchor-every",
+        type=_positive_float,
+        default=None,
+        metavar="S",
+        help="re-anchor the double's horizontal position to the real robot's estimate every "
+        "S simulated seconds (a digital-shadow update against drift; default: never)",
+    )
+
+
+def _anchor(args: argparse.Namespace):
+    from ddouble.double.anchor import AnchorConfig
+
+    return None if args.anchor_every is None else AnchorConfig(every_s=args.anchor_every)
+
+
 def _add_camera_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--snapshots", metavar="T1,T2,...", help="pictures at these simulated times")
     p.add_argument("--snapshot-dir", default=None, metavar="DIR", help="where (default .)")
@@ -264,6 +281,7 @@ def _cmd_double(args: argparse.Namespace) -> int:
                 sync=not args.no_sync,
                 camera=_camera(args, "double"),
                 grant_wait=grant_wait_named(args.grant_wait),
+                anchor=_anchor(args),
             )
         )
     except (ValueError, ConnectionError, TimeoutError) as exc:
@@ -408,6 +426,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
         cfg.live_port = args.live
         cfg.a1_address, cfg.a1_confirm = args.a1_address, args.a1_confirm
         cfg.grant_wait = args.grant_wait
+        cfg.anchor_every_s = args.anchor_every
         return _perceive(cfg, out, args.json, f"ddouble run {args.scenario}")
     if args.lockstep and args.live is not None:
         print("ddouble run: error: --live streams a networked run (no --lockstep)", file=sys.stderr)
@@ -419,7 +438,12 @@ def _cmd_run(args: argparse.Namespace) -> int:
         res = _with_progress(
             lambda cb: run_lockstep(
                 LockstepConfig(
-                    scenario, args.real, not args.no_imperfections, args.seed, args.duration
+                    scenario,
+                    args.real,
+                    not args.no_imperfections,
+                    args.seed,
+                    args.duration,
+                    anchor=_anchor(args),
                 ),
                 cb,
             ),
@@ -427,6 +451,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
             args.json,
         )
         log, events = res.log, []
+        anchor_figures = res.anchor.figures() if res.anchor is not None else {}
     else:
         cfg = SessionConfig(
             args.scenario,
@@ -441,6 +466,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
         cfg.live_port = args.live
         cfg.real_loop_period_ms = args.real_loop_ms
         cfg.grant_wait = args.grant_wait
+        cfg.anchor_every_s = args.anchor_every
         if not _live_ready(args.live, "ddouble run"):
             return 2
         from ddouble.report.foxglove_io import LiveError
@@ -451,9 +477,12 @@ def _cmd_run(args: argparse.Namespace) -> int:
             print(f"ddouble run: error: {exc}", file=sys.stderr)
             return 2
         log, events = res.log, res.events
+        double_figures = res.side_figures.get("double", {})
+        anchor_figures = {k: v for k, v in double_figures.items() if k.startswith("anchor")}
     from ddouble.double.summary import summarize_run
 
     summary = summarize_run(log, events, sync=not args.no_sync, lockstep=args.lockstep)
+    summary.update(anchor_figures)
     if out is not None:
         log.write(out / "log.parquet", {"events": json.dumps(events)})
         from ddouble.report.run_plots import plot_run
@@ -943,6 +972,7 @@ def build_parser() -> argparse.ArgumentParser:
     dbl.add_argument("--token", default="")
     dbl.add_argument("--no-sync", action="store_true", help="run free, not paced by the real")
     _add_grant_wait_arg(dbl, "poll")  # split deployment: the real robot runs elsewhere
+    _add_anchor_arg(dbl)
     _add_camera_args(dbl)
     add_scenario_args(dbl)
     dbl.set_defaults(func=_cmd_double)
@@ -1006,6 +1036,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     run.add_argument("--no-reflex", action="store_true", help="with --model: never react")
     _add_grant_wait_arg(run, "block")  # all on this machine, with the real robot's loop
+    _add_anchor_arg(run)
     _add_real_loop_arg(run)
     _add_live_arg(run)
     add_scenario_args(run)

@@ -178,6 +178,20 @@ class Controller:
         self.fault: str = ""
 
     # -- helpers -------------------------------------------------------------------------
+    def shift_world(self, offset_world_m: np.ndarray) -> None:
+        """Translate every world-frame position the controller keeps by ``offset_world_m``
+        (3,), m, because the robot was moved rigidly by it (re-anchoring a simulated
+        double): the state estimate, the desired position, swing lift-off points and
+        touchdown targets, the ground height.  Velocities and the gait are unchanged."""
+        d = np.asarray(offset_world_m, dtype=float).reshape(3)
+        if self.estimator.initialized:
+            self.estimator.shift(d)
+        if self._p_des is not None:
+            self._p_des = self._p_des + d
+        self._liftoff += d
+        self._touchdown_target += d
+        self._ground_z += float(d[2])
+
     def _now(self) -> float:
         return self.timer() if self.timer is not None else 0.0
 

@@ -112,6 +112,13 @@ class StateEstimator:
         self.P = np.eye(self.N) * 1e-3
         self.initialized = True
 
+    def shift(self, offset_world_m: np.ndarray) -> None:
+        """Translate the estimate (base and feet) by ``offset_world_m`` (3,), m: the robot
+        was moved rigidly (re-anchoring); velocities and covariance are unchanged."""
+        d = np.asarray(offset_world_m, dtype=float).reshape(3)
+        self.x[0:3] += d
+        self.x[6:] += np.tile(d, N_LEGS)
+
     def update(
         self,
         rotation_world_base: np.ndarray,

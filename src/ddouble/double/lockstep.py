@@ -10,6 +10,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 from ddouble.data.table_log import TableLog
+from ddouble.double.anchor import Anchor, AnchorConfig
 from ddouble.double.record import pair_row
 from ddouble.double.sides import (
     DOUBLE_EXTRAS,
@@ -35,6 +36,7 @@ class LockstepConfig:
         duration_s: simulated time (default: the scenario's).
         pair_every: log every k-th step (50 Hz at 500 Hz control).
         stop_on_fall: stop shortly after the real robot falls.
+        anchor: re-anchor the double to the real robot's estimate (None: never).
     """
 
     scenario: Scenario
@@ -45,6 +47,7 @@ class LockstepConfig:
     pair_every: int = 10
     stop_on_fall: bool = True
     control_rate_hz: float = 500.0
+    anchor: AnchorConfig | None = None
 
 
 @dataclass
@@ -52,6 +55,7 @@ class LockstepResult:
     log: TableLog
     real_fell: bool
     steps: int
+    anchor: Anchor | None = None  # its records and figures, when re-anchoring was on
 
 
 def run_lockstep(
@@ -71,6 +75,9 @@ def run_lockstep(
     duration = config.duration_s if config.duration_s is not None else sc.duration_s
     n_steps = round(duration * rate)
     log = TableLog()
+    anchor = None
+    if config.anchor is not None:
+        anchor = Anchor(config.anchor, rate, REAL_EXTRAS, DOUBLE_EXTRAS)
     fell_at: int | None = None
     try:
         real.reset()
@@ -79,6 +86,8 @@ def run_lockstep(
             command = sc.command_at(n / rate)
             a = real.step(n, command)
             b = double.step(n, command)
+            if anchor is not None and anchor.due(n + 1):
+                anchor.apply(double, n + 1, a, b)
             if n % config.pair_every == 0:
                 msg = command_message(n, command, P.CommandSource.SCRIPT)
                 log.append(pair_row(a, b, REAL_EXTRAS, DOUBLE_EXTRAS, msg))
@@ -91,4 +100,4 @@ def run_lockstep(
     finally:
         real.close()
         double.close()
-    return LockstepResult(log, fell_at is not None, n + 1)
+    return LockstepResult(log, fell_at is not None, n + 1, anchor)

@@ -20,6 +20,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from ddouble.control.command_mux import CommandMux, MuxConfig
+from ddouble.double.anchor import Anchor, AnchorConfig
 from ddouble.double.sides import (
     DOUBLE_EXTRAS,
     REAL_EXTRAS,
@@ -31,7 +32,7 @@ from ddouble.double.sides import (
 )
 from ddouble.robot.types import Command
 from ddouble.sync import protocol as P
-from ddouble.sync.client import DoubleLink, RealLink
+from ddouble.sync.client import DoubleLink, ObserverLink, RealLink
 from ddouble.sync.grant_wait import BLOCK, GrantWait
 
 
@@ -215,6 +216,8 @@ class DoubleSideConfig:
         max_steps: stop after this many steps (None: until the real side is gone).
         grant_wait: how the double waits for its grants (default ``BLOCK``; ``POLL`` where
             the real robot's loop runs on other CPUs).
+        anchor: re-anchor to the real robot's estimate (None: never); the real robot's
+            states come from the synchronizer's pairs, over an observer connection.
     """
 
     spec: SideSpec
@@ -226,6 +229,7 @@ class DoubleSideConfig:
     max_steps: int | None = None
     camera: Camera = field(default_factory=lambda: Camera(name="double"))
     grant_wait: GrantWait = BLOCK
+    anchor: AnchorConfig | None = None
 
 
 def run_double_side(cfg: DoubleSideConfig) -> dict[str, Any]:
@@ -246,6 +250,9 @@ def run_double_side(cfg: DoubleSideConfig) -> dict[str, Any]:
         link.close()
         side.close()
         raise TimeoutError("no START from the synchronizer within 60 s")
+    shadow = None
+    if cfg.anchor is not None:
+        shadow = _Shadow(Anchor(cfg.anchor, rate, REAL_EXTRAS, DOUBLE_EXTRAS), cfg)
     n, granted = start, start - 1
     period = cfg.loop_period_s or 1.0 / rate
     t0 = time.monotonic()
@@ -267,6 +274,8 @@ def run_double_side(cfg: DoubleSideConfig) -> dict[str, Any]:
                 msg = link.commands.latest()
             if msg is not None:
                 command = command_from_message(msg)
+            if shadow is not None:
+                shadow.maybe_anchor(side, n)
             cfg.camera.maybe_take(side.robot, n / rate, 1.0 / rate)
             frame = side.step(n, command)
             n += 1
@@ -280,12 +289,39 @@ def run_double_side(cfg: DoubleSideConfig) -> dict[str, Any]:
         pass
     finally:
         link.close()
+        if shadow is not None:
+            shadow.close()
         with contextlib.suppress(Exception):
             cfg.camera.develop(side.robot)
         side.close()
-    return {
+    out = {
         "steps": n - start,
         "wait_s": link.wait_s_total,
         "spin_s": link.spin_s_total,
         "fell": bool(side.fell),
     }
+    if shadow is not None:
+        out.update(shadow.anchor.figures())
+    return out
+
+
+class _Shadow:
+    """The double's view of the real robot for re-anchoring: the synchronizer's pairs,
+    read without waiting at every step (an observer connection of its own)."""
+
+    def __init__(self, anchor: Anchor, cfg: DoubleSideConfig) -> None:
+        self.anchor = anchor
+        self.link = ObserverLink(cfg.host, cfg.port, cfg.token)
+        self.latest: P.Pair | None = None
+
+    def maybe_anchor(self, side: Side, step: int) -> None:
+        with contextlib.suppress(ConnectionError):  # no pairs: the double just does not move
+            while (msg := self.link.recv(0.0)) is not None:
+                if isinstance(msg, P.Pair) and self.anchor.usable(msg.double):
+                    self.latest = msg
+        if self.latest is not None and self.anchor.due(step):
+            if self.anchor.apply(side, step, self.latest.real, self.latest.double):
+                self.latest = None
+
+    def close(self) -> None:
+        self.link.close()

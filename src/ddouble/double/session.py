@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 
 from ddouble.data.table_log import TableLog
+from ddouble.double.anchor import AnchorConfig
 from ddouble.double.record import CommandHistory, pair_row
 from ddouble.double.sides import DOUBLE_EXTRAS, REAL_EXTRAS
 from ddouble.robot import a1_constants as a1
@@ -55,6 +56,8 @@ class SessionConfig:
             None: no stream).  Needs the ``live`` extra.
         grant_wait: how the double waits for its grants (``poll`` or ``block``, see
             :mod:`ddouble.sync.grant_wait`).
+        anchor_every_s: re-anchor the double to the real robot's estimate this often
+            (simulated s; None: never), see :mod:`ddouble.double.anchor`.
     """
 
     scenario: str
@@ -73,6 +76,7 @@ class SessionConfig:
     a1_confirm: bool = False
     live_port: int | None = None
     grant_wait: str = "block"
+    anchor_every_s: float | None = None
 
 
 @dataclass
@@ -214,9 +218,12 @@ def run_session(
     """Start the synchronizer, the double, the real side and the recorder; run; stop.
 
     Raises:
-        ValueError: an unknown ``grant_wait`` (before any process starts).
+        ValueError: an unknown ``grant_wait`` or a bad ``anchor_every_s`` (before any
+            process starts).
     """
     grant_wait_named(cfg.grant_wait)
+    if cfg.anchor_every_s is not None:
+        AnchorConfig(every_s=cfg.anchor_every_s)  # refuses nonsense before any process starts
     t_start = time.monotonic()
     live = None
     if cfg.live_port is not None:  # before any process: a taken port fails fast
@@ -286,6 +293,8 @@ def run_session(
             camera += ["--snapshot-dir", str(tmp)]
         double_args = ["double", "--connect", address, *scen, *camera]
         double_args += ["--grant-wait", cfg.grant_wait]
+        if cfg.anchor_every_s is not None:
+            double_args += ["--anchor-every", str(cfg.anchor_every_s)]
         if not cfg.sync:
             double_args.append("--no-sync")
         procs["double"] = subprocess.Popen(

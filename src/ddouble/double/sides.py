@@ -158,6 +158,22 @@ class Side:
         self.controller.reset()
         return self.state
 
+    def shift_world(self, offset_world_m: np.ndarray) -> None:
+        """Move the robot rigidly by ``offset_world_m`` (3,), m, and tell the controller
+        (re-anchoring, :mod:`ddouble.double.anchor`).
+
+        Raises:
+            TypeError: the robot cannot be moved (only a simulated one can).
+        """
+        shift = getattr(self.robot, "shift_world", None)
+        if shift is None:
+            raise TypeError(
+                f"{type(self.robot).__name__} cannot be moved: only a simulated "
+                "double can be re-anchored"
+            )
+        shift(offset_world_m)
+        self.controller.shift_world(offset_world_m)
+
     def step(self, n: int, command: Command) -> P.State:
         """Run control step n with ``command``; return the frame of step n (state X_n)."""
         assert self.state is not None, "reset() first"

@@ -53,9 +53,27 @@ def summarize_run(log: TableLog, events: list, sync: bool, lockstep: bool) -> di
         log.column(hip_dq[0])[walking], log.column(hip_dq[1])[walking]
     )
     out["yaw_discrepancy_final_rad"] = float(log.column("disc_yaw_rad")[-1])
+    out.update(position_gaps(log))
     for i, leg in enumerate(a1.LEGS):
         col = f"real_c_gt_{leg}"
         if col in log.columns():
             out[f"c_gt_max_{a1.PAPER_LEG_NAMES[i]}"] = float(log.column(col).max())
     out["events"] = [e[2] for e in events]
+    return out
+
+
+def position_gaps(log: TableLog) -> dict[str, float]:
+    """How far apart real robot and double are horizontally (m): between their position
+    estimates (known on every real side), and between their true positions where the real
+    side knows its own (a simulated real robot; a real A1 reports zeros)."""
+    out: dict[str, float] = {}
+    for kind in ("est", "true"):
+        real_x, real_y = log.column(f"real_{kind}_x_m"), log.column(f"real_{kind}_y_m")
+        if kind == "true" and not (np.any(real_x) or np.any(real_y)):
+            continue
+        gap = np.hypot(
+            real_x - log.column(f"double_{kind}_x_m"), real_y - log.column(f"double_{kind}_y_m")
+        )
+        out[f"{kind}_xy_gap_end_m"] = float(gap[-1])
+        out[f"{kind}_xy_gap_max_m"] = float(gap.max())
     return out

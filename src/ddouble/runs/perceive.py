@@ -67,6 +67,7 @@ class PerceiveConfig:
             needs the ``live`` extra).
         a1_address, a1_confirm: the A1 (or its emulator) when ``real == "a1"``.
         grant_wait: how the double waits for its grants (``poll`` or ``block``).
+        anchor_every_s: re-anchor the double this often (simulated s; None: never).
     """
 
     scenario: str = DEMO_SCENARIO
@@ -84,6 +85,7 @@ class PerceiveConfig:
     a1_address: str = ""
     a1_confirm: bool = False
     grant_wait: str = "block"
+    anchor_every_s: float | None = None
 
 
 @dataclass
@@ -119,6 +121,7 @@ def run_perceive(
             a1_address=cfg.a1_address,
             a1_confirm=cfg.a1_confirm,
             grant_wait=cfg.grant_wait,
+            anchor_every_s=cfg.anchor_every_s,
         ),
         on_progress,
     )

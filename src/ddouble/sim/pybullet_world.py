@@ -239,6 +239,17 @@ class PyBulletA1:
         )
         pb.resetBaseVelocity(self.robot_id, [0, 0, 0], [0, 0, 0], physicsClientId=self.client)
 
+    def shift_world(self, offset_world_m: np.ndarray) -> None:
+        """Move the robot rigidly by ``offset_world_m`` (3,), m, world axes, keeping its
+        orientation, base velocity and joint states (re-anchoring the double)."""
+        c = self.client
+        d = [float(x) for x in np.asarray(offset_world_m, dtype=float).reshape(3)]
+        com, com_quat = pb.getBasePositionAndOrientation(self.robot_id, physicsClientId=c)
+        v_com, w = pb.getBaseVelocity(self.robot_id, physicsClientId=c)
+        moved = [com[0] + d[0], com[1] + d[1], com[2] + d[2]]
+        pb.resetBasePositionAndOrientation(self.robot_id, moved, com_quat, physicsClientId=c)
+        pb.resetBaseVelocity(self.robot_id, v_com, w, physicsClientId=c)
+
     # -- stepping ------------------------------------------------------------------------
     def _joint_states(self) -> tuple[np.ndarray, np.ndarray]:
         states = pb.getJointStates(self.robot_id, self.joint_ids, physicsClientId=self.client)

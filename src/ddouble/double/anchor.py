@@ -1,0 +1,163 @@
+"""Re-anchoring the double to the real robot's estimate: a one-way state update (a
+"digital shadow") that keeps long runs from drifting apart.
+
+The double walks the same commands as the real robot, but small differences (the real
+robot's imperfections, soft ground) add up to a drift in horizontal position, about 0.5 cm
+per second of trot on flat ground, so that after a minute the double would meet a step or
+a slope some way from where the real robot met it.  Every ``every_s`` the double is moved
+rigidly, base and feet together, by the difference between the real robot's estimated
+position and its own, both taken from the states of one control step.  Only the
+horizontal position is anchored: it is what drifts (the controllers hold height,
+attitude and heading), and a horizontal move changes nothing the double measures, so the
+discrepancy features are untouched by the move itself.  Estimate minus estimate, not the
+real robot's estimate minus the double's true position: both run the same estimator, so
+their odometry errors largely cancel (measured: a 1.6 % odometry shortfall on both sides).
+
+A move that would carry a foot across a change of ground height (a step's edge) is put
+off until the feet are clear of it; on a uniform slope the move follows the surface.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ddouble.sync import protocol as P
+
+_EST_NAMES = ("est_x_m", "est_y_m")
+
+
+@dataclass(frozen=True)
+class AnchorConfig:
+    """When and how far the double is moved.
+
+    Attributes:
+        every_s: simulated time between re-anchorings, s.
+        max_shift_m: longest single move, m; a larger difference is closed over several
+            re-anchorings (a jump of the estimate must not throw the double about).
+        height_tolerance_m: the ground under every foot must change height by the same
+            amount within this, m, or the move is put off.
+    """
+
+    every_s: float = 1.0
+    max_shift_m: float = 0.05
+    height_tolerance_m: float = 0.002
+
+    def __post_init__(self) -> None:
+        if not self.every_s > 0.0:
+            raise ValueError(f"AnchorConfig.every_s must be positive, got {self.every_s!r}")
+        if not self.max_shift_m > 0.0:
+            raise ValueError(f"AnchorConfig.max_shift_m must be positive, got {self.max_shift_m!r}")
+        if not self.height_tolerance_m >= 0.0:
+            raise ValueError(
+                "AnchorConfig.height_tolerance_m must be non-negative, "
+                f"got {self.height_tolerance_m!r}"
+            )
+
+
+@dataclass
+class AnchorRecord:
+    """One re-anchoring: at control step ``step`` the double was moved by ``offset_m``
+    (x, y, z, m), measured from the states of step ``measured_step``."""
+
+    step: int
+    measured_step: int
+    offset_m: tuple[float, float, float]
+
+
+@dataclass
+class Anchor:
+    """Decides and applies the re-anchorings of one run.
+
+    Args:
+        config: the policy.
+        control_rate_hz: the control rate (turns ``every_s`` into steps).
+        real_extras, double_extras: the extras names of the two sides' states (both must
+            carry ``est_x_m`` and ``est_y_m``).
+    """
+
+    config: AnchorConfig
+    control_rate_hz: float
+    real_extras: tuple[str, ...]
+    double_extras: tuple[str, ...]
+    records: list[AnchorRecord] = field(default_factory=list)
+    put_off: int = 0
+
+    def __post_init__(self) -> None:
+        for side, names in (("real", self.real_extras), ("double", self.double_extras)):
+            missing = [n for n in _EST_NAMES if n not in names]
+            if missing:
+                raise ValueError(f"re-anchoring needs {missing} in the {side} side's extras")
+        self.every_steps = max(1, round(self.config.every_s * self.control_rate_hz))
+        self._real_ix = [self.real_extras.index(n) for n in _EST_NAMES]
+        self._double_ix = [self.double_extras.index(n) for n in _EST_NAMES]
+        self._last_step = 0
+
+    def due(self, step: int) -> bool:
+        """Whether a re-anchoring is due before control step ``step``."""
+        return step - self._last_step >= self.every_steps
+
+    def usable(self, double: P.State) -> bool:
+        """Whether a double state postdates the last move (an older one would count the
+        last move's offset again)."""
+        return double.step >= self._last_step
+
+    def offset_xy(self, real: P.State, double: P.State) -> np.ndarray:
+        """Real minus double estimated horizontal position (2,), m, clipped in length to
+        ``max_shift_m``; the two states must be of one step."""
+        if real.step != double.step:
+            raise ValueError(f"states of steps {real.step} and {double.step}: need one step")
+        d = real.extras[self._real_ix] - double.extras[self._double_ix]
+        if not np.all(np.isfinite(d)):
+            raise ValueError(f"non-finite position estimate in step {real.step}: {d}")
+        norm = float(np.hypot(d[0], d[1]))
+        if norm > self.config.max_shift_m:
+            d = d * (self.config.max_shift_m / norm)
+        return d
+
+    def apply(self, side, step: int, real: P.State, double: P.State) -> AnchorRecord | None:
+        """Move ``side`` (the double's :class:`~ddouble.double.sides.Side`) before control
+        step ``step`` by the offset of ``real`` and ``double`` (states of one earlier step).
+
+        Returns the record, or None when the move was put off (the ground under the feet
+        changes height unevenly) or ``double`` predates the last move.
+        """
+        if not self.usable(double):
+            return None
+        dx, dy = self.offset_xy(real, double).tolist()
+        dz = self._height_change(side.robot, dx, dy)
+        if dz is None:
+            self.put_off += 1
+            return None
+        side.shift_world(np.array([dx, dy, dz]))
+        record = AnchorRecord(step, double.step, (dx, dy, dz))
+        self.records.append(record)
+        self._last_step = step
+        return record
+
+    def _height_change(self, robot, dx: float, dy: float) -> float | None:
+        """How much the ground under the feet rises with the move (m), or None if it does
+        not rise alike under all four (a foot would cross an edge)."""
+        terrain = getattr(robot, "terrain", None)
+        feet_fn = getattr(robot, "foot_positions_world", None)
+        if terrain is None or feet_fn is None:
+            return 0.0
+        feet = feet_fn()
+        rises = [
+            terrain.nominal_height(x + dx, y + dy) - terrain.nominal_height(x, y)
+            for x, y in feet[:, :2].tolist()
+        ]
+        if max(rises) - min(rises) > self.config.height_tolerance_m:
+            return None
+        return sum(rises) / len(rises)
+
+    def figures(self) -> dict[str, float | int]:
+        """Summary: how many moves, how far in total and at most (m), how many put off."""
+        shifts = [float(np.hypot(r.offset_m[0], r.offset_m[1])) for r in self.records]
+        return {
+            "anchors": len(self.records),
+            "anchor_put_off": self.put_off,
+            "anchor_shift_total_m": float(sum(shifts)),
+            "anchor_shift_max_m": float(max(shifts, default=0.0)),
+        }
