@@ -21,6 +21,7 @@ from ddouble.double.lockstep import LockstepConfig, LockstepResult, run_lockstep
 from ddouble.double.runtime import RealSideConfig, run_real_side
 from ddouble.double.session import Recorder, SessionConfig, SessionResult, run_session
 from ddouble.double.sides import SideSpec
+from ddouble.double.summary import position_gaps
 from ddouble.sim.scenario import load_scenario
 from ddouble.sync import protocol as P
 from ddouble.sync.server import ServerConfig, run_server
@@ -40,7 +41,8 @@ def last_json(text: str) -> dict:
 
 @pytest.fixture(scope="module")
 def session() -> SessionResult:
-    return run_session(SessionConfig("flat", duration_s=2.0))
+    # Re-anchored every 0.5 s: the double's pairs over its own observer link.
+    return run_session(SessionConfig("flat", duration_s=2.0, anchor_every_s=0.5))
 
 
 @pytest.fixture(scope="module")
@@ -62,6 +64,8 @@ def test_session_log_is_paired_in_step(session: SessionResult) -> None:
     # The default double blocks for its grants (it shares the CPUs with the real robot).
     assert session.side_figures["double"]["spin_s"] == 0.0
     assert session.side_figures["double"]["wait_s"] > 0.0
+    assert session.side_figures["double"]["anchors"] >= 2
+    assert position_gaps(session.log)["est_xy_gap_end_m"] < 0.01
     texts = [e[2] for e in session.events]
     assert "start" in texts and "real side left" in texts
 

@@ -509,6 +509,36 @@ def _cmd_assess_sync(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_assess_anchor(args: argparse.Namespace) -> int:
+    from ddouble.double.assess_anchor import AnchorAssessConfig, run_anchor_assessment
+
+    try:
+        cfg = AnchorAssessConfig(args.flat_duration, args.step_at, args.every, args.seed)
+    except ValueError as exc:
+        print(f"ddouble assess-anchor: error: {exc}", file=sys.stderr)
+        return 2
+    total = 2 * (cfg.flat_duration_s + cfg.step_duration_s)
+    done = {"flat_off": 0.0, "flat_on": 0.0, "step_off": 0.0, "step_on": 0.0}
+
+    def run(cb):
+        def on_progress(name: str, sim_s: float) -> None:
+            done[name] = sim_s
+            cb(sum(done.values()))
+
+        return run_anchor_assessment(cfg, None if cb is None else on_progress)
+
+    summary, logs = _with_progress(run, total, args.json)
+    out = Path(args.out) if args.out else None
+    if out is not None:
+        from ddouble.report.anchor_plots import plot_anchor_assessment
+
+        for name, log in logs.items():
+            log.write(out / f"log_{name}.parquet")
+        plot_anchor_assessment(logs, cfg.step_x_m, out)
+    _emit(summary, out, args.json, "ddouble assess-anchor (re-anchoring the double, lockstep)")
+    return 0
+
+
 def _cmd_collect(args: argparse.Namespace) -> int:
     from ddouble.data.collect import CollectConfig, DatasetError, collect
 
@@ -1049,6 +1079,19 @@ def build_parser() -> argparse.ArgumentParser:
     assess.add_argument("--out", metavar="DIR")
     assess.add_argument("--json", action="store_true")
     assess.set_defaults(func=_cmd_assess_sync)
+
+    anc = sub.add_parser(
+        "assess-anchor", help="drift and step alignment with and without re-anchoring"
+    )
+    anc.add_argument("--flat-duration", type=_positive_float, default=30.0, metavar="S")
+    anc.add_argument(
+        "--step-at", type=_positive_float, default=8.0, metavar="M", help="the late step's x"
+    )
+    anc.add_argument("--every", type=_positive_float, default=1.0, metavar="S")
+    anc.add_argument("--seed", type=int, default=0)
+    anc.add_argument("--out", metavar="DIR")
+    anc.add_argument("--json", action="store_true")
+    anc.set_defaults(func=_cmd_assess_anchor)
 
     col = sub.add_parser("collect", help="collect a lockstep dataset (parallel, resumable)")
     col.add_argument("--protocol", choices=["paper", "randomized"], default="paper")

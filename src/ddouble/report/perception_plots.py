@@ -12,6 +12,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from ddouble.data.table_log import TableLog
+from ddouble.report.figures import save_figure
 from ddouble.robot import a1_constants as a1
 from ddouble.sim.terrain import RIGID_STIFFNESS_N_M
 
@@ -73,7 +74,7 @@ def plot_perception(
     axes[-1].set_xlabel("time [s]")
     fig.suptitle("Collapsibility per foot: online estimate vs ground truth")
     fig.tight_layout()
-    paths.append(_save(fig, out / "collapsibility.png"))
+    paths.append(save_figure(fig, out / "collapsibility.png"))
 
     fig, ax = plt.subplots(figsize=(10, 3.5))
     if script_vx is not None:
@@ -89,7 +90,7 @@ def plot_perception(
     ax.legend(fontsize=8)
     ax.set_title("Reflex: operator command vs executed command")
     fig.tight_layout()
-    paths.append(_save(fig, out / "reflex.png"))
+    paths.append(save_figure(fig, out / "reflex.png"))
 
     if "k_hat_FL_n_m" in cols:
         fig, axes = plt.subplots(2, 2, figsize=(11, 6), sharex=True)
@@ -114,11 +115,5 @@ def plot_perception(
         axes[1, 0].legend(fontsize=8)
         fig.suptitle("Stiffness k = F/Δx vs collapsibility from the digital double")
         fig.tight_layout()
-        paths.append(_save(fig, out / "stiffness_vs_collapsibility.png"))
+        paths.append(save_figure(fig, out / "stiffness_vs_collapsibility.png"))
     return paths
-
-
-def _save(fig, path: Path) -> Path:
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path

@@ -12,6 +12,7 @@ import numpy as np
 
 from ddouble.data.table_log import TableLog
 from ddouble.double.summary import pearson
+from ddouble.report.figures import save_figure
 from ddouble.robot import a1_constants as a1
 
 
@@ -60,7 +61,7 @@ def _discrepancy_image(log: TableLog, t: np.ndarray, path: Path) -> Path:
         axes[1].legend(fontsize=8)
     axes[1].set_xlabel("time [s]")
     fig.tight_layout()
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def _fr_hip(log: TableLog, t: np.ndarray, path: Path) -> Path:
@@ -78,7 +79,7 @@ def _fr_hip(log: TableLog, t: np.ndarray, path: Path) -> Path:
     axes[0].legend(fontsize=8)
     axes[1].set_xlabel("time [s]")
     fig.tight_layout()
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def _loop_times(log: TableLog, path: Path) -> Path:
@@ -93,7 +94,7 @@ def _loop_times(log: TableLog, path: Path) -> Path:
     ax.set_ylabel("count (logged steps)")
     ax.legend(fontsize=8)
     fig.tight_layout()
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def _ground_truth(log: TableLog, t: np.ndarray, path: Path) -> Path:
@@ -105,10 +106,4 @@ def _ground_truth(log: TableLog, t: np.ndarray, path: Path) -> Path:
     ax.set_ylabel("collapsibility")
     ax.legend(fontsize=8, ncol=4)
     fig.tight_layout()
-    return _save(fig, path)
-
-
-def _save(fig, path: Path) -> Path:
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)

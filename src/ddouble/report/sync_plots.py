@@ -12,6 +12,7 @@ import numpy as np
 
 from ddouble.data.table_log import TableLog
 from ddouble.double.summary import pearson
+from ddouble.report.figures import save_figure
 
 
 def plot_assessment(
@@ -35,7 +36,7 @@ def plot_assessment(
     ax.set_ylabel("logged steps")
     ax.legend(fontsize=8)
     fig.tight_layout()
-    paths.append(_save(fig, out / "loop_times.png"))
+    paths.append(save_figure(fig, out / "loop_times.png"))
     # Fig. 6: FR hip joint, 1 s window, both modes.
     fig, axes = plt.subplots(2, 2, figsize=(12, 6), sharex=True)
     for j, mode in enumerate(("sync", "nosync")):
@@ -58,7 +59,7 @@ def plot_assessment(
     for ax in axes[1]:
         ax.set_xlabel("time [s]")
     fig.tight_layout()
-    paths.append(_save(fig, out / "fr_hip_sync_vs_nosync.png"))
+    paths.append(save_figure(fig, out / "fr_hip_sync_vs_nosync.png"))
     # Step lag histogram.
     fig, ax = plt.subplots(figsize=(8, 3.5))
     for mode in ("sync", "nosync"):
@@ -74,11 +75,5 @@ def plot_assessment(
     ax.set_ylabel("pairs")
     ax.legend(fontsize=8)
     fig.tight_layout()
-    paths.append(_save(fig, out / "step_lag.png"))
+    paths.append(save_figure(fig, out / "step_lag.png"))
     return paths
-
-
-def _save(fig, path: Path) -> Path:
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path

@@ -11,6 +11,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from ddouble.data.table_log import TableLog
+from ddouble.report.figures import save_figure
 from ddouble.robot import a1_constants as a1
 
 
@@ -39,7 +40,7 @@ def plot_walk(log: TableLog, out_dir: str | Path) -> list[Path]:
     axes[2].legend(loc="lower right", fontsize=8)
     fig.suptitle("Velocity tracking (heading frame)")
     fig.tight_layout()
-    paths.append(_save(fig, out / "velocity.png"))
+    paths.append(save_figure(fig, out / "velocity.png"))
 
     fig, axes = plt.subplots(2, 1, figsize=(10, 5.5), sharex=True)
     axes[0].plot(t, log.column("cmd_body_height_m"), "k--", lw=1, label="commanded")
@@ -54,7 +55,7 @@ def plot_walk(log: TableLog, out_dir: str | Path) -> list[Path]:
     axes[1].legend(fontsize=8)
     fig.suptitle("Body height and attitude")
     fig.tight_layout()
-    paths.append(_save(fig, out / "height_attitude.png"))
+    paths.append(save_figure(fig, out / "height_attitude.png"))
 
     fig, axes = plt.subplots(4, 1, figsize=(10, 8), sharex=True)
     for ax, leg, paper in zip(axes, a1.LEGS, a1.PAPER_LEG_NAMES, strict=True):
@@ -68,11 +69,5 @@ def plot_walk(log: TableLog, out_dir: str | Path) -> list[Path]:
     axes[-1].set_xlabel("time [s]")
     fig.suptitle("Foot forces and the contact schedule")
     fig.tight_layout()
-    paths.append(_save(fig, out / "foot_forces.png"))
+    paths.append(save_figure(fig, out / "foot_forces.png"))
     return paths
-
-
-def _save(fig, path: Path) -> Path:
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
