@@ -64,3 +64,30 @@ def test_real_loop_period_option(command: str) -> None:
     assert parser.parse_args([command, *extra, "--real-loop-ms", "2.2"]).real_loop_ms == 2.2
     with pytest.raises(SystemExit):
         parser.parse_args([command, *extra, "--real-loop-ms", "-1"])
+
+
+def test_grant_wait_and_anchor_options() -> None:
+    parser = build_parser()
+    # The split-deployment double polls; a run on one machine blocks (see grant_wait).
+    assert parser.parse_args(["double", "--connect", "h:1"]).grant_wait == "poll"
+    assert parser.parse_args(["run"]).grant_wait == "block"
+    assert parser.parse_args(["run", "--grant-wait", "poll"]).grant_wait == "poll"
+    assert parser.parse_args(["run"]).anchor_every is None
+    assert parser.parse_args(["run", "--anchor-every", "0.5"]).anchor_every == 0.5
+    for bad in (
+        ["run", "--grant-wait", "spin"],
+        ["double", "--connect", "h:1", "--anchor-every", "0"],
+    ):
+        with pytest.raises(SystemExit):
+            parser.parse_args(bad)
+
+
+def test_lockstep_run_with_re_anchoring_reports_its_moves(capsys) -> None:
+    import json
+
+    argv = ["run", "--lockstep", "--scenario", "flat", "--duration", "1.2", "--json"]
+    assert main([*argv, "--anchor-every", "0.5"]) == 0
+    out = capsys.readouterr().out
+    summary = json.loads(out[out.index("{") :])
+    assert summary["anchors"] == 2 and summary["anchor_put_off"] == 0
+    assert summary["true_xy_gap_end_m"] < 0.05 and summary["est_xy_gap_end_m"] < 0.05

@@ -65,9 +65,14 @@ def summarize_run(log: TableLog, events: list, sync: bool, lockstep: bool) -> di
 def position_gaps(log: TableLog) -> dict[str, float]:
     """How far apart real robot and double are horizontally (m): between their position
     estimates (known on every real side), and between their true positions where the real
-    side knows its own (a simulated real robot; a real A1 reports zeros)."""
+    side knows its own (a simulated real robot; a real A1 reports zeros).  Empty for a
+    log without those columns."""
     out: dict[str, float] = {}
+    columns = set(log.columns())
     for kind in ("est", "true"):
+        names = [f"{side}_{kind}_{axis}_m" for side in ("real", "double") for axis in "xy"]
+        if not columns.issuperset(names):
+            continue  # a log without positions (older recordings, synthetic logs)
         real_x, real_y = log.column(f"real_{kind}_x_m"), log.column(f"real_{kind}_y_m")
         if kind == "true" and not (np.any(real_x) or np.any(real_y)):
             continue
