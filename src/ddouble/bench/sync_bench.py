@@ -412,9 +412,10 @@ def _child_figures(run_dirs: set[str], name: str) -> dict[str, Any]:
 
 
 def bench_session(
-    duration_s: float = 4.0, scenario: str = "flat", grant_wait: str = "poll"
+    duration_s: float = 4.0, scenario: str = "flat", grant_wait: str = "block"
 ) -> dict:
-    """Did both sides of a real ``run_session`` sustain the control rate?"""
+    """Did both sides of a real ``run_session`` sustain the control rate?  (``grant_wait``:
+    as ``ddouble run`` by default, a blocking double.)"""
     from ddouble.double.record import mean_period_ms
     from ddouble.double.session import SessionConfig, run_session
 
