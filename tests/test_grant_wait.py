@@ -210,3 +210,14 @@ def test_a_stream_of_steps_is_granted_in_order_while_polling(session) -> None:
     publisher.join()
     assert got == sorted(got) and got[-1] == 39
     assert double.clock.period_s < 0.02  # learnt from the receipts, near the 2 ms pace
+
+
+def test_wait_readable_beyond_select_s_descriptor_limit(session, monkeypatch) -> None:
+    from ddouble.sync import client
+
+    _, real, double = session
+    monkeypatch.setattr(client, "_SELECT_FD_LIMIT", 0)  # as if the descriptor were ≥ 1024
+    assert not double.conn.wait_readable(0.01)
+    real.send(state(0, 1.0))
+    assert double.conn.wait_readable(2.0)
+    assert isinstance(double.conn.recv(1.0), P.Grant)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import collections
 import contextlib
+import math
 import os
 import select
 import socket
@@ -13,6 +14,9 @@ from dataclasses import dataclass
 
 from ddouble.sync import protocol as P
 from ddouble.sync.grant_wait import BLOCK, GrantClock, GrantWait
+
+#: select() watches descriptors below FD_SETSIZE only (1024 on Linux).
+_SELECT_FD_LIMIT = 1024
 
 
 def parse_address(text: str) -> tuple[str, int]:
@@ -96,11 +100,16 @@ class Connection:
         resolution, where a socket timeout rounds up to whole milliseconds)."""
         if self._pending:
             return True
+        timeout_s = max(timeout_s, 0.0)
         try:
-            readable, _, _ = select.select((self.sock,), (), (), max(timeout_s, 0.0))
-        except (OSError, ValueError) as exc:
+            if self.sock.fileno() < _SELECT_FD_LIMIT:
+                return bool(select.select((self.sock,), (), (), timeout_s)[0])
+            # select() cannot watch this descriptor: poll(), to the millisecond.
+            poller = select.poll()
+            poller.register(self.sock, select.POLLIN)
+            return bool(poller.poll(math.ceil(timeout_s * 1e3)))
+        except OSError as exc:
             raise ConnectionError(f"synchronizer connection lost: {exc}") from exc
-        return bool(readable)
 
     def spin(self, until_s: float) -> P.Message | None:
         """Poll without sleeping until a message arrives (returned) or ``time.monotonic()``
