@@ -3,13 +3,14 @@ DoubleLink receiving grants before, inside and after the window."""
 
 from __future__ import annotations
 
+import socket
 import threading
 import time
 
 import pytest
 
 from ddouble.sync import protocol as P
-from ddouble.sync.client import DoubleLink, ObserverLink
+from ddouble.sync.client import Connection, DoubleLink, ObserverLink
 from ddouble.sync.grant_wait import (
     BLOCK,
     GRANT_WAITS,
@@ -95,7 +96,7 @@ def test_grant_wait_choices() -> None:
 
 
 @pytest.mark.parametrize("field", ["spin_before_s", "spin_after_s"])
-@pytest.mark.parametrize("value", [-1e-6, 0.5, float("nan")])
+@pytest.mark.parametrize("value", [-1e-6, 0.5, float("nan")])  # 0.5 s: a busy loop
 def test_grant_wait_refuses_windows_out_of_range(field: str, value: float) -> None:
     with pytest.raises(ValueError, match=field):
         GrantWait(**{field: value})
@@ -126,11 +127,13 @@ def _publish_later(real: RawPeer, step: int, delay_s: float) -> threading.Timer:
 
 def test_a_due_grant_is_received_by_polling(session) -> None:
     _, real, double = session
-    double.clock.observe(-1, time.monotonic())  # grant 0 due one period from now
-    timer = _publish_later(real, 0, 0.005)  # inside the 11 ms window
+    double.wait = GrantWait(0.001, 0.08)  # an 80 ms polling window after the due time
+    double.clock.observe(-1, time.monotonic() - T)  # grant 0 due now
+    timer = _publish_later(real, 0, 0.02)
     assert double.request(0, timeout_s=5.0) == 0
     timer.join()
-    assert double.spin_s_total > 0.0
+    # Received while polling: polled for about the 20 ms it took, not the whole window.
+    assert 0.0 < double.spin_s_total < 0.06
 
 
 def test_a_grant_before_the_window_is_received_sleeping(session) -> None:
@@ -157,20 +160,50 @@ def test_commands_arriving_while_polling_are_kept(session) -> None:
     obs = ObserverLink("127.0.0.1", srv.port)
     try:
         wait_until(lambda: len(srv.server.observers) == 1)
-        double.clock.observe(-1, time.monotonic())
+        double.wait = GrantWait(0.001, 0.08)
+        double.clock.observe(-1, time.monotonic() - T)
 
         def later() -> None:
             real.send(P.CommandMsg(0, 0.4, 0.0, 0.0, 0.28))
-            time.sleep(0.002)
+            time.sleep(0.005)
             real.send(state(0, 1.0))
 
-        timer = threading.Timer(0.003, later)
+        timer = threading.Timer(0.01, later)
         timer.start()
         assert double.request(0, timeout_s=5.0) == 0
         timer.join()
+        assert 0.0 < double.spin_s_total < 0.06  # the command came while polling
         assert double.command_at(0).vx_m_s == 0.4
     finally:
         obs.close()
+
+
+@pytest.mark.parametrize("due_in_s", [10.0, 0.0, -1.0], ids=["sleeping", "polling", "blocking"])
+def test_no_grant_returns_none_at_the_timeout_whatever_the_prediction(session, due_in_s) -> None:
+    _, _, double = session
+    double.wait = GrantWait(0.001, 0.05)
+    double.clock.observe(-1, time.monotonic() + due_in_s - T)
+    t0 = time.monotonic()
+    assert double.request(0, timeout_s=0.3) is None
+    assert time.monotonic() - t0 < 2.0  # not the 10 s of a prediction past the deadline
+
+
+def test_a_send_never_runs_on_a_socket_a_read_left_non_blocking() -> None:
+    # A peer that takes the connection and never reads: the send buffer fills up.
+    lsock = socket.create_server(("127.0.0.1", 0))
+    lsock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
+    accepted = []
+    threading.Thread(target=lambda: accepted.append(lsock.accept()), daemon=True).start()
+    conn = Connection("127.0.0.1", lsock.getsockname()[1], P.Hello(P.Role.DOUBLE), timeout_s=0.3)
+    try:
+        assert conn.recv(0.0) is None  # a read that does not wait at all
+        frame = state(1, 2.0, 200)
+        with pytest.raises(ConnectionError, match=r"cannot send.*TimeoutError"):
+            for _ in range(10_000):  # a full buffer: a timeout, never a half-written frame
+                conn.send(frame)
+    finally:
+        conn.sock.close()
+        lsock.close()
 
 
 @pytest.mark.parametrize("wait", [POLL, BLOCK], ids=["poll", "block"])

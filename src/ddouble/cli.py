@@ -7,7 +7,10 @@ import json
 import math
 import sys
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:  # the commands import their packages lazily (a fast --help)
+    from ddouble.double.anchor import AnchorConfig
 
 
 def _finite_float(text: str) -> float:
@@ -252,7 +255,7 @@ def _add_anchor_arg(p: argparse.ArgumentParser) -> None:
     )
 
 
-def _anchor(args: argparse.Namespace):
+def _anchor(args: argparse.Namespace) -> AnchorConfig | None:
     from ddouble.double.anchor import AnchorConfig
 
     return None if args.anchor_every is None else AnchorConfig(every_s=args.anchor_every)
@@ -477,8 +480,9 @@ def _cmd_run(args: argparse.Namespace) -> int:
             print(f"ddouble run: error: {exc}", file=sys.stderr)
             return 2
         log, events = res.log, res.events
-        double_figures = res.side_figures.get("double", {})
-        anchor_figures = {k: v for k, v in double_figures.items() if k.startswith("anchor")}
+        from ddouble.double.summary import anchor_figures as double_anchor_figures
+
+        anchor_figures = double_anchor_figures(res.side_figures.get("double", {}))
     from ddouble.double.summary import summarize_run
 
     summary = summarize_run(log, events, sync=not args.no_sync, lockstep=args.lockstep)

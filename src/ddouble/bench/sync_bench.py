@@ -68,7 +68,10 @@ class _Sock:
 
     def next(self, poll: bool = False) -> P.Message:
         """The next message; ``poll``: without sleeping (as the double waits for a grant
-        that is due, :mod:`ddouble.sync.grant_wait`)."""
+        that is due, :mod:`ddouble.sync.grant_wait`).  Either way TimeoutError after the
+        socket's timeout (10 s)."""
+        timeout = self.sock.gettimeout()
+        deadline = time.monotonic() + timeout
         if poll:
             self.sock.setblocking(False)
         try:
@@ -76,13 +79,17 @@ class _Sock:
                 try:
                     data = self.sock.recv(1 << 16)
                 except BlockingIOError:
+                    if time.monotonic() > deadline:
+                        raise TimeoutError(
+                            f"nothing from the synchronizer in {timeout} s"
+                        ) from None
                     continue
                 if not data:
                     raise ConnectionError("synchronizer closed the connection")
                 self.pending += self.reader.feed(data)
         finally:
             if poll:
-                self.sock.settimeout(10)
+                self.sock.settimeout(timeout)
         msg = self.pending.pop(0)
         if isinstance(msg, P.Error):
             raise ConnectionError(f"synchronizer refused: {msg.reason}")

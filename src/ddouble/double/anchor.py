@@ -20,12 +20,22 @@ off until the feet are clear of it; on a uniform slope the move follows the surf
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
+from ddouble.robot import a1_constants as a1
+from ddouble.robot.interface import RobotInterface
 from ddouble.sync import protocol as P
 
+if TYPE_CHECKING:  # sides imports the controller and the simulators: only for the type
+    from ddouble.double.sides import Side
+
 _EST_NAMES = ("est_x_m", "est_y_m")
+#: Where the ground is sampled around a foot's centre: the centre and four points a foot
+#: radius plus 1 cm away (a foot near an edge touches the box's side when moved onto it).
+_R = a1.FOOT_RADIUS_M + 0.01
+_FOOT_SAMPLES = ((0.0, 0.0), (_R, 0.0), (-_R, 0.0), (0.0, _R), (0.0, -_R))
 
 
 @dataclass(frozen=True)
@@ -75,12 +85,19 @@ class Anchor:
         control_rate_hz: the control rate (turns ``every_s`` into steps).
         real_extras, double_extras: the extras names of the two sides' states (both must
             carry ``est_x_m`` and ``est_y_m``).
+        start_step: the double's first step (the first move is due ``every_s`` later).
+
+    Attributes:
+        records: the moves made.
+        put_off: how many times a due move had to wait (once per wait, however many
+            steps it lasted).
     """
 
     config: AnchorConfig
     control_rate_hz: float
     real_extras: tuple[str, ...]
     double_extras: tuple[str, ...]
+    start_step: int = 0
     records: list[AnchorRecord] = field(default_factory=list)
     put_off: int = 0
 
@@ -92,7 +109,8 @@ class Anchor:
         self.every_steps = max(1, round(self.config.every_s * self.control_rate_hz))
         self._real_ix = [self.real_extras.index(n) for n in _EST_NAMES]
         self._double_ix = [self.double_extras.index(n) for n in _EST_NAMES]
-        self._last_step = 0
+        self._last_step = self.start_step
+        self._waiting = False  # the due move was put off at the last attempt
 
     def due(self, step: int) -> bool:
         """Whether a re-anchoring is due before control step ``step``."""
@@ -116,7 +134,7 @@ class Anchor:
             d = d * (self.config.max_shift_m / norm)
         return d
 
-    def apply(self, side, step: int, real: P.State, double: P.State) -> AnchorRecord | None:
+    def apply(self, side: Side, step: int, real: P.State, double: P.State) -> AnchorRecord | None:
         """Move ``side`` (the double's :class:`~ddouble.double.sides.Side`) before control
         step ``step`` by the offset of ``real`` and ``double`` (states of one earlier step).
 
@@ -128,32 +146,40 @@ class Anchor:
         dx, dy = self.offset_xy(real, double).tolist()
         dz = self._height_change(side.robot, dx, dy)
         if dz is None:
-            self.put_off += 1
+            self.put_off += not self._waiting
+            self._waiting = True
             return None
+        self._waiting = False
         side.shift_world(np.array([dx, dy, dz]))
         record = AnchorRecord(step, double.step, (dx, dy, dz))
         self.records.append(record)
         self._last_step = step
         return record
 
-    def _height_change(self, robot, dx: float, dy: float) -> float | None:
+    def _height_change(self, robot: RobotInterface, dx: float, dy: float) -> float | None:
         """How much the ground under the feet rises with the move (m), or None if it does
-        not rise alike under all four (a foot would cross an edge)."""
+        not rise alike under the whole of every foot (one would cross an edge).
+
+        The ground is sampled at each foot's centre and a foot radius (plus a margin)
+        around it, before and after the move.  A robot without a terrain or foot
+        positions is taken to stand on flat ground.
+        """
         terrain = getattr(robot, "terrain", None)
         feet_fn = getattr(robot, "foot_positions_world", None)
         if terrain is None or feet_fn is None:
             return 0.0
-        feet = feet_fn()
+        h = terrain.nominal_height
         rises = [
-            terrain.nominal_height(x + dx, y + dy) - terrain.nominal_height(x, y)
-            for x, y in feet[:, :2].tolist()
+            h(x + ox + dx, y + oy + dy) - h(x + ox, y + oy)
+            for x, y in feet_fn()[:, :2].tolist()
+            for ox, oy in _FOOT_SAMPLES
         ]
         if max(rises) - min(rises) > self.config.height_tolerance_m:
             return None
         return sum(rises) / len(rises)
 
     def figures(self) -> dict[str, float | int]:
-        """Summary: how many moves, how far in total and at most (m), how many put off."""
+        """Summary: how many moves, how far in total and at most (m), how often one waited."""
         shifts = [float(np.hypot(r.offset_m[0], r.offset_m[1])) for r in self.records]
         return {
             "anchors": len(self.records),

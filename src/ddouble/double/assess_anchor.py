@@ -22,8 +22,8 @@ import numpy as np
 from ddouble.data.table_log import TableLog
 from ddouble.double.anchor import AnchorConfig
 from ddouble.double.lockstep import LockstepConfig, run_lockstep
-from ddouble.double.summary import position_gaps
-from ddouble.sim.scenario import load_scenario
+from ddouble.double.summary import position_gaps, xy_gap
+from ddouble.sim.scenario import Scenario, load_scenario
 
 #: Discrepancy channels compared while the real robot crosses the step.
 STEP_CHANNELS = (
@@ -69,7 +69,7 @@ class AnchorAssessConfig:
         return (self.step_x_m + STEP_WINDOW_M + 0.5) / SPEED_M_S + 1.0
 
 
-def _cases(cfg: AnchorAssessConfig):
+def _cases(cfg: AnchorAssessConfig) -> dict[str, Scenario]:
     flat = load_scenario("flat", [f"duration_s={cfg.flat_duration_s}"])
     step = load_scenario(
         "step6cm",
@@ -124,11 +124,7 @@ def _step_figures(log: TableLog, step_x_m: float, name: str) -> dict[str, float]
     rows = crossing(log, step_x_m)
     if not rows.any():
         raise RuntimeError(f"{name}: the real robot never reached the step at x = {step_x_m} m")
-    gap = np.hypot(
-        log.column("real_true_x_m") - log.column("double_true_x_m"),
-        log.column("real_true_y_m") - log.column("double_true_y_m"),
-    )
-    out = {f"{name}_true_xy_gap_at_step_m": float(gap[rows].mean())}
+    out = {f"{name}_true_xy_gap_at_step_m": float(xy_gap(log, "true")[rows].mean())}
     for col in STEP_CHANNELS:
         values = np.abs(log.column(col)[rows])
         out[f"{name}_{col}_mean_abs"] = float(values.mean())

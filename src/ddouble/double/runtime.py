@@ -250,15 +250,16 @@ def run_double_side(cfg: DoubleSideConfig) -> dict[str, Any]:
         link.close()
         side.close()
         raise TimeoutError("no START from the synchronizer within 60 s")
-    shadow = None
-    if cfg.anchor is not None:
-        shadow = _Shadow(Anchor(cfg.anchor, rate, REAL_EXTRAS, DOUBLE_EXTRAS), cfg)
+    shadow: _Shadow | None = None
     n, granted = start, start - 1
     period = cfg.loop_period_s or 1.0 / rate
     t0 = time.monotonic()
     command = cfg.spec.scenario.command_at(0.0)
     frame: P.State | None = None  # the last step's state, when it waits to go with READY
     try:
+        if cfg.anchor is not None:
+            anchor = Anchor(cfg.anchor, rate, REAL_EXTRAS, DOUBLE_EXTRAS, start_step=start)
+            shadow = _Shadow(anchor, cfg)
         while not stop.requested and (cfg.max_steps is None or n < start + cfg.max_steps):
             if cfg.sync:
                 if n > granted:
@@ -311,17 +312,24 @@ class _Shadow:
 
     def __init__(self, anchor: Anchor, cfg: DoubleSideConfig) -> None:
         self.anchor = anchor
-        self.link = ObserverLink(cfg.host, cfg.port, cfg.token)
+        self.link: ObserverLink | None = ObserverLink(cfg.host, cfg.port, cfg.token)
         self.latest: P.Pair | None = None
 
     def maybe_anchor(self, side: Side, step: int) -> None:
-        with contextlib.suppress(ConnectionError):  # no pairs: the double just does not move
-            while (msg := self.link.recv(0.0)) is not None:
-                if isinstance(msg, P.Pair) and self.anchor.usable(msg.double):
-                    self.latest = msg
+        """Take the pairs that arrived; before control step ``step``, move ``side`` if a
+        move is due and a pair since the last one is at hand."""
+        if self.link is not None:
+            try:
+                while (msg := self.link.recv(0.0)) is not None:
+                    if isinstance(msg, P.Pair) and self.anchor.usable(msg.double):
+                        self.latest = msg
+            except ConnectionError:  # no more pairs: the double is simply not moved again
+                self.close()
         if self.latest is not None and self.anchor.due(step):
             if self.anchor.apply(side, step, self.latest.real, self.latest.double):
                 self.latest = None
 
     def close(self) -> None:
-        self.link.close()
+        if self.link is not None:
+            self.link.close()
+            self.link = None

@@ -62,6 +62,15 @@ def summarize_run(log: TableLog, events: list, sync: bool, lockstep: bool) -> di
     return out
 
 
+def xy_gap(log: TableLog, kind: str) -> np.ndarray:
+    """Horizontal distance (m) between real robot and double per row, from their ``true``
+    or ``est`` (estimated) positions."""
+    return np.hypot(
+        log.column(f"real_{kind}_x_m") - log.column(f"double_{kind}_x_m"),
+        log.column(f"real_{kind}_y_m") - log.column(f"double_{kind}_y_m"),
+    )
+
+
 def position_gaps(log: TableLog) -> dict[str, float]:
     """How far apart real robot and double are horizontally (m): between their position
     estimates (known on every real side), and between their true positions where the real
@@ -73,12 +82,15 @@ def position_gaps(log: TableLog) -> dict[str, float]:
         names = [f"{side}_{kind}_{axis}_m" for side in ("real", "double") for axis in "xy"]
         if not columns.issuperset(names):
             continue  # a log without positions (older recordings, synthetic logs)
-        real_x, real_y = log.column(f"real_{kind}_x_m"), log.column(f"real_{kind}_y_m")
-        if kind == "true" and not (np.any(real_x) or np.any(real_y)):
+        real = log.column(f"real_{kind}_x_m"), log.column(f"real_{kind}_y_m")
+        if kind == "true" and not (np.any(real[0]) or np.any(real[1])):
             continue
-        gap = np.hypot(
-            real_x - log.column(f"double_{kind}_x_m"), real_y - log.column(f"double_{kind}_y_m")
-        )
+        gap = xy_gap(log, kind)
         out[f"{kind}_xy_gap_end_m"] = float(gap[-1])
         out[f"{kind}_xy_gap_max_m"] = float(gap.max())
     return out
+
+
+def anchor_figures(double_figures: dict[str, Any]) -> dict[str, Any]:
+    """The re-anchoring figures among those the double reported (none when it was off)."""
+    return {k: v for k, v in double_figures.items() if k.startswith("anchor")}

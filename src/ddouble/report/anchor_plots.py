@@ -9,20 +9,13 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
-import numpy as np
 
 from ddouble.data.table_log import TableLog
 from ddouble.double.assess_anchor import crossing
+from ddouble.double.summary import xy_gap
 from ddouble.report.figures import save_figure
 
 _MODES = (("off", "no re-anchoring", "tab:red"), ("on", "re-anchored", "tab:blue"))
-
-
-def _gap(log: TableLog, kind: str) -> np.ndarray:
-    return np.hypot(
-        log.column(f"real_{kind}_x_m") - log.column(f"double_{kind}_x_m"),
-        log.column(f"real_{kind}_y_m") - log.column(f"double_{kind}_y_m"),
-    )
 
 
 def plot_anchor_assessment(
@@ -36,9 +29,9 @@ def plot_anchor_assessment(
     for mode, label, color in _MODES:
         log = logs[f"flat_{mode}"]
         t = log.column("time_s")
-        ax.plot(t, 100 * _gap(log, "true"), color=color, label=f"{label}: true positions")
+        ax.plot(t, 100 * xy_gap(log, "true"), color=color, label=f"{label}: true positions")
         ax.plot(
-            t, 100 * _gap(log, "est"), color=color, ls="--", lw=0.8, label=f"{label}: estimates"
+            t, 100 * xy_gap(log, "est"), color=color, ls="--", lw=0.8, label=f"{label}: estimates"
         )
     ax.set_xlabel("time [s]")
     ax.set_ylabel("real − double, horizontal [cm]")

@@ -8,9 +8,10 @@ import matplotlib
 
 matplotlib.use("Agg")  # headless: no display on CI machines or robots
 import matplotlib.pyplot as plt
+from matplotlib.figure import Figure
 
 
-def save_figure(fig, path: Path) -> Path:
+def save_figure(fig: Figure, path: Path) -> Path:
     """Write ``fig`` to ``path`` as PNG (110 dpi), close it and return the path."""
     fig.savefig(path, dpi=110)
     plt.close(fig)

@@ -34,7 +34,7 @@ import numpy as np
 from ddouble.data.table_log import TableLog
 from ddouble.double.discrepancy import STATE_NAMES
 from ddouble.double.session import SessionConfig, SessionResult, run_session
-from ddouble.double.summary import summarize_run
+from ddouble.double.summary import anchor_figures, summarize_run
 from ddouble.perception.stiffness import StiffnessEstimator, stiffness_mae_percent
 from ddouble.robot import a1_constants as a1
 from ddouble.sim.terrain import RIGID_STIFFNESS_N_M
@@ -211,6 +211,8 @@ def perception_summary(
     """Figures of a run with the estimator (see the module docstring for definitions)."""
     events = session.events if session is not None else []
     out = summarize_run(log, events, sync=True, lockstep=False)
+    if session is not None:
+        out.update(anchor_figures(session.side_figures.get("double", {})))
     if len(log) == 0:
         return out
     t = log.column("time_s")

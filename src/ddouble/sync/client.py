@@ -51,9 +51,16 @@ class CommandHistory:
 
 
 class Connection:
-    """A TCP connection speaking the sync protocol (blocking socket, TCP_NODELAY)."""
+    """A TCP connection speaking the sync protocol (blocking socket, TCP_NODELAY).
+
+    Between calls the socket rests with a timeout of ``timeout_s`` (s): a read that waits
+    less, or not at all, puts it back, so that a send never runs on a non-blocking socket
+    (which could write part of a frame) and a stalled synchronizer fails it after
+    ``timeout_s`` with ConnectionError.
+    """
 
     def __init__(self, host: str, port: int, hello: P.Hello, timeout_s: float = 5.0) -> None:
+        self.timeout_s = timeout_s
         try:
             self.sock = socket.create_connection((host, port), timeout=timeout_s)
         except OSError as exc:
@@ -68,32 +75,40 @@ class Connection:
         """Send messages in one write (one wake-up of the synchronizer, not one each)."""
         data = b"".join(P.encode(m) for m in msgs)
         with self._send_lock:
-            self.sock.sendall(data)
+            try:
+                self.sock.sendall(data)
+            except OSError as exc:  # a timeout too: the synchronizer stopped reading
+                raise ConnectionError(f"cannot send to the synchronizer: {exc!r}") from exc
 
     def recv(self, timeout_s: float | None) -> P.Message | None:
         """Next message, or None on timeout; raises ConnectionError when closed or refused
         (an ERROR from the synchronizer, wherever it sits in the stream)."""
         if self._pending:
             return self._checked(self._pending.pop(0))
-        self.sock.settimeout(timeout_s)
+        sock = self.sock
+        sock.settimeout(timeout_s)
         deadline = None if timeout_s is None else time.monotonic() + timeout_s
-        while True:
-            try:
-                data = self.sock.recv(65536)
-            except (TimeoutError, BlockingIOError):
-                return None
-            except OSError as exc:
-                raise ConnectionError(f"synchronizer connection lost: {exc}") from exc
-            if not data:
-                raise ConnectionError("synchronizer closed the connection")
-            self._pending.extend(self.reader.feed(data))
-            if self._pending:
-                return self._checked(self._pending.pop(0))
-            if deadline is not None:
-                remaining = deadline - time.monotonic()
-                if remaining <= 0:
+        try:
+            while True:
+                try:
+                    data = sock.recv(65536)
+                except (TimeoutError, BlockingIOError):
                     return None
-                self.sock.settimeout(remaining)
+                except OSError as exc:
+                    raise ConnectionError(f"synchronizer connection lost: {exc}") from exc
+                if not data:
+                    raise ConnectionError("synchronizer closed the connection")
+                self._pending.extend(self.reader.feed(data))
+                if self._pending:
+                    return self._checked(self._pending.pop(0))
+                if deadline is not None:
+                    remaining = deadline - time.monotonic()
+                    if remaining <= 0:
+                        return None
+                    sock.settimeout(remaining)
+        finally:
+            with contextlib.suppress(OSError):  # closed meanwhile: nothing to put back
+                sock.settimeout(self.timeout_s)
 
     def wait_readable(self, timeout_s: float) -> bool:
         """Whether a message is buffered or data arrives within ``timeout_s`` (s; µs
@@ -117,7 +132,6 @@ class Connection:
         if self._pending:
             return self._checked(self._pending.pop(0))
         sock = self.sock
-        timeout = sock.gettimeout()
         sock.setblocking(False)
         try:
             while True:
@@ -135,7 +149,8 @@ class Connection:
                 if self._pending:
                     return self._checked(self._pending.pop(0))
         finally:
-            sock.settimeout(timeout)
+            with contextlib.suppress(OSError):
+                sock.settimeout(self.timeout_s)
 
     @staticmethod
     def _checked(msg: P.Message) -> P.Message:
@@ -376,8 +391,8 @@ class DoubleLink:
         deadline = t0 + timeout_s
         due = self.clock.due(step) if self.wait.spins else None
         spin_from = spin_until = t0  # no prediction: block at once
-        if due is not None:
-            spin_from = due - self.wait.spin_before_s
+        if due is not None:  # (a prediction past the deadline does not stretch the wait)
+            spin_from = min(due - self.wait.spin_before_s, deadline)
             spin_until = min(due + self.wait.spin_after_s, deadline)
         try:
             while (now := time.monotonic()) < deadline:

@@ -32,11 +32,12 @@ class GrantWait:
     def __post_init__(self) -> None:
         for name in ("spin_before_s", "spin_after_s"):
             value = getattr(self, name)
-            if not 0.0 <= value <= 0.01:
-                raise ValueError(f"GrantWait.{name} must be within [0, 0.01] s, got {value!r}")
+            if not 0.0 <= value <= 0.1:  # longer polling is a busy loop, not a window
+                raise ValueError(f"GrantWait.{name} must be within [0, 0.1] s, got {value!r}")
 
     @property
     def spins(self) -> bool:
+        """Whether this wait polls at all (else it always blocks)."""
         return self.spin_before_s > 0.0 or self.spin_after_s > 0.0
 
 
