@@ -124,15 +124,29 @@ def test_states_of_different_steps_or_non_finite_estimates_are_refused() -> None
         anchor.offset_xy(real, double)
 
 
-def test_a_move_across_a_step_edge_is_put_off() -> None:
-    # A foot 5 mm before the edge of a 6 cm box; the move (1 cm forward) would put it on top.
-    box = Box(center_xy_m=(0.335, -0.13), size_m=(0.3, 0.3, 0.06))
-    feet = [(0.18, 0.13), (0.18, -0.13), (-0.18, 0.13), (-0.18, -0.13)]
-    side = _Recorder(Terrain((box,)), feet)
+def test_a_move_near_a_step_edge_is_put_off() -> None:
+    # The FR foot's centre 2.5 cm before the edge of a 6 cm box: moved 1 cm towards it, its
+    # centre stays off the box but the foot (2 cm radius) would reach into the box's side.
+    box = Box(center_xy_m=(0.355, -0.13), size_m=(0.3, 0.3, 0.06))
     anchor = _anchor()
-    assert anchor.apply(side, 500, *_states(490, (1.01, 0.0), (1.0, 0.0))) is None
+    side = _Recorder(Terrain((box,)), FEET)
+    for step in (500, 501, 502):  # one wait, however many steps it lasts
+        assert anchor.apply(side, step, *_states(490, (1.01, 0.0), (1.0, 0.0))) is None
     assert side.moves == [] and anchor.figures()["anchor_put_off"] == 1
-    assert anchor.due(501)  # still due: tried again at the next step
+    assert anchor.due(503)  # still due
+    # The feet clear of the box (a stride later): the move is made.
+    clear = _Recorder(Terrain((box,)), [(x - 0.3, y) for x, y in FEET])
+    assert anchor.apply(clear, 503, *_states(495, (1.01, 0.0), (1.0, 0.0))) is not None
+    assert anchor.apply(side, 1003, *_states(995, (1.01, 0.0), (1.0, 0.0))) is None
+    assert anchor.figures()["anchor_put_off"] == 2  # a second wait
+    # 10 cm from the edge nothing is near: no wait.
+    far = _Recorder(Terrain((box,)), [(x - 0.085, y) for x, y in FEET])
+    assert anchor.apply(far, 1004, *_states(995, (1.01, 0.0), (1.0, 0.0))) is not None
+
+
+def test_the_first_move_is_due_a_period_after_the_start_step() -> None:
+    anchor = Anchor(AnchorConfig(every_s=1.0), RATE, REAL_EXTRAS, DOUBLE_EXTRAS, start_step=700)
+    assert not anchor.due(1199) and anchor.due(1200)
 
 
 def test_on_a_slope_the_move_follows_the_surface() -> None:
@@ -145,7 +159,13 @@ def test_on_a_slope_the_move_follows_the_surface() -> None:
 
 
 @pytest.mark.parametrize(
-    "kw", [{"every_s": 0.0}, {"max_shift_m": -1.0}, {"height_tolerance_m": float("nan")}]
+    "kw",
+    [
+        {"every_s": 0.0},
+        {"max_shift_m": -1.0},
+        {"height_tolerance_m": float("nan")},
+        {"edge_height_m": -0.01},
+    ],
 )
 def test_anchor_config_refuses_nonsense(kw: dict) -> None:
     with pytest.raises(ValueError, match=next(iter(kw))):

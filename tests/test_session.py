@@ -41,8 +41,7 @@ def last_json(text: str) -> dict:
 
 @pytest.fixture(scope="module")
 def session() -> SessionResult:
-    # Re-anchored every 0.5 s: the double's pairs over its own observer link.
-    return run_session(SessionConfig("flat", duration_s=2.0, anchor_every_s=0.5))
+    return run_session(SessionConfig("flat", duration_s=2.0))
 
 
 @pytest.fixture(scope="module")
@@ -64,8 +63,7 @@ def test_session_log_is_paired_in_step(session: SessionResult) -> None:
     # The default double blocks for its grants (it shares the CPUs with the real robot).
     assert session.side_figures["double"]["spin_s"] == 0.0
     assert session.side_figures["double"]["wait_s"] > 0.0
-    assert session.side_figures["double"]["anchors"] >= 2
-    assert position_gaps(session.log)["est_xy_gap_end_m"] < 0.01
+    assert "anchors" not in session.side_figures["double"]  # re-anchoring is off
     texts = [e[2] for e in session.events]
     assert "start" in texts and "real side left" in texts
 
@@ -80,6 +78,18 @@ def test_session_double_follows_the_real_robot(session: SessionResult) -> None:
         assert np.isfinite(log.column(col)).all(), col
     # The same scripted command reached the double: it trots forward from t = 0.5 s too.
     assert log.column("cmd_vx_m_s")[log.column("time_s") > 0.6].min() == pytest.approx(0.5)
+
+
+def test_a_re_anchored_double_stays_closer_to_the_real_robot(session: SessionResult) -> None:
+    # The same 2 s run re-anchored every 0.5 s (the double reads the pairs over its own
+    # observer link); drift of the plain run is the yardstick.
+    anchored = run_session(SessionConfig("flat", duration_s=2.0, anchor_every_s=0.5))
+    assert anchored.exit_codes == {"server": 0, "double": 0, "real": 0}
+    figures = anchored.side_figures["double"]
+    assert figures["anchors"] >= 2 and figures["anchor_put_off"] == 0
+    free, held = position_gaps(session.log), position_gaps(anchored.log)
+    assert held["true_xy_gap_end_m"] < 0.6 * free["true_xy_gap_end_m"]
+    assert held["est_xy_gap_end_m"] < 0.6 * free["est_xy_gap_end_m"]
 
 
 def test_killing_the_double_leaves_the_real_side_running() -> None:

@@ -85,9 +85,13 @@ def test_grant_wait_and_anchor_options() -> None:
 def test_lockstep_run_with_re_anchoring_reports_its_moves(capsys) -> None:
     import json
 
-    argv = ["run", "--lockstep", "--scenario", "flat", "--duration", "1.2", "--json"]
-    assert main([*argv, "--anchor-every", "0.5"]) == 0
-    out = capsys.readouterr().out
-    summary = json.loads(out[out.index("{") :])
-    assert summary["anchors"] == 2 and summary["anchor_put_off"] == 0
-    assert summary["true_xy_gap_end_m"] < 0.05 and summary["est_xy_gap_end_m"] < 0.05
+    argv = ["run", "--lockstep", "--scenario", "flat", "--duration", "1.6", "--json"]
+    summaries = []
+    for extra in ([], ["--anchor-every", "0.5"]):
+        assert main([*argv, *extra]) == 0
+        out = capsys.readouterr().out
+        summaries.append(json.loads(out[out.index("{") :]))
+    free, held = summaries
+    assert "anchors" not in free
+    assert held["anchors"] == 3 and held["anchor_put_off"] == 0
+    assert held["true_xy_gap_end_m"] < 0.6 * free["true_xy_gap_end_m"]

@@ -48,22 +48,26 @@ class AnchorConfig:
             re-anchorings (a jump of the estimate must not throw the double about).
         height_tolerance_m: the ground under every foot must change height by the same
             amount within this, m, or the move is put off.
+        edge_height_m: a change of ground height this large (m) within reach of a foot,
+            before or after the move, is an edge (a step's): the move is put off.  A
+            uniform slope stays well below it (7°: 7 mm across the 6 cm sampled).
     """
 
     every_s: float = 1.0
     max_shift_m: float = 0.05
     height_tolerance_m: float = 0.002
+    edge_height_m: float = 0.015
 
     def __post_init__(self) -> None:
         if not self.every_s > 0.0:
             raise ValueError(f"AnchorConfig.every_s must be positive, got {self.every_s!r}")
         if not self.max_shift_m > 0.0:
             raise ValueError(f"AnchorConfig.max_shift_m must be positive, got {self.max_shift_m!r}")
-        if not self.height_tolerance_m >= 0.0:
-            raise ValueError(
-                "AnchorConfig.height_tolerance_m must be non-negative, "
-                f"got {self.height_tolerance_m!r}"
-            )
+        for name in ("height_tolerance_m", "edge_height_m"):
+            if not getattr(self, name) >= 0.0:
+                raise ValueError(
+                    f"AnchorConfig.{name} must be non-negative, got {getattr(self, name)!r}"
+                )
 
 
 @dataclass
@@ -157,23 +161,26 @@ class Anchor:
         return record
 
     def _height_change(self, robot: RobotInterface, dx: float, dy: float) -> float | None:
-        """How much the ground under the feet rises with the move (m), or None if it does
-        not rise alike under the whole of every foot (one would cross an edge).
+        """How much the ground under the feet rises with the move (m), or None if the move
+        must wait: an edge within reach of a foot (before or after the move), or the feet
+        not rising alike.
 
-        The ground is sampled at each foot's centre and a foot radius (plus a margin)
-        around it, before and after the move.  A robot without a terrain or foot
-        positions is taken to stand on flat ground.
+        The ground is sampled at each foot's centre and a foot radius plus 1 cm around it.
+        A robot without a terrain or foot positions is taken to stand on flat ground.
         """
         terrain = getattr(robot, "terrain", None)
         feet_fn = getattr(robot, "foot_positions_world", None)
         if terrain is None or feet_fn is None:
             return 0.0
         h = terrain.nominal_height
-        rises = [
-            h(x + ox + dx, y + oy + dy) - h(x + ox, y + oy)
-            for x, y in feet_fn()[:, :2].tolist()
-            for ox, oy in _FOOT_SAMPLES
-        ]
+        rises = []
+        for x, y in feet_fn()[:, :2].tolist():
+            before = [h(x + ox, y + oy) for ox, oy in _FOOT_SAMPLES]
+            after = [h(x + ox + dx, y + oy + dy) for ox, oy in _FOOT_SAMPLES]
+            near = before + after
+            if max(near) - min(near) > self.config.edge_height_m:
+                return None
+            rises.append(after[0] - before[0])
         if max(rises) - min(rises) > self.config.height_tolerance_m:
             return None
         return sum(rises) / len(rises)
