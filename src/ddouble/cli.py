@@ -238,9 +238,9 @@ def _add_grant_wait_arg(p: argparse.ArgumentParser, default: str) -> None:
         choices=tuple(GRANT_WAITS),
         default=default,
         help="how the double waits for its grants: poll its socket in a short window around "
-        "the predicted arrival (a third to half less round trip, for about 5%% of a CPU; for a host "
-        "whose real robot runs elsewhere) or block (leaves the CPUs to a real robot's loop "
-        f"on the same machine) (default {default})",
+        "the predicted arrival (a third to half less round trip, for about 5%% of a CPU; "
+        "for a host whose real robot runs elsewhere) or block (leaves the CPUs to a real "
+        f"robot's loop on the same machine) (default {default})",
     )
 
 
