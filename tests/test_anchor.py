@@ -113,6 +113,16 @@ def test_a_long_move_is_clipped() -> None:
     assert anchor.figures()["anchor_shift_max_m"] == pytest.approx(0.05)
 
 
+def test_states_of_different_steps_give_no_move() -> None:
+    # An unsynchronized run pairs the real robot's state with the double's latest one.
+    anchor = _anchor()
+    side = _Recorder(Terrain(()), FEET)
+    real, _ = _states(490, (1.01, 0.0), (1.0, 0.0))
+    _, double = _states(497, (1.01, 0.0), (1.0, 0.0))
+    assert not anchor.usable(real, double)
+    assert anchor.apply(side, 500, real, double) is None and side.moves == []
+
+
 def test_states_of_different_steps_or_non_finite_estimates_are_refused() -> None:
     anchor = _anchor()
     real, _ = _states(10, (0.0, 0.0), (0.0, 0.0))

@@ -120,10 +120,11 @@ class Anchor:
         """Whether a re-anchoring is due before control step ``step``."""
         return step - self._last_step >= self.every_steps
 
-    def usable(self, double: P.State) -> bool:
-        """Whether a double state postdates the last move (an older one would count the
-        last move's offset again)."""
-        return double.step >= self._last_step
+    def usable(self, real: P.State, double: P.State) -> bool:
+        """Whether two states can give a move: both of one step (an unsynchronized run
+        pairs states of different steps), and that step not before the last move (an
+        older one would count the last move's offset again)."""
+        return real.step == double.step >= self._last_step
 
     def offset_xy(self, real: P.State, double: P.State) -> np.ndarray:
         """Real minus double estimated horizontal position (2,), m, clipped in length to
@@ -145,7 +146,7 @@ class Anchor:
         Returns the record, or None when the move was put off (the ground under the feet
         changes height unevenly) or ``double`` predates the last move.
         """
-        if not self.usable(double):
+        if not self.usable(real, double):
             return None
         dx, dy = self.offset_xy(real, double).tolist()
         dz = self._height_change(side.robot, dx, dy)

@@ -321,7 +321,7 @@ class _Shadow:
         if self.link is not None:
             try:
                 while (msg := self.link.recv(0.0)) is not None:
-                    if isinstance(msg, P.Pair) and self.anchor.usable(msg.double):
+                    if isinstance(msg, P.Pair) and self.anchor.usable(msg.real, msg.double):
                         self.latest = msg
             except ConnectionError:  # no more pairs: the double is simply not moved again
                 self.close()
