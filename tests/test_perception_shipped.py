@@ -86,4 +86,9 @@ def test_shipped_weights_carry_their_card():
     assert command.startswith("ddouble train --model cnn") and "--loss l1" in command
     card = json.loads(path.with_suffix(".json").read_text())
     assert card["command"] == command
-    assert command in path.with_suffix(".md").read_text()
+    # The JSON and Markdown cards say the same: config, data checksum, metrics, command.
+    assert card["config"] == config and card["data_checksum"] == meta["data_checksum"]
+    assert card["metrics"] == metrics
+    markdown = path.with_suffix(".md").read_text()
+    assert command in markdown and meta["data_checksum"] in markdown
+    assert f"test MAE {metrics['test_window_mae_pct']:.3f} %" in markdown

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import json
 import pickle
 import re
@@ -130,6 +131,11 @@ def test_model_card_records_split_normaliser_and_dataset(cnn_checkpoint, data_di
     assert card["parameters"] == 243_641
     md = checkpoint_paths(path)[2].read_text()
     assert "243,641" in md and d["checksum"] in md
+    # Config and one checksum over the training data, in the card as in the weights file.
+    assert card["config"]["model_class"] == "PaperCNN"
+    assert card["config"]["normalization"] == card["normalization"]
+    assert card["data_checksum"] == hashlib.sha256(d["checksum"].encode()).hexdigest()
+    assert card["data_checksum"] in md
 
 
 def test_missing_model_is_a_clear_error(tmp_path) -> None:

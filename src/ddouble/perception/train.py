@@ -487,22 +487,23 @@ def save_checkpoint(model: torch.nn.Module, card: dict[str, Any], out: str | Pat
     weights.parent.mkdir(parents=True, exist_ok=True)
     state = {k: v.detach().contiguous().cpu() for k, v in model.state_dict().items()}
     tmp = weights.with_suffix(".tmp")
+    # The model's config: what a loader needs to rebuild it and feed it.
+    config_keys = ("model_class", "model_args", "window", "normalization", "training")
+    card = {**card, "config": {k: card[k] for k in config_keys if k in card}}
+    if "datasets" in card:
+        # One checksum over the training data: the manifests' checksums, in training order.
+        joined = "\n".join(str(d["checksum"]) for d in card["datasets"])
+        card["data_checksum"] = hashlib.sha256(joined.encode()).hexdigest()
     # The weights file carries the essentials of its card too (config, data checksums,
     # metrics, the command that made it), so that it is never an anonymous blob.
     metadata = {"format": CARD_FORMAT, "model": str(card["model"])}
-    for key in ("training", "metrics", "command"):
+    for key in ("training", "metrics", "command", "config"):
         if key in card:
             metadata[key] = json.dumps(card[key], default=str)
-    # The model's config: what a loader needs to rebuild it and feed it.
-    config_keys = ("model_class", "model_args", "window", "normalization", "training")
-    metadata["config"] = json.dumps({k: card[k] for k in config_keys if k in card}, default=str)
     if "datasets" in card:
         keys = ("root", "protocol", "checksum")
-        datasets = [{k: d.get(k) for k in keys} for d in card["datasets"]]
-        metadata["datasets"] = json.dumps(datasets)
-        # One checksum over the training data: the manifests' checksums, in training order.
-        joined = "\n".join(str(d["checksum"]) for d in datasets)
-        metadata["data_checksum"] = hashlib.sha256(joined.encode()).hexdigest()
+        metadata["datasets"] = json.dumps([{k: d.get(k) for k in keys} for d in card["datasets"]])
+        metadata["data_checksum"] = card["data_checksum"]
     save_file(state, str(tmp), metadata=metadata)
     tmp.replace(weights)
     card = {**card, "weights_file": weights.name, "weights_sha256": _sha256(weights)}
@@ -529,6 +530,8 @@ def model_card_markdown(card: dict[str, Any]) -> str:
         f"- output: {card['output']}",
         f"- weights: `{card.get('weights_file', '')}` (safetensors), "
         f"SHA-256 `{card.get('weights_sha256', '')}`",
+        "- config (model class and arguments, window, normalisation, training settings): "
+        "`config` in the JSON card and in the weights file's metadata",
         "",
         "## Input window",
         "",
@@ -566,6 +569,12 @@ def model_card_markdown(card: dict[str, Any]) -> str:
             f"manifest checksum `{d['checksum']}`: {len(d['train_trials'])} train, "
             f"{len(d.get('val_trials', []))} validation, {len(d['test_trials'])} test trials",
             f"  - test trials: {', '.join(d['test_trials']) or 'none'}",
+        ]
+    if "data_checksum" in card:
+        lines += [
+            "",
+            f"Data checksum (SHA-256 over the manifest checksums above, in this order, one per "
+            f"line): `{card['data_checksum']}`.",
         ]
     lines += [
         "",
