@@ -91,16 +91,11 @@ class Connection:
         try:
             while True:
                 try:
-                    data = sock.recv(65536)
+                    msg = self._read()
                 except (TimeoutError, BlockingIOError):
                     return None
-                except OSError as exc:
-                    raise ConnectionError(f"synchronizer connection lost: {exc}") from exc
-                if not data:
-                    raise ConnectionError("synchronizer closed the connection")
-                self._pending.extend(self.reader.feed(data))
-                if self._pending:
-                    return self._checked(self._pending.pop(0))
+                if msg is not None:
+                    return msg
                 if deadline is not None:
                     remaining = deadline - time.monotonic()
                     if remaining <= 0:
@@ -136,21 +131,31 @@ class Connection:
         try:
             while True:
                 try:
-                    data = sock.recv(65536)
+                    msg = self._read()
                 except BlockingIOError:
                     if time.monotonic() >= until_s:
                         return None
                     continue
-                except OSError as exc:
-                    raise ConnectionError(f"synchronizer connection lost: {exc}") from exc
-                if not data:
-                    raise ConnectionError("synchronizer closed the connection")
-                self._pending.extend(self.reader.feed(data))
-                if self._pending:
-                    return self._checked(self._pending.pop(0))
+                if msg is not None:
+                    return msg
         finally:
             with contextlib.suppress(OSError):
                 sock.settimeout(self.timeout_s)
+
+    def _read(self) -> P.Message | None:
+        """One read in the socket's current mode: the first complete message, or None
+        (part of a frame).  TimeoutError / BlockingIOError pass through (nothing came);
+        ConnectionError when the connection is closed, lost or refused."""
+        try:
+            data = self.sock.recv(65536)
+        except (TimeoutError, BlockingIOError):
+            raise
+        except OSError as exc:
+            raise ConnectionError(f"synchronizer connection lost: {exc}") from exc
+        if not data:
+            raise ConnectionError("synchronizer closed the connection")
+        self._pending.extend(self.reader.feed(data))
+        return self._checked(self._pending.pop(0)) if self._pending else None
 
     @staticmethod
     def _checked(msg: P.Message) -> P.Message:
