@@ -14,6 +14,8 @@ from ddouble.robot.types import JointCommand, RobotState, quat_to_matrix
 from ddouble.sim.imperfections import Imperfections, SensorModel
 from ddouble.sim.pybullet_world import PyBulletA1, SimConfig
 
+SCALES = ("motor_strength_scale", "kp_scale", "kd_scale")
+COMPLIANCE = ("foot_contact_stiffness_n_m", "foot_contact_damping_n_s_m")
 READING_FIELDS = (
     "base_quat_xyzw",
     "base_rpy_rad",
@@ -84,14 +86,15 @@ def test_none_switches_everything_off():
         value = getattr(imp, f.name)
         if f.name == "torque_limit_nm":
             assert value == a1.TORQUE_LIMIT_NM
-        elif f.name == "foot_friction":
+        elif f.name in ("foot_friction", *SCALES):
             assert value == 1.0
         elif f.name != "seed":
             assert value == 0, f.name
-    # Every default is an actual imperfection (except the torque limit, the motor's).
+    # Every default is an actual imperfection (except the torque limit, the motor's, and the
+    # fields only the training's dynamics randomization sets).
     default = Imperfections()
     for f in fields(Imperfections):
-        if f.name not in ("torque_limit_nm", "seed"):
+        if f.name not in ("torque_limit_nm", "seed", *SCALES, *COMPLIANCE):
             assert getattr(default, f.name) != getattr(imp, f.name), f.name
 
 

@@ -35,6 +35,16 @@ def _training_trials():
         yield from paper_protocol(seed)
     for n, seed in ((200, 0), (160, 0), (40, 1), (25, 2), (25, 3), (10, 123)):
         yield from randomized_protocol(n, seed)
+    # The robust recipe's sets (rigid negatives, randomized dynamics) and the selection sets.
+    for name, n, seed, dynamics in (
+        ("rigid", 60, 0, False),
+        ("randomized", 64, 1, True),
+        ("randomized", 12, 101, False),
+        ("randomized", 12, 102, True),
+        ("rigid", 12, 101, False),
+        ("rigid", 8, 102, True),
+    ):
+        yield from make_protocol(name, n, seed, dynamics=dynamics)
 
 
 def test_the_suite_is_frozen_and_covers_the_asked_ranges() -> None:

@@ -65,6 +65,9 @@ class RobotSetup:
         control_rate_hz: control rate, Hz.
         options: the backend's own options (see its ``Options``), by field name.
         robot: the robot to build (default: the A1).
+        imperfection_overrides: fields of the real robot's imperfections replaced (a
+            training trial's randomized dynamics; see
+            :meth:`~ddouble.sim.imperfections.Imperfections.with_overrides`).
     """
 
     scenario: Scenario
@@ -73,8 +76,11 @@ class RobotSetup:
     control_rate_hz: float = 500.0
     options: Mapping[str, Any] = field(default_factory=dict)
     robot: RobotSpec = A1
+    imperfection_overrides: Mapping[str, float] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
+        if self.imperfection_overrides and not self.imperfect:
+            raise BackendError("imperfection_overrides need imperfect=True")
         if not self.control_rate_hz > 0:
             raise BackendError(f"control_rate_hz must be > 0, got {self.control_rate_hz}")
 

@@ -28,9 +28,9 @@ def imperfections(setup: RobotSetup) -> Imperfections:
     from ddouble.sim.imperfections import Imperfections
 
     robot = setup.robot
-    return (
-        Imperfections.of(robot, seed=setup.seed) if setup.imperfect else Imperfections.none(robot)
-    )
+    if not setup.imperfect:
+        return Imperfections.none(robot)
+    return Imperfections.of(robot, seed=setup.seed).with_overrides(setup.imperfection_overrides)
 
 
 class PyBulletReal(Backend):

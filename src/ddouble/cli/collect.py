@@ -6,6 +6,7 @@ import argparse
 from pathlib import Path
 
 from ddouble.cli._common import CliError, emit
+from ddouble.data.protocols import TRAINING_PROTOCOLS
 from ddouble.io.progress import count_progress
 
 NAME = "collect"
@@ -15,10 +16,18 @@ def add_parser(sub) -> argparse.ArgumentParser:
     col = sub.add_parser(NAME, help="collect a lockstep dataset (parallel, resumable)")
     col.add_argument(
         "--protocol",
-        choices=["paper", "randomized", "benchmark"],
+        choices=[*TRAINING_PROTOCOLS, "benchmark"],
         default="paper",
-        help="paper, randomized (training data), or benchmark: the frozen held-out suite "
-        "(`ddouble benchmark perception` collects and scores it)",
+        help="paper, randomized, rigid (unmapped rigid negatives): training data; or "
+        "benchmark: the frozen held-out suite (`ddouble benchmark perception` collects and "
+        "scores it)",
+    )
+    col.add_argument(
+        "--randomize-dynamics",
+        action="store_true",
+        help="draw the simulated real robot's dynamics per trial (payload, friction, motor "
+        "strength and gains, delay, foot-contact compliance, sensor noise; training "
+        "protocols only)",
     )
     col.add_argument(
         "--real",
@@ -33,7 +42,7 @@ def add_parser(sub) -> argparse.ArgumentParser:
         type=int,
         default=None,
         metavar="N",
-        help="number of trials (randomized default 200; paper: first N of 40)",
+        help="number of trials (randomized default 200, rigid 60; paper: first N of 40)",
     )
     col.add_argument(
         "--workers",
@@ -66,6 +75,7 @@ def run(args: argparse.Namespace) -> int:
             seed=args.seed,
             ray_address=args.ray,
             real_backend=args.real,
+            randomize_dynamics=args.randomize_dynamics,
         )
         with count_progress("collecting", args.json) as update:
             manifest = collect(cfg, update)

@@ -5,7 +5,8 @@ command counts only while fresh (its timeout); the highest-priority fresh source
 clamped to safe limits (every field: speeds, yaw rate, body height).  The reflex fires
 when the estimated collapsibility of any foot reaches the threshold: it commands the
 velocity opposite to the current motion, scaled (2–3×, configurable), for a hold time, then
-hands control back.
+hands control back.  With a confirmation time (``reflex_confirm_s``, :class:`ReflexTrigger`)
+it fires only once one foot's estimate has stayed at or above the threshold that long.
 
 The perception watchdog: once a run expects estimates (:meth:`CommandMux.expect_perception`,
 or the first estimate seen), every :meth:`CommandMux.select` checks the age of the newest
@@ -56,6 +57,8 @@ class MuxConfig:
             0.18–0.34 m around its nominal 0.28 m; :meth:`for_robot` scales it).  Every
             field of every executed command is clamped, whichever source sent it.
         reflex_threshold: Ĉ at which the reflex fires.
+        reflex_confirm_s: how long one foot's Ĉ must have stayed at or above the threshold
+            (s, by the estimates' times; 0: the first estimate at or above it fires).
         reflex_gain: reflex speed as a multiple of the current motion's.
         reflex_min_speed_m_s: reflex speed when the robot was (almost) still.
         reflex_hold_s: how long the reflex keeps control.
@@ -79,6 +82,7 @@ class MuxConfig:
     min_body_height_m: float = 0.18
     max_body_height_m: float = 0.34
     reflex_threshold: float = 0.2
+    reflex_confirm_s: float = 0.0
     reflex_gain: float = 2.5
     reflex_min_speed_m_s: float = 0.3
     reflex_hold_s: float = 1.2
@@ -101,7 +105,13 @@ class MuxConfig:
         for name in ("max_vx_m_s", "max_vy_m_s", "max_yaw_rate_rad_s"):
             non_negative(self, name)
         within(self, "reflex_threshold", 0.0, 1.0)
-        for name in ("reflex_gain", "reflex_min_speed_m_s", "reflex_hold_s", "reflex_cooldown_s"):
+        for name in (
+            "reflex_confirm_s",
+            "reflex_gain",
+            "reflex_min_speed_m_s",
+            "reflex_hold_s",
+            "reflex_cooldown_s",
+        ):
             non_negative(self, name)
         positive(self, "perception_timeout_s", optional=True)
         non_negative(self, "perception_grace_s")
@@ -122,6 +132,41 @@ class MuxConfig:
             "nominal_body_height_m": h,
         }
         return MuxConfig(**{**heights, **kwargs})
+
+
+class ReflexTrigger:
+    """Whether the estimates call for the reflex: some foot's Ĉ has stayed at or above the
+    threshold for the confirmation time (temporal confirmation; 0 s: at once).
+
+    One definition for the multiplexer and the offline benchmark
+    (:func:`ddouble.runs.perception_benchmark.reflex_times`).  A foot's run of estimates at
+    or above the threshold starts at its first such estimate and ends at one below it (a
+    NaN estimate is below).
+
+    Args:
+        threshold: Ĉ at or above which a foot calls for the reflex.
+        confirm_s: how long a run must have lasted, s.
+    """
+
+    #: Slack on the confirmation time (the estimates' times are sums of 20 ms steps).
+    EPS_S = 1e-6
+
+    def __init__(self, threshold: float, confirm_s: float = 0.0) -> None:
+        self.threshold = float(threshold)
+        self.confirm_s = float(confirm_s)
+        self._since: np.ndarray | None = None
+
+    def update(self, c_hat: np.ndarray, t_s: float) -> bool:
+        """Feed one estimate (n_feet,) at ``t_s``; True when some foot's run is confirmed."""
+        above = np.asarray(c_hat, float) >= self.threshold
+        since = self._since
+        if since is None or since.shape != above.shape:
+            since = np.full(above.shape, np.nan)
+        since = np.where(above, np.where(np.isnan(since), t_s, since), np.nan)
+        self._since = since
+        if not above.any():
+            return False
+        return bool(np.any(t_s - since[above] >= self.confirm_s - self.EPS_S))
 
 
 @dataclass
@@ -157,6 +202,7 @@ class CommandMux:
         self._last_select_t: float | None = None
         self._latest: dict[str, tuple[float, Command]] = {}
         self._reflex_until = -math.inf
+        self._trigger = ReflexTrigger(self.config.reflex_threshold, self.config.reflex_confirm_s)
         self._reflex_cmd: Command | None = None
         self._last_reflex = -math.inf
         self.reflex_count = 0
@@ -233,7 +279,8 @@ class CommandMux:
     def observe_collapsibility(
         self, c_hat: np.ndarray, t_s: float, current: Command | None = None
     ) -> bool:
-        """Feed per-foot estimates; fire the reflex if any reaches the threshold.
+        """Feed per-foot estimates; fire the reflex if a foot's has stayed at or above the
+        threshold for the confirmation time (:class:`ReflexTrigger`).
 
         Args:
             c_hat: (4,) estimated collapsibility.
@@ -244,7 +291,7 @@ class CommandMux:
             True if the reflex fired now.
         """
         cfg = self.config
-        if float(np.max(c_hat)) < cfg.reflex_threshold:
+        if not self._trigger.update(c_hat, t_s):
             return False
         if t_s < self._reflex_until or t_s - self._last_reflex < cfg.reflex_cooldown_s:
             return False

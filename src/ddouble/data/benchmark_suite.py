@@ -61,7 +61,14 @@ from typing import Any
 import numpy as np
 
 from ddouble.data.datasets import trial_hash
-from ddouble.data.protocols import RANDOM_RANGES, TrialSpec, _tile_trial, _walk
+from ddouble.data.layouts import (
+    flush_soft_tile,
+    layout_spec,
+    rigid_trial,
+    trial_duration_s,
+    uniform,
+)
+from ddouble.data.protocols import RANDOM_RANGES, TrialSpec, _tile_trial, walk_commands
 
 NAMESPACE = "ddouble-benchmark-v1"
 #: Engine name → the lockstep real backend it runs on.
@@ -169,60 +176,6 @@ def benchmark_dataset_reason(manifest: dict[str, Any]) -> str | None:
     return None
 
 
-def _u(rng: np.random.Generator, lo: float, hi: float, stratum: int = 0, strata: int = 1):
-    """A uniform draw in the ``stratum``-th of ``strata`` equal parts of [lo, hi]."""
-    width = (hi - lo) / strata
-    return float(lo + width * (stratum + rng.random()))
-
-
-def _duration(approach_m: float, speed: float, after_s: float) -> float:
-    """Stand (0.5 s) + ramp + the approach at ``speed`` + ``after_s``, within [3.5, 6] s."""
-    t = 0.5 + speed / 4.0 + approach_m / speed + after_s
-    return round(min(max(t, 3.5), 6.0), 2)
-
-
-def _spec(tid, protocol, family, kind, lead, duration, seed, commands, elements, text):
-    data = {
-        "name": tid,
-        "description": text,
-        "duration_s": duration,
-        "commands": commands,
-        "terrain": {"elements": elements},
-    }
-    return TrialSpec(
-        trial_id=tid,
-        protocol=protocol,
-        family=family,
-        kind=kind,
-        lead=lead,
-        duration_s=duration,
-        seed=seed,
-        scenario=data,
-    )
-
-
-def _box(name, x, y, lx, ly, h, yaw=0.0) -> dict[str, Any]:
-    return {
-        "type": "unmapped_box",
-        "name": name,
-        "center_xy_m": [round(x, 4), round(y, 4)],
-        "size_m": [round(lx, 4), round(ly, 4), round(h, 4)],
-        "yaw_rad": yaw,
-    }
-
-
-def _soft_tile(x, y, lx, ly, k, c) -> dict[str, Any]:
-    return {
-        "type": "soft_tile",
-        "name": "tile",
-        "center_xy_m": [round(x, 4), round(y, 4)],
-        "size_xy_m": [round(lx, 4), round(ly, 4)],
-        "stiffness_n_m": k,
-        "damping_n_s_m": c,
-        "travel_limit_m": 0.25,
-    }
-
-
 def _trial(index: int, engine: str) -> TrialSpec:
     family, kind, how, stratum, strata = _LAYOUTS[index]
     rng = _rng(index)
@@ -232,18 +185,18 @@ def _trial(index: int, engine: str) -> TrialSpec:
     R = RANDOM_RANGES
     k = c = 0.0
     if kind != "rigid":
-        k = round(_u(rng, *R[f"{kind}_stiffness_n_m"], stratum, strata), 1)
-        c = round(_u(rng, *R["damping_n_s_m"]), 1)
+        k = round(uniform(rng, *R[f"{kind}_stiffness_n_m"], stratum, strata), 1)
+        c = round(uniform(rng, *R["damping_n_s_m"]), 1)
     after = 1.5 if kind == "collapsible" else 2.5
     if family in ("tile", "mat"):
-        speed = round(_u(rng, *R["speed_m_s"], stratum, strata), 3)
-        incline = round(_u(rng, *RIGID_RANGES["mat_incline_deg"], stratum, strata), 2)
+        speed = round(uniform(rng, *R["speed_m_s"], stratum, strata), 3)
+        incline = round(uniform(rng, *RIGID_RANGES["mat_incline_deg"], stratum, strata), 2)
         if family == "tile":
             incline = 0.0
         else:
             speed = min(speed, 0.8)
-        length = round(_u(rng, *R["tile_length_m"]), 3)
-        duration = _duration(0.45 + speed * 0.9, speed, after)
+        length = round(uniform(rng, *R["tile_length_m"]), 3)
+        duration = trial_duration_s(0.45 + speed * 0.9, speed, after)
         spec = _tile_trial(
             tid,
             protocol,
@@ -255,40 +208,42 @@ def _trial(index: int, engine: str) -> TrialSpec:
             seed,
             speed=speed,
             length=length,
-            width=round(_u(rng, *R["tile_width_m"]), 3),
-            jitter=round(_u(rng, *R["placement_jitter_m"]), 3),
+            width=round(uniform(rng, *R["tile_width_m"]), 3),
+            jitter=round(uniform(rng, *R["placement_jitter_m"]), 3),
             incline_deg=incline,
         )
         return dataclasses.replace(spec, family=family)
     if family == "side_tile":
         side = 1.0 if how == "left" else -1.0
-        vy = side * round(_u(rng, 0.3, 0.5), 3)
+        vy = side * round(uniform(rng, 0.3, 0.5), 3)
         y = side * (0.6 + abs(vy) * 0.9 + 0.4)
-        duration = _duration(0.5 + abs(vy) * 0.9, abs(vy), after)
-        tile = _soft_tile(_u(rng, *R["placement_jitter_m"]), y, 1.0, 0.8, k, c)
+        duration = trial_duration_s(0.5 + abs(vy) * 0.9, abs(vy), after)
+        tile = flush_soft_tile(uniform(rng, *R["placement_jitter_m"]), y, 1.0, 0.8, k, c)
         lead = "FL" if side > 0 else "FR"
         text = f"{kind} tile, walking sideways ({how})"
-        return _spec(
-            tid, protocol, family, kind, lead, duration, seed, _walk(0.0, vy), [tile], text
+        return layout_spec(
+            tid, protocol, family, kind, lead, duration, seed, walk_commands(0.0, vy), [tile], text
         )
     if family == "turn_tile":
         sign = 1.0 if how == "left" else -1.0
-        speed = round(_u(rng, 0.5, 1.0), 3)
-        rate = sign * round(_u(rng, *RIGID_RANGES["turn_rate_rad_s"]), 3)
+        speed = round(uniform(rng, 0.5, 1.0), 3)
+        rate = sign * round(uniform(rng, *RIGID_RANGES["turn_rate_rad_s"]), 3)
         arc = 0.6 + speed * 0.9 + 0.4
         radius = speed / abs(rate)
         theta = arc / radius
         x, y = radius * math.sin(theta), sign * radius * (1.0 - math.cos(theta))
-        duration = _duration(arc - 0.4, speed, after)
+        duration = trial_duration_s(arc - 0.4, speed, after)
         commands = [{"t_s": 0.0}, {"t_s": 0.5, "vx_m_s": speed, "yaw_rate_rad_s": rate}]
-        tile = _soft_tile(x, y, 0.8, 0.8, k, c)
+        tile = flush_soft_tile(x, y, 0.8, 0.8, k, c)
         lead = "FL" if sign > 0 else "FR"
         text = f"{kind} tile on a {how} turn"
-        return _spec(tid, protocol, family, kind, lead, duration, seed, commands, [tile], text)
+        return layout_spec(
+            tid, protocol, family, kind, lead, duration, seed, commands, [tile], text
+        )
     if family == "soft_step":
-        speed = round(_u(rng, 0.3, 0.8), 3)
+        speed = round(uniform(rng, 0.3, 0.8), 3)
         x = 0.6 + speed * 0.9 + 0.2
-        duration = _duration(x - 0.35, speed, after)
+        duration = trial_duration_s(x - 0.35, speed, after)
         step = {
             "type": "soft_tile",
             "name": "step",
@@ -302,84 +257,21 @@ def _trial(index: int, engine: str) -> TrialSpec:
             "travel_limit_m": 0.03,
         }
         text = "semi-collapsible raised step (6 cm), FR first"
-        return _spec(tid, protocol, family, kind, "FR", duration, seed, _walk(speed), [step], text)
-    return _rigid(tid, protocol, family, how, stratum, strata, seed, rng)
-
-
-def _rigid(tid, protocol, family, how, stratum, strata, seed, rng) -> TrialSpec:
-    G = RIGID_RANGES
-    elements: list[dict[str, Any]] = []
-    if family in ("step_up", "step_down"):
-        h = round(_u(rng, *G["step_height_m"], stratum, strata), 4)
-        speed = round(_u(rng, 0.3 if family == "step_up" else 0.6, 0.8), 3)
-        x0 = round(_u(rng, 0.8, 1.0), 3)
-        if how == "sideways":
-            speed = min(speed, 0.45)
-            elements.append(_box("step", 0.0, x0 + 1.5, 2.0, 3.0, h))
-            commands = _walk(0.0, speed)
-        else:
-            length = 3.0 if family == "step_up" else round(_u(rng, 0.7, 0.9), 3)
-            elements.append(_box("step", x0 + length / 2, 0.0, length, 1.2, h))
-            commands = _walk(speed)
-        approach = x0 - 0.2 + (0.0 if family == "step_up" else length + 0.4)
-        text = f"unmapped rigid step {'up' if family == 'step_up' else 'up and down'}, {h:.3f} m"
-        duration = _duration(approach, speed, 2.0)
-    elif family == "slope":
-        angle = round(_u(rng, *G["slope_deg"], stratum, strata), 2)
-        speed = round(_u(rng, 0.5, 0.8), 3)
-        x0, ramp, plateau = 0.7, 0.7, 0.4
-        for name, start, yaw, top in (
-            ("up", x0, 0.0, plateau),
-            ("down", x0 + 2 * ramp + plateau, math.pi, 0.05),
-        ):
-            elements.append(
-                {
-                    "type": "unmapped_incline",
-                    "name": name,
-                    "start_xy_m": [start, 0.0],
-                    "angle_deg": angle,
-                    "length_m": ramp,
-                    "width_m": 1.5,
-                    "plateau_m": top,
-                    "yaw_rad": yaw,
-                }
-            )
-        text = f"unmapped rigid hill, {angle:.1f}° up and down"
-        duration = _duration(x0 + 2 * ramp + plateau, speed, 1.0)
-        commands = _walk(speed)
-    elif family == "stairs":
-        riser = round(_u(rng, *G["stair_riser_m"], stratum, strata), 4)
-        tread = round(_u(rng, *G["stair_tread_m"]), 3)
-        speed = round(_u(rng, 0.4, 0.7), 3)
-        x0 = 0.9
-        for i in range(3):
-            length = tread if i < 2 else 2.0
-            elements.append(
-                _box(f"stair{i}", x0 + i * tread + length / 2, 0.0, length, 1.2, (i + 1) * riser)
-            )
-        text = f"unmapped rigid stairs, 3 risers of {riser:.3f} m, treads {tread:.2f} m"
-        duration = _duration(x0 + 2 * tread, speed, 2.0)
-        commands = _walk(speed)
-    else:  # rough ground
-        speed = round(_u(rng, 0.3, 1.0, stratum, strata), 3)
-        turning = how == "turning"
-        cell = 0.2
-        nx, ny = 10, (8 if turning else 5)
-        y_lo = -0.5 if not turning else -0.4
-        lo, hi = G["rough_height_m"]
-        for i in range(nx):
-            for j in range(ny):
-                h = round(float(rng.uniform(lo, hi)), 4)
-                x, y = 0.6 + (i + 0.5) * cell, y_lo + (j + 0.5) * cell
-                elements.append(_box(f"rough{i}_{j}", x, y, cell, cell, h))
-        commands = _walk(speed)
-        if turning:
-            commands[1]["yaw_rate_rad_s"] = round(_u(rng, *G["turn_rate_rad_s"]), 3)
-        text = f"unmapped rough ground, {nx}x{ny} cells of {lo:.2f}-{hi:.2f} m" + (
-            ", turning" if turning else ""
+        commands = walk_commands(speed)
+        return layout_spec(
+            tid, protocol, family, kind, "FR", duration, seed, commands, [step], text
         )
-        duration = _duration(1.5, speed, 1.0)
-    return _spec(tid, protocol, family, "rigid", "", duration, seed, commands, elements, text)
+    return rigid_trial(
+        tid,
+        protocol,
+        family,
+        how,
+        stratum=stratum,
+        strata=strata,
+        seed=seed,
+        rng=rng,
+        ranges=RIGID_RANGES,
+    )
 
 
 def benchmark_protocol(

@@ -11,19 +11,27 @@
   soft steps, inclines and rigid-only trials (20 %), with stiffness, damping, tile size and
   placement, speed (0.3–1.5 m/s), heading and the real robot's imperfections drawn per trial
   from the ranges below, reproducibly from one seed.
+* ``rigid`` — rigid negatives that differ from the double's own contact: *unmapped* steps up
+  and platforms (up and down), hills, stairs and rough ground
+  (:func:`ddouble.data.layouts.rigid_trial`), sizes from :data:`TRAIN_RIGID_RANGES`, which
+  stop short of the benchmark's upper ends (its 10 cm steps and 12° hills are beyond them).
+
+Any training protocol can also randomize the real robot's dynamics per trial
+(:func:`randomize_dynamics`, ``ddouble collect --randomize-dynamics``): payload, foot
+friction, motor strength and PD response, actuator delay, late commands, a compliant foot
+contact and the sensor noise, drawn from :data:`DYNAMICS_RANGES`.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import math
-from dataclasses import asdict, dataclass, field
 from typing import Any
 
 import numpy as np
 
-from ddouble.io.config import check, positive
-from ddouble.sim.scenario import Scenario, build_scenario
+from ddouble.data.layouts import RIGID_RANGE_KEYS, TrialSpec, rigid_trial, walk_commands
 
 LEADS = ("FL", "FR", "BL", "BR")
 #: Lateral centre of a tile under one side's feet (feet at ±0.13 m), m.
@@ -42,44 +50,59 @@ RANDOM_RANGES = {
     "pit_depth_collapsible_m": (0.15, 0.35),
 }
 
+#: The training protocols (``ddouble collect --protocol``; the benchmark is not one).
+TRAINING_PROTOCOLS = ("paper", "randomized", "rigid")
 
-@dataclass(frozen=True, kw_only=True)
-class TrialSpec:
-    """One trial of a protocol.
+#: Sizes of the ``rigid`` protocol's negatives (the benchmark's
+#: :data:`~ddouble.data.benchmark_suite.RIGID_RANGES` reach further: 10 cm, 12°, 7 cm, 4 cm).
+TRAIN_RIGID_RANGES = {
+    "step_height_m": (0.02, 0.08),
+    "slope_deg": (2.0, 10.0),
+    "stair_riser_m": (0.02, 0.06),
+    "stair_tread_m": (0.28, 0.42),
+    "rough_height_m": (0.005, 0.03),
+    "turn_rate_rad_s": (0.2, 0.6),
+}
+#: The ``rigid`` protocol's families: (family, how, weight).
+_RIGID_MIX = (
+    ("step_up", "forward", 0.2),
+    ("step_up", "sideways", 0.1),
+    ("step_down", "forward", 0.2),
+    ("slope", "forward", 0.2),
+    ("stairs", "forward", 0.15),
+    ("rough", "forward", 0.1),
+    ("rough", "turning", 0.05),
+)
 
-    Attributes:
-        trial_id: unique name (the file name of its data).
-        protocol: protocol it belongs to.
-        family: layout family (``tile``, ``side_tile``, ``pit``, ``soft_step``, ``rigid``).
-        kind: ``semi``, ``collapsible`` or ``rigid``.
-        lead: paper name of the leg that enters first (``FL``…; "" for rigid/pits).
-        duration_s: simulated time.
-        seed: seed of the real robot's imperfections.
-        scenario: raw scenario data (the same schema as the TOML files).
-    """
-
-    trial_id: str
-    protocol: str
-    family: str
-    kind: str
-    lead: str
-    duration_s: float
-    seed: int
-    scenario: dict[str, Any] = field(default_factory=dict)
-
-    def build(self) -> Scenario:
-        return build_scenario(self.scenario)
-
-    def to_dict(self) -> dict[str, Any]:
-        return asdict(self)
-
-    def __post_init__(self) -> None:
-        positive(self, "duration_s")
-        check(bool(self.trial_id), self, "trial_id", "a name", self.trial_id)
-
-
-def _walk(vx: float, vy: float = 0.0, start: float = 0.5) -> list[dict[str, float]]:
-    return [{"t_s": 0.0}, {"t_s": start, "vx_m_s": vx, "vy_m_s": vy}]
+#: Per-trial dynamics of the simulated real robot (:func:`randomize_dynamics`): fields of
+#: :class:`~ddouble.sim.imperfections.Imperfections` and their (low, high) ranges;
+#: ``*_noise_scale`` multiplies every noise and bias of that group, and the foot contact is
+#: compliant in half of the trials.
+DYNAMICS_RANGES = {
+    "payload_kg": (-0.3, 2.0),
+    "foot_friction": (0.5, 1.1),
+    "motor_strength_scale": (0.85, 1.1),
+    "kp_scale": (0.8, 1.2),
+    "kd_scale": (0.7, 1.3),
+    "actuator_delay_physics_steps": (0, 3),
+    "late_command_probability": (0.0, 0.15),
+    "foot_contact_stiffness_n_m": (2e4, 2e5),
+    "foot_contact_damping_n_s_m": (200.0, 2000.0),
+    "imu_noise_scale": (0.5, 2.0),
+    "encoder_noise_scale": (0.5, 2.0),
+    "force_noise_scale": (0.5, 2.0),
+}
+_NOISE_GROUPS = {
+    "imu_noise_scale": (
+        "gyro_noise_rad_s",
+        "gyro_bias_rad_s",
+        "accel_noise_m_s2",
+        "accel_bias_m_s2",
+        "orientation_noise_rad",
+    ),
+    "encoder_noise_scale": ("joint_position_noise_rad", "joint_velocity_noise_rad_s"),
+    "force_noise_scale": ("foot_force_noise_n", "foot_force_offset_n", "foot_force_gain_error"),
+}
 
 
 def _tile_trial(
@@ -150,7 +173,7 @@ def _tile_trial(
         "name": trial_id,
         "description": f"{kind} tile, {lead} first",
         "duration_s": duration,
-        "commands": _walk(sign * speed),
+        "commands": walk_commands(sign * speed),
         "terrain": {"elements": elements},
     }
     return TrialSpec(
@@ -255,7 +278,7 @@ def randomized_protocol(n_trials: int, seed: int = 0) -> list[TrialSpec]:
             data = {
                 "name": tid,
                 "duration_s": duration,
-                "commands": _walk(0.0, vy),
+                "commands": walk_commands(0.0, vy),
                 "terrain": {
                     "elements": [
                         {
@@ -289,7 +312,7 @@ def randomized_protocol(n_trials: int, seed: int = 0) -> list[TrialSpec]:
             data = {
                 "name": tid,
                 "duration_s": duration,
-                "commands": _walk(speed),
+                "commands": walk_commands(speed),
                 "terrain": {
                     "elements": [
                         {
@@ -322,7 +345,7 @@ def randomized_protocol(n_trials: int, seed: int = 0) -> list[TrialSpec]:
             data = {
                 "name": tid,
                 "duration_s": 8.0,
-                "commands": _walk(min(speed, 0.8)),
+                "commands": walk_commands(min(speed, 0.8)),
                 "terrain": {
                     "elements": [
                         {
@@ -380,7 +403,7 @@ def randomized_protocol(n_trials: int, seed: int = 0) -> list[TrialSpec]:
             data = {
                 "name": tid,
                 "duration_s": 6.0,
-                "commands": _walk(vx),
+                "commands": walk_commands(vx),
                 "terrain": {"elements": elements},
             }
             trials.append(
@@ -398,8 +421,88 @@ def randomized_protocol(n_trials: int, seed: int = 0) -> list[TrialSpec]:
     return trials
 
 
-def make_protocol(name: str, n_trials: int | None = None, seed: int = 0) -> list[TrialSpec]:
-    """Trials of a named protocol (``paper``: 40; ``randomized``: ``n_trials``, default 200).
+def rigid_protocol(n_trials: int, seed: int = 0) -> list[TrialSpec]:
+    """``n_trials`` unmapped rigid negatives (see the module docstring), reproducible for
+    ``seed``; each family's sizes are stratified over its trials."""
+    assert set(TRAIN_RIGID_RANGES) == set(RIGID_RANGE_KEYS)
+    rng = np.random.default_rng(np.random.SeedSequence([seed, 0x71]))
+    weights = np.array([w for *_, w in _RIGID_MIX])
+    picks = rng.choice(len(_RIGID_MIX), size=n_trials, p=weights / weights.sum())
+    counts = {i: int(np.sum(picks == i)) for i in range(len(_RIGID_MIX))}
+    seen = dict.fromkeys(range(len(_RIGID_MIX)), 0)
+    trials = []
+    for i, pick in enumerate(picks.tolist()):
+        family, how, _ = _RIGID_MIX[pick]
+        stratum = seen[pick]
+        seen[pick] += 1
+        trials.append(
+            rigid_trial(
+                f"rigid_{i:05d}_{family}",
+                "rigid",
+                family,
+                how,
+                stratum=stratum,
+                strata=counts[pick],
+                seed=int(rng.integers(0, 2**31 - 1)),
+                rng=rng,
+                ranges=TRAIN_RIGID_RANGES,
+            )
+        )
+    return trials
+
+
+def draw_dynamics(rng: np.random.Generator) -> dict[str, float]:
+    """One draw of the real robot's dynamics from :data:`DYNAMICS_RANGES`, as
+    :class:`~ddouble.sim.imperfections.Imperfections` overrides (noise scales applied to
+    the default noise)."""
+    from ddouble.sim.imperfections import Imperfections
+
+    R = DYNAMICS_RANGES
+    default = Imperfections()
+
+    def u(name: str) -> float:
+        return round(float(rng.uniform(*R[name])), 4)
+
+    out: dict[str, float] = {
+        name: u(name)
+        for name in (
+            "payload_kg",
+            "foot_friction",
+            "motor_strength_scale",
+            "kp_scale",
+            "kd_scale",
+            "late_command_probability",
+        )
+    }
+    lo, hi = R["actuator_delay_physics_steps"]
+    out["actuator_delay_physics_steps"] = int(rng.integers(lo, hi + 1))
+    stiffness, damping = u("foot_contact_stiffness_n_m"), u("foot_contact_damping_n_s_m")
+    if rng.random() < 0.5:
+        out["foot_contact_stiffness_n_m"] = stiffness
+        out["foot_contact_damping_n_s_m"] = damping
+    for scale_name, names in _NOISE_GROUPS.items():
+        scale = u(scale_name)
+        for name in names:
+            out[name] = round(getattr(default, name) * scale, 6)
+    return out
+
+
+def randomize_dynamics(specs: list[TrialSpec], seed: int = 0) -> list[TrialSpec]:
+    """``specs`` with the real robot's dynamics drawn per trial (:func:`draw_dynamics`),
+    reproducibly from ``seed`` and the trial's position; the trials' hashes change with
+    them (a randomized-dynamics trial is another experiment)."""
+    out = []
+    for i, spec in enumerate(specs):
+        rng = np.random.default_rng(np.random.SeedSequence([seed, 0xD1, i]))
+        out.append(dataclasses.replace(spec, dynamics=draw_dynamics(rng)))
+    return out
+
+
+def make_protocol(
+    name: str, n_trials: int | None = None, seed: int = 0, *, dynamics: bool = False
+) -> list[TrialSpec]:
+    """Trials of a named protocol (``paper``: 40; ``randomized``: ``n_trials``, default 200;
+    ``rigid``: ``n_trials``, default 60), with randomized dynamics when ``dynamics``.
 
     These are the training protocols: the held-out benchmark's names and seeds
     (:mod:`ddouble.data.benchmark_suite`) are refused here.
@@ -415,7 +518,11 @@ def make_protocol(name: str, n_trials: int | None = None, seed: int = 0) -> list
         raise ValueError(f"seed {seed} is a benchmark seed; training protocols refuse it")
     if name == "paper":
         trials = paper_protocol(seed)
-        return trials[:n_trials] if n_trials else trials
-    if name == "randomized":
-        return randomized_protocol(n_trials or 200, seed)
-    raise ValueError(f"unknown protocol {name!r} (paper, randomized)")
+        trials = trials[:n_trials] if n_trials else trials
+    elif name == "randomized":
+        trials = randomized_protocol(n_trials or 200, seed)
+    elif name == "rigid":
+        trials = rigid_protocol(n_trials or 60, seed)
+    else:
+        raise ValueError(f"unknown protocol {name!r} ({', '.join(TRAINING_PROTOCOLS)})")
+    return randomize_dynamics(trials, seed) if dynamics else trials

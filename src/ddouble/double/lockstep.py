@@ -6,8 +6,8 @@ networked runtime (:func:`ddouble.double.record.pair_row`).  Used for data colle
 
 from __future__ import annotations
 
-from collections.abc import Callable
-from dataclasses import dataclass
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
 
 from ddouble.double.anchor import Anchor, AnchorConfig
 from ddouble.double.record import pair_row
@@ -39,6 +39,8 @@ class LockstepConfig:
         pair_every: log every k-th step (50 Hz at 500 Hz control).
         stop_on_fall: stop shortly after the real robot falls.
         anchor: re-anchor the double to the real robot's estimate (None: never).
+        imperfection_overrides: fields of the real robot's imperfections replaced (a
+            training trial's randomized dynamics).
     """
 
     scenario: Scenario
@@ -50,6 +52,7 @@ class LockstepConfig:
     stop_on_fall: bool = True
     control_rate_hz: float = 500.0
     anchor: AnchorConfig | None = None
+    imperfection_overrides: Mapping[str, float] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         positive(self, "duration_s", optional=True)
@@ -79,6 +82,7 @@ def run_lockstep(
                 imperfect=config.imperfect,
                 seed=config.seed,
                 control_rate_hz=rate,
+                imperfection_overrides=config.imperfection_overrides,
             )
         ),
         REAL_EXTRAS,

@@ -102,6 +102,7 @@ class SideSpec:
         control_rate_hz: control rate.
         options: the backend's own options (e.g. the A1's ``address`` and ``confirm``).
         robot: the robot (default: the A1).
+        imperfection_overrides: fields of the real robot's imperfections replaced.
     """
 
     scenario: Scenario
@@ -112,6 +113,7 @@ class SideSpec:
     controller: ControllerConfig = field(default_factory=ControllerConfig)
     options: Mapping[str, Any] = field(default_factory=dict)
     robot: RobotSpec = A1
+    imperfection_overrides: Mapping[str, float] = field(default_factory=dict)
 
 
 def make_robot(spec: SideSpec) -> RobotInterface:
@@ -128,6 +130,7 @@ def make_robot(spec: SideSpec) -> RobotInterface:
             control_rate_hz=spec.control_rate_hz,
             options=spec.options,
             robot=spec.robot,
+            imperfection_overrides=spec.imperfection_overrides,
         )
     )
 

@@ -71,6 +71,7 @@ def run_trial(spec_dict: dict[str, Any], out_dir: str) -> dict[str, Any]:
             imperfect=True,
             seed=spec.seed,
             duration_s=spec.duration_s,
+            imperfection_overrides=spec.dynamics,
         )
     )
     path = Path(out_dir) / "trials" / f"{spec.trial_id}.parquet"
@@ -136,7 +137,8 @@ class CollectConfig:
     """Collection settings.
 
     Attributes:
-        protocol: ``paper`` or ``randomized``.
+        protocol: a training protocol (``paper``, ``randomized``, ``rigid``) or
+            ``benchmark``.
         out_dir: dataset folder.
         trials: number of trials (randomized; the paper protocol has 40).
         workers: parallel worker processes (0: all cores).
@@ -147,6 +149,8 @@ class CollectConfig:
             protocol refuses it.
         max_duration_s: benchmark only: cut every trial to at most this long (a quick
             subset for tests; the trials' hashes change with it, so it is never the suite).
+        randomize_dynamics: training protocols only: draw the real robot's dynamics per
+            trial (:func:`~ddouble.data.protocols.randomize_dynamics`).
     """
 
     protocol: str = "paper"
@@ -157,26 +161,7 @@ class CollectConfig:
     ray_address: str | None = None
     real_backend: str = "sim"
     max_duration_s: float | None = None
-
-
-def protocol_specs(cfg: CollectConfig) -> list[TrialSpec]:
-    """The trials a collection runs: a training protocol's (PyBullet real side only) or the
-    held-out benchmark's (:mod:`ddouble.data.benchmark_suite`, either real side).
-
-    Raises:
-        ValueError: a training protocol with a real side other than ``sim``.
-    """
-    if is_benchmark_protocol(cfg.protocol):
-        engine = engine_of(cfg.protocol, cfg.real_backend)
-        return benchmark_protocol(engine, cfg.trials, cfg.max_duration_s)
-    if cfg.max_duration_s is not None:
-        raise ValueError("max_duration_s is for benchmark subsets only")
-    if cfg.real_backend != "sim":
-        raise ValueError(
-            f"the {cfg.real_backend} real side is held out for the benchmark "
-            f"(--protocol benchmark); training protocol {cfg.protocol!r} collects on sim only"
-        )
-    return make_protocol(cfg.protocol, cfg.trials, cfg.seed)
+    randomize_dynamics: bool = False
 
     def __post_init__(self) -> None:
         check(
@@ -193,7 +178,35 @@ def protocol_specs(cfg: CollectConfig) -> list[TrialSpec]:
             "an integer ≥ 0 (0: all cores)",
             self.workers,
         )
+        check(
+            isinstance(self.randomize_dynamics, bool),
+            self,
+            "randomize_dynamics",
+            "a bool",
+            self.randomize_dynamics,
+        )
 
+
+def protocol_specs(cfg: CollectConfig) -> list[TrialSpec]:
+    """The trials a collection runs: a training protocol's (PyBullet real side only) or the
+    held-out benchmark's (:mod:`ddouble.data.benchmark_suite`, either real side).
+
+    Raises:
+        ValueError: a training protocol with a real side other than ``sim``.
+    """
+    if is_benchmark_protocol(cfg.protocol):
+        engine = engine_of(cfg.protocol, cfg.real_backend)
+        if cfg.randomize_dynamics:
+            raise ValueError("the benchmark's dynamics are frozen: no --randomize-dynamics")
+        return benchmark_protocol(engine, cfg.trials, cfg.max_duration_s)
+    if cfg.max_duration_s is not None:
+        raise ValueError("max_duration_s is for benchmark subsets only")
+    if cfg.real_backend != "sim":
+        raise ValueError(
+            f"the {cfg.real_backend} real side is held out for the benchmark "
+            f"(--protocol benchmark); training protocol {cfg.protocol!r} collects on sim only"
+        )
+    return make_protocol(cfg.protocol, cfg.trials, cfg.seed, dynamics=cfg.randomize_dynamics)
 
 def collect(
     cfg: CollectConfig, on_progress: Callable[[int, int, str], None] | None = None
@@ -216,6 +229,7 @@ def collect(
         if (
             before.get("protocol") not in (None, cfg.protocol)
             or before.get("seed") not in (None, cfg.seed)
+            or bool(before.get("randomize_dynamics", False)) != cfg.randomize_dynamics
             or before.get("real_backend", "sim") != backend
         ):
             raise DatasetError(
@@ -360,6 +374,7 @@ def _write_manifest(
             "trials": len(specs),
             "seed": cfg.seed,
             "real_backend": real_backend_of(specs[0].protocol) if specs else cfg.real_backend,
+            **({"randomize_dynamics": True} if cfg.randomize_dynamics else {}),
         },
         "versions": _versions(),
         "collect_wall_s": wall_s,

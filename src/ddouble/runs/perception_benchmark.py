@@ -41,7 +41,7 @@ from typing import Any
 
 import numpy as np
 
-from ddouble.control.command_mux import MuxConfig
+from ddouble.control.command_mux import MuxConfig, ReflexTrigger
 from ddouble.data.benchmark_suite import (
     ENGINES,
     N_TRIALS,
@@ -91,6 +91,7 @@ class BenchmarkConfig:
         threshold: Ĉ at which the reflex fires (detection, false alarms, rigid reflexes).
         onset: C_gt above which a foot is on soft ground (latency onset).
         reflex_hold_s: the reflex's hold: a second reflex cannot fire within it.
+        reflex_confirm_s: the reflex's confirmation time (:class:`ReflexTrigger`).
         trials: only the first ``trials`` of each engine (a test subset, not the suite).
         max_duration_s: cut every trial to this long (a test subset, not the suite).
     """
@@ -104,6 +105,7 @@ class BenchmarkConfig:
     threshold: float = _MUX.reflex_threshold
     onset: float = 0.02
     reflex_hold_s: float = max(_MUX.reflex_hold_s, _MUX.reflex_cooldown_s)
+    reflex_confirm_s: float = _MUX.reflex_confirm_s
     trials: int | None = None
     max_duration_s: float | None = None
 
@@ -114,22 +116,27 @@ class BenchmarkConfig:
 
 
 def reflex_times(
-    c_hat: np.ndarray, time_s: np.ndarray, threshold: float, hold_s: float, start: int = 0
+    c_hat: np.ndarray,
+    time_s: np.ndarray,
+    threshold: float,
+    hold_s: float,
+    start: int = 0,
+    confirm_s: float = 0.0,
 ) -> list[float]:
     """When the reflex would fire on a trial's estimates (offline, without running it).
 
-    Like :class:`ddouble.control.command_mux.CommandMux`: it fires at a sample where any
-    foot's Ĉ is ≥ ``threshold`` unless an earlier firing is less than ``hold_s`` ago (then it
-    is the same episode).  Samples before ``start`` (and NaN estimates) are ignored.
+    Like :class:`ddouble.control.command_mux.CommandMux`: it fires at a sample where the
+    :class:`~ddouble.control.command_mux.ReflexTrigger` is confirmed (a foot's Ĉ ≥
+    ``threshold`` for ``confirm_s``) unless an earlier firing is less than ``hold_s`` ago
+    (then it is the same episode).  Samples before ``start`` are ignored; NaN estimates are
+    below the threshold.
     """
+    trigger = ReflexTrigger(threshold, confirm_s)
     fired: list[float] = []
     until = -math.inf
     for k in range(start, len(c_hat)):
-        row = c_hat[k]
-        if not np.isfinite(row).any():
-            continue
         t = float(time_s[k])
-        if float(np.nanmax(row)) >= threshold and t >= until:
+        if trigger.update(c_hat[k], t) and t >= until:
             fired.append(t)
             until = t + hold_s
     return fired
@@ -142,6 +149,7 @@ def benchmark_figures(
     threshold: float = 0.2,
     onset: float = 0.02,
     hold_s: float = 1.2,
+    confirm_s: float = 0.0,
 ) -> dict[str, Any]:
     """One engine's figures of one model (``estimates[trial_id]``: (T, 4) Ĉ).
 
@@ -153,7 +161,10 @@ def benchmark_figures(
     * ``rigid``: false alarms as a % of the rigid trials' samples (all feet), the reflexes
       those trials would fire (:func:`reflex_times`), per family and per trial, and the
       rigid trials with at least one;
-    * ``missed_events``: the soft events (C_gt reaching the threshold) never detected.
+    * ``missed_events``: the soft events (C_gt reaching the threshold) never detected;
+    * ``soft_reflex``: on the soft trials with an event, the reflex's own latency (from the
+      trial's first onset to the first reflex at or after it, with the confirmation time
+      ``confirm_s``) and the trials where none fires.
     """
     base = score_model(trials, estimates, start, threshold, onset)
     groups: dict[str, dict[str, dict[str, float]]] = {}
@@ -176,7 +187,7 @@ def benchmark_figures(
         valid = np.isfinite(e)
         alarms += int(np.sum(e[valid] >= threshold))
         samples += int(valid.sum())
-        n = len(reflex_times(estimates[t.trial_id], t.time_s, threshold, hold_s, start))
+        n = len(reflex_times(estimates[t.trial_id], t.time_s, threshold, hold_s, start, confirm_s))
         per_trial[t.trial_id] = n
         per_family[t.family] = per_family.get(t.family, 0) + n
     missed = [
@@ -196,7 +207,36 @@ def benchmark_figures(
         "reflex_hold_s": hold_s,
     }
     base["missed_events"] = missed
+    base["soft_reflex"] = _soft_reflex(
+        [t for t in trials if t.kind != "rigid"], estimates, start, threshold, onset, confirm_s
+    )
     return base
+
+
+def _soft_reflex(trials, estimates, start, threshold, onset, confirm_s) -> dict[str, Any]:
+    """The reflex on soft trials: latency from the first onset (of a foot whose C_gt reaches
+    ``threshold``) to the first reflex at or after it; the trials where none fires."""
+    latencies: dict[str, float] = {}
+    for t in trials:
+        g = t.c_gt[start:]
+        feet = np.flatnonzero(np.nanmax(g, axis=0) >= threshold)
+        if feet.size == 0:
+            continue
+        first = min(int(np.flatnonzero(g[:, i] > onset)[0]) for i in feet) + start
+        t_onset = float(t.time_s[first])
+        # Hold 0: every confirmed sample is a firing time, so the first at or after the
+        # onset is found whatever fired before it.
+        times = reflex_times(estimates[t.trial_id], t.time_s, threshold, 0.0, start, confirm_s)
+        after = [x for x in times if x >= t_onset - ReflexTrigger.EPS_S]
+        latencies[t.trial_id] = (after[0] - t_onset) * 1e3 if after else math.inf
+    values = np.array(list(latencies.values()))
+    return {
+        "trials": len(latencies),
+        "without_reflex": [k for k, v in latencies.items() if math.isinf(v)],
+        "median_latency_ms": float(np.median(values)) if values.size else float("nan"),
+        "latency_ms_by_trial": latencies,
+        "confirm_s": confirm_s,
+    }
 
 
 def _collect_engine(
@@ -296,7 +336,13 @@ def run_benchmark(
         trials = load_trials(ds, c["ids"])
         estimates = {t.trial_id: est.estimate_trial(t) for t in trials}
         scores = benchmark_figures(
-            trials, estimates, start, config.threshold, config.onset, config.reflex_hold_s
+            trials,
+            estimates,
+            start,
+            config.threshold,
+            config.onset,
+            config.reflex_hold_s,
+            config.reflex_confirm_s,
         )
         entries = {e["trial_id"]: e for e in ds.trials}
         scores["trials"] = len(trials)
@@ -324,6 +370,7 @@ def run_benchmark(
         "threshold": config.threshold,
         "onset": config.onset,
         "reflex_hold_s": config.reflex_hold_s,
+        "reflex_confirm_s": config.reflex_confirm_s,
         "engines": engines,
         "paper": {"sim_table1": PAPER_TABLE1, "real_world": PAPER_REAL_WORLD},
         "wall_s": {
@@ -378,43 +425,54 @@ def print_benchmark(summary: dict[str, Any]) -> None:
         w.add_row(row.replace("_", " "), *cells, _paper_cell(row))
     console.print(w)
     f = Table(
-        title=f"Reflex figures (Ĉ ≥ {summary['threshold']}, hold {summary['reflex_hold_s']} s)"
+        title=f"Reflex figures (Ĉ ≥ {summary['threshold']}, confirmed "
+        f"{summary.get('reflex_confirm_s', 0.0) * 1e3:.0f} ms, hold {summary['reflex_hold_s']} s)"
     )
-    cols = (
-        "engine",
-        "trials",
-        "FA % rigid",
-        "FA % C=0",
-        "rigid reflexes",
-        "rigid trials",
-        "events",
-        "missed",
-        "early",
-        "latency ms",
-        "fell",
+    f.add_column("figure")
+    for engine in engines:
+        f.add_column(engine, justify="right")
+
+    def row(label: str, cell) -> None:
+        f.add_row(label, *(cell(r) for r in engines.values()))
+
+    row("trials", lambda r: str(r["trials"]))
+    row(
+        "false alarms, % of rigid samples",
+        lambda r: format_figure(r["rigid"]["false_alarm_pct"], 3),
     )
-    for col in cols:
-        f.add_column(col, justify="left" if col == "engine" else "right")
-    for engine, r in engines.items():
-        d, rg = r["detection"], r["rigid"]
-        f.add_row(
-            engine,
-            str(r["trials"]),
-            format_figure(rg["false_alarm_pct"], 3),
-            format_figure(r["false_alarm_pct"], 3),
-            str(rg["reflexes"]),
-            f"{rg['trials_with_reflex']}/{rg['trials']}",
-            str(d["events"]),
-            str(d["missed"]),
-            str(d["early_alarms"]),
-            format_figure(d["median_latency_ms"], 0),
-            str(len(r["real_fell"])),
-        )
+    row("false alarms, % of C_gt = 0 samples", lambda r: format_figure(r["false_alarm_pct"], 3))
+    row("reflexes on rigid ground", lambda r: str(r["rigid"]["reflexes"]))
+    row(
+        "rigid trials with a reflex",
+        lambda r: f"{r['rigid']['trials_with_reflex']}/{r['rigid']['trials']}",
+    )
+    row("soft events (foot, C_gt ≥ threshold)", lambda r: str(r["detection"]["events"]))
+    row("missed events", lambda r: str(r["detection"]["missed"]))
+    row("early alarms", lambda r: str(r["detection"]["early_alarms"]))
+    row(
+        "detection latency, median ms",
+        lambda r: format_figure(r["detection"]["median_latency_ms"], 0),
+    )
+    row(
+        "soft trials without a reflex",
+        lambda r: (
+            f"{len(r['soft_reflex']['without_reflex'])}/{r['soft_reflex']['trials']}"
+            if "soft_reflex" in r
+            else "–"
+        ),
+    )
+    row(
+        "reflex latency, median ms",
+        lambda r: (
+            format_figure(r["soft_reflex"]["median_latency_ms"], 0) if "soft_reflex" in r else "–"
+        ),
+    )
+    row("real robot fell (trials)", lambda r: str(len(r["real_fell"])))
     console.print(f)
     console.print(
-        "FA: false alarms (Ĉ ≥ threshold), % of the rigid trials' samples and of every "
-        "C_gt = 0 sample; rigid trials: with ≥ 1 reflex; latency: median from the onset to "
-        "the first upward crossing (a missed event counts as infinitely late)"
+        "false alarms: samples with Ĉ ≥ threshold; detection latency: from the onset to the "
+        "first upward crossing (a missed event counts as infinitely late); reflex latency: "
+        "from a soft trial's first onset to its first (confirmed) reflex"
     )
     for engine, r in engines.items():
         by = ", ".join(f"{k} {v}" for k, v in r["rigid"]["reflexes_by_family"].items() if v)

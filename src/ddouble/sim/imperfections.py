@@ -17,18 +17,24 @@ not measurements of a particular robot:
   double's 1.0.
 * Control loop: with probability 5 % per tick, the new command arrives one physics step
   late (models a 500 Hz loop with about 1 ms of jitter).
+* Motor response and ground (1 and 0 by default: off; the dynamics randomization of the
+  training collection, :data:`ddouble.data.protocols.DYNAMICS_RANGES`, draws them per
+  trial): a motor strength scaling the whole torque, scales of the PD gains, and a
+  compliant foot contact (PyBullet's contact stiffness and damping on the feet).
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, fields, replace
 
 import numpy as np
 
+from ddouble.io.config import ConfigError, check, non_negative, positive, within
 from ddouble.robot.robots.a1 import A1
 from ddouble.robot.spec import RobotSpec
-from ddouble.robot.types import RobotState, quat_to_rpy
+from ddouble.robot.types import JointCommand, RobotState, quat_to_rpy
 from ddouble.sim.readings import SensorReadings
 
 
@@ -51,7 +57,69 @@ class Imperfections:
     payload_kg: float = 0.5
     foot_friction: float = 0.8
     late_command_probability: float = 0.05
+    motor_strength_scale: float = 1.0
+    kp_scale: float = 1.0
+    kd_scale: float = 1.0
+    foot_contact_stiffness_n_m: float = 0.0
+    foot_contact_damping_n_s_m: float = 0.0
     seed: int = 0
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            value = getattr(self, f.name)
+            number = isinstance(value, int | float | np.integer | np.floating) and not isinstance(
+                value, bool
+            )
+            check(number and math.isfinite(value), self, f.name, "a finite number", value)
+        for name in ("motor_strength_scale", "kp_scale", "kd_scale"):
+            positive(self, name)
+        for name in ("foot_contact_stiffness_n_m", "foot_contact_damping_n_s_m"):
+            non_negative(self, name)
+        within(self, "late_command_probability", 0.0, 1.0)
+        check(
+            isinstance(self.actuator_delay_physics_steps, int)
+            and self.actuator_delay_physics_steps >= 0,
+            self,
+            "actuator_delay_physics_steps",
+            "an integer ≥ 0",
+            self.actuator_delay_physics_steps,
+        )
+
+    def with_overrides(self, overrides: Mapping[str, float]) -> Imperfections:
+        """A copy with some fields replaced (a trial's randomized dynamics).
+
+        Raises:
+            ConfigError: an unknown field (the valid ones are listed) or a bad value.
+        """
+        known = {f.name for f in fields(self)} - {"seed"}
+        unknown = sorted(set(overrides) - known)
+        if unknown:
+            raise ConfigError(
+                f"Imperfections: unknown field(s) {', '.join(unknown)} "
+                f"(valid: {', '.join(sorted(known))})"
+            )
+        values = dict(overrides)
+        if "actuator_delay_physics_steps" in values:
+            values["actuator_delay_physics_steps"] = int(values["actuator_delay_physics_steps"])
+        return replace(self, **values)
+
+    @property
+    def scales_motor_command(self) -> bool:
+        """Whether the motor response differs from the commanded (a strength or gain scale)."""
+        return (self.motor_strength_scale, self.kp_scale, self.kd_scale) != (1.0, 1.0, 1.0)
+
+    def motor_command(self, command: JointCommand) -> JointCommand:
+        """The command the motors execute: ``command`` with the torque scaled by the motor
+        strength and the gains by their scales (``command`` itself when nothing scales)."""
+        if not self.scales_motor_command:
+            return command
+        s = self.motor_strength_scale
+        return replace(
+            command,
+            tau_ff_nm=np.asarray(command.tau_ff_nm) * s,
+            kp_nm_per_rad=np.asarray(command.kp_nm_per_rad) * (s * self.kp_scale),
+            kd_nm_s_per_rad=np.asarray(command.kd_nm_s_per_rad) * (s * self.kd_scale),
+        )
 
     @staticmethod
     def of(robot: RobotSpec = A1, *, seed: int = 0) -> Imperfections:
@@ -63,7 +131,13 @@ class Imperfections:
         """The ideal robot (the double): no noise, no bias, no delay, no mismatch; the
         torque limit is ``robot``'s (default: the A1's)."""
         zeros = {f.name: 0 for f in fields(Imperfections) if f.name != "seed"}
-        zeros.update(torque_limit_nm=robot.torque_limit_nm, foot_friction=1.0)
+        zeros.update(
+            torque_limit_nm=robot.torque_limit_nm,
+            foot_friction=1.0,
+            motor_strength_scale=1.0,
+            kp_scale=1.0,
+            kd_scale=1.0,
+        )
         return Imperfections(**zeros)
 
     def is_ideal(self, robot: RobotSpec = A1) -> bool:

@@ -99,12 +99,20 @@ class PyBulletA1(SimulatedA1):
             pb.changeDynamics(
                 self.robot_id, link, linearDamping=0.0, angularDamping=0.0, physicsClientId=c
             )
+        imp = self.imperfections
+        compliant = {}
+        if imp.foot_contact_stiffness_n_m > 0:
+            compliant = {
+                "contactStiffness": imp.foot_contact_stiffness_n_m,
+                "contactDamping": imp.foot_contact_damping_n_s_m,
+            }
         for link in self.foot_link_ids:
             pb.changeDynamics(
                 self.robot_id,
                 link,
-                lateralFriction=self.imperfections.foot_friction,
+                lateralFriction=imp.foot_friction,
                 physicsClientId=c,
+                **compliant,
             )
         if self.imperfections.payload_kg:
             trunk_mass = pb.getDynamicsInfo(self.robot_id, -1, physicsClientId=c)[0]

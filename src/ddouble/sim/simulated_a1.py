@@ -174,7 +174,7 @@ class SimulatedA1(ABC):
         delay = imp.actuator_delay_physics_steps
         if imp.late_command_probability and self._late_command():
             delay += 1
-        self._incoming.append((self._physics_step + delay, command))
+        self._incoming.append((self._physics_step + delay, imp.motor_command(command)))
         tau: np.ndarray | list[float] = []
         for _ in range(self.config.substeps):
             if self._take_due_commands():

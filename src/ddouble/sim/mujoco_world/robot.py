@@ -28,6 +28,11 @@ class MuJoCoA1(SimulatedA1):
     def _build(self) -> None:
         mj = self._mj
         imp = self.imperfections
+        if imp.foot_contact_stiffness_n_m > 0:
+            raise ValueError(
+                "Imperfections.foot_contact_stiffness_n_m is a PyBullet setting: MuJoCo's "
+                "contacts are soft already (solref); leave it 0 on the mujoco backend"
+            )
         spec = a1_spec(payload_kg=imp.payload_kg, foot_friction=imp.foot_friction, robot=self.robot)
         configure_options(spec, self.config.physics_rate_hz)
         layout = add_terrain(spec, self.terrain, friction_scale=imp.foot_friction)
