@@ -181,7 +181,10 @@ def test_a_killed_session_keeps_its_rows_but_the_last_second_and_leaves_no_child
 
 
 @pytest.mark.slow
-def test_ctrl_c_writes_the_run_marked_interrupted_and_exits_130(tmp_path: Path) -> None:
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["ctrl_c", "sigterm"])
+def test_ctrl_c_or_sigterm_writes_the_run_marked_interrupted_and_exits_130(
+    tmp_path: Path, sig: int
+) -> None:
     out = tmp_path / "run"
     proc = subprocess.Popen(
         [sys.executable, *("-m ddouble.cli run --duration 60 --json --out".split()), str(out)],
@@ -194,7 +197,7 @@ def test_ctrl_c_writes_the_run_marked_interrupted_and_exits_130(tmp_path: Path) 
         wait_for_rows(out / PARTIAL_LOG_NAME, proc)
         time.sleep(1.0)
         kids = children_of(proc.pid)
-        proc.send_signal(signal.SIGINT)
+        proc.send_signal(sig)
         _, stderr = proc.communicate(timeout=60)
     finally:
         if proc.poll() is None:

@@ -244,3 +244,19 @@ def test_the_same_dataset_twice_or_a_corrupt_one_is_refused(data_dir, tmp_path) 
     f.write_bytes(f.read_bytes()[:100])
     with pytest.raises(DatasetError, match="checksum"):
         train(TrainConfig(model="cnn", data=str(bad), out=str(tmp_path / "y"), epochs=1))
+
+
+@pytest.mark.slow
+def test_a_model_with_nan_weights_is_refused_at_load(cnn_checkpoint, tmp_path) -> None:
+    weights = _copy_checkpoint(cnn_checkpoint[1], tmp_path / "n")
+    state = _weights(weights)
+    name = next(k for k, v in state.items() if v.is_floating_point())
+    state[name] = state[name].clone()
+    state[name].view(-1)[0] = float("nan")
+    save_file({k: v.contiguous() for k, v in state.items()}, str(weights))
+    card_path = checkpoint_paths(weights)[1]
+    card = json.loads(card_path.read_text())
+    card.pop("weights_sha256")  # as if the card had been rewritten for the bad weights
+    card_path.write_text(json.dumps(card))
+    with pytest.raises(ModelLoadError, match=rf"non-finite tensors \['{re.escape(name)}'\]"):
+        load_model(weights)

@@ -5,7 +5,9 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import functools
 import math
+import signal
 import sys
 from pathlib import Path
 from typing import Any
@@ -310,3 +312,25 @@ def perception_exit(summary: dict, allow: bool) -> int:
     """The exit code a run's perception loss asks for (0 when none or allowed)."""
     lost = summary.get("perception_lost_s") is not None
     return PERCEPTION_LOST_EXIT if lost and not allow else 0
+
+
+def stops_on_sigterm(run):
+    """Decorate a command's ``run``: SIGTERM stops it like Ctrl-C (what was recorded is
+    written, marked ``interrupted``, exit 130) instead of killing it with nothing written."""
+
+    @functools.wraps(run)
+    def wrapper(args: argparse.Namespace) -> int:
+        def interrupt(signum, frame):
+            raise KeyboardInterrupt
+
+        try:
+            previous = signal.signal(signal.SIGTERM, interrupt)
+        except ValueError:  # not the main thread (a test calling run directly)
+            return run(args)
+        try:
+            return run(args)
+        finally:
+            signal.signal(signal.SIGTERM, previous)
+
+    return wrapper
+

@@ -5,7 +5,12 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from ddouble.cli._common import add_live_arg, add_perception_loss_arg, add_real_loop_arg
+from ddouble.cli._common import (
+    add_live_arg,
+    add_perception_loss_arg,
+    add_real_loop_arg,
+    stops_on_sigterm,
+)
 
 NAME = "demo"
 
@@ -27,6 +32,7 @@ def add_parser(sub) -> argparse.ArgumentParser:
     return demo
 
 
+@stops_on_sigterm
 def run(args: argparse.Namespace) -> int:
     from ddouble.cli._main_job import perceive_and_report
     from ddouble.runs.perceive import DEMO_SCENARIO, PerceiveConfig

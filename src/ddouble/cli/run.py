@@ -22,6 +22,7 @@ from ddouble.cli._common import (
     perception_exit,
     positive_float,
     scenario_or_error,
+    stops_on_sigterm,
     with_progress,
 )
 
@@ -58,6 +59,7 @@ def add_parser(sub) -> argparse.ArgumentParser:
     return run
 
 
+@stops_on_sigterm
 def run(args: argparse.Namespace) -> int:
     from ddouble.runs.run import choose_mode
     from ddouble.runs.session import SessionConfig

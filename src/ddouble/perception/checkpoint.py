@@ -18,6 +18,7 @@ import json
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import torch
 
 from ddouble.perception.card import CARD_FORMAT, CARD_VERSION
@@ -134,7 +135,8 @@ def load_model(path: str | Path) -> Estimator:
     Raises:
         ModelNotFoundError: the weights or the card file does not exist.
         ModelLoadError: a corrupt card or weights file, a checksum mismatch, an unknown
-            model, or tensors whose names/shapes do not match the model the card describes.
+            model, tensors whose names/shapes do not match the model the card describes, or
+            non-finite weights or normalisation (the model would estimate NaN).
     """
     from safetensors import SafetensorError
     from safetensors.torch import load_file
@@ -185,6 +187,13 @@ def load_model(path: str | Path) -> Estimator:
             parts.append(f"unexpected tensors {unexpected[:4]}")
         raise ModelLoadError(
             f"{weights} does not fit the {name!r} model of {card_path.name}: " + ", ".join(parts)
+        )
+    bad = [k for k, v in state.items() if v.is_floating_point() and not torch.isfinite(v).all()]
+    stats = np.concatenate([np.asarray(norm.mean, float), np.asarray(norm.std, float)])
+    if bad or not np.isfinite(stats).all() or not (np.asarray(norm.std, float) > 0).all():
+        what = f"non-finite tensors {bad[:4]}" if bad else "non-finite or zero normalisation"
+        raise ModelLoadError(
+            f"{weights}: {what}; the model would estimate NaN (retrain or restore the checkpoint)"
         )
     model.load_state_dict(state)
     return Estimator(name, model, spec, norm, card)
