@@ -177,3 +177,25 @@ def test_without_a_watchdog_or_any_estimate_the_mux_never_stops_for_perception()
     for mux in (off, unarmed):
         mux.submit("script", Command(0.5), 0.0)
         assert mux.select(5.0).source == "script"
+
+
+def test_a_run_exits_non_zero_naming_each_piece_that_failed(capsys) -> None:
+    from ddouble.cli._common import PERCEPTION_LOST_EXIT, PIECE_LOST_EXIT, perception_exit
+
+    ok = {"perception_lost_s": None, "exit_codes": {"server": 0, "double": 0, "real": 0}}
+    assert perception_exit(ok, False) == 0
+    lost = {
+        "perception_lost_s": None,
+        "exit_codes": {"server": -9, "double": 1, "estimator": 1, "real": 0},
+        "errors": {"double": "ddouble double: error: synchronizer link lost: reset"},
+    }
+    assert perception_exit(lost, False) == PIECE_LOST_EXIT
+    err = capsys.readouterr().err
+    assert "the double process exited with code 1: ddouble double: error: synchronizer" in err
+    assert "the server process exited with code -9" in err
+    # With --allow-perception-loss the estimator's end is forgiven, the others' are not.
+    assert perception_exit(lost, True) == PIECE_LOST_EXIT
+    assert "estimator" not in capsys.readouterr().err
+    only_estimator = {"perception_lost_s": None, "exit_codes": {"estimator": 1, "real": 0}}
+    assert perception_exit(only_estimator, True) == 0
+    assert perception_exit({**lost, "perception_lost_s": 1.2}, False) == PERCEPTION_LOST_EXIT

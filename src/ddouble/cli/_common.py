@@ -308,10 +308,31 @@ def add_perception_loss_arg(parser: argparse.ArgumentParser) -> None:
     )
 
 
+#: Exit code of a run in which a piece (the double, the synchronizer, the estimator, the real
+#: side's process) ended with an error.
+PIECE_LOST_EXIT = 4
+
+
 def perception_exit(summary: dict, allow: bool) -> int:
-    """The exit code a run's perception loss asks for (0 when none or allowed)."""
+    """The exit code a run's perception loss or a lost piece asks for (0 when none).
+
+    A perception loss gives :data:`PERCEPTION_LOST_EXIT` unless ``allow``; a child process
+    that exited with an error (``summary["exit_codes"]``; with ``allow``, the estimator's is
+    forgiven) gives :data:`PIECE_LOST_EXIT`, with one line per piece on stderr.
+    """
     lost = summary.get("perception_lost_s") is not None
-    return PERCEPTION_LOST_EXIT if lost and not allow else 0
+    if lost and not allow:
+        return PERCEPTION_LOST_EXIT
+    failed = {
+        name: code
+        for name, code in (summary.get("exit_codes") or {}).items()
+        if code not in (0, None) and not (allow and name == "estimator")
+    }
+    errors = summary.get("errors") or {}
+    for name, code in failed.items():
+        why = errors.get(name) or "no error line"
+        print(f"ddouble: the {name} process exited with code {code}: {why}", file=sys.stderr)
+    return PIECE_LOST_EXIT if failed else 0
 
 
 def stops_on_sigterm(run):
@@ -333,4 +354,3 @@ def stops_on_sigterm(run):
             signal.signal(signal.SIGTERM, previous)
 
     return wrapper
-

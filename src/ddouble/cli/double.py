@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from typing import TYPE_CHECKING
 
 from ddouble.cli._common import (
@@ -87,4 +88,7 @@ def run_config(cfg: DoubleChild) -> int:
     except (ValueError, ConnectionError, TimeoutError) as exc:
         raise CliError(exc) from None
     print(json.dumps(out), flush=True)
+    if out.get("link_lost"):
+        print(f"ddouble double: error: {out['link_lost']}", file=sys.stderr)
+        return 1
     return 0

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -69,4 +70,7 @@ def run_config(cfg: EstimatorChild) -> int:
     except ConnectionError as exc:
         raise CliError(exc) from None
     print(json.dumps(stats.summary()), flush=True)
+    if stats.link_lost:
+        print(f"ddouble estimator: error: {stats.link_lost}", file=sys.stderr)
+        return 1
     return 0

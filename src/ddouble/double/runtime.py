@@ -285,6 +285,7 @@ def _run_double_side(cfg: DoubleSideConfig, stop: _Stop) -> dict[str, Any]:
     t0 = time.monotonic()
     command = cfg.spec.scenario.command_at(0.0)
     frame: P.State | None = None  # the last step's state, when it waits to go with READY
+    link_lost = ""
     try:
         if cfg.anchor is not None:
             anchor = Anchor(cfg.anchor, rate, REAL_EXTRAS, DOUBLE_EXTRAS, start_step=start)
@@ -315,8 +316,8 @@ def _run_double_side(cfg: DoubleSideConfig, stop: _Stop) -> dict[str, Any]:
             # else it goes out with the next READY: one write, one wake-up of the server
         if frame is not None:
             link.send_state(frame)
-    except ConnectionError:
-        pass
+    except ConnectionError as exc:
+        link_lost = f"synchronizer link lost: {exc or 'closed'}"
     finally:
         link.close()
         if shadow is not None:
@@ -329,6 +330,7 @@ def _run_double_side(cfg: DoubleSideConfig, stop: _Stop) -> dict[str, Any]:
         "wait_s": link.wait_s_total,
         "spin_s": link.spin_s_total,
         "fell": bool(side.fell),
+        "link_lost": link_lost,
     }
     if shadow is not None:
         out.update(shadow.anchor.figures())

@@ -175,6 +175,8 @@ class EstimatorStats:
         latency_s: per estimate, real state's wall time → estimate sent.
         compute_s: per estimate, time spent estimating.
         resets: window restarts (gaps, non-finite samples).
+        link_lost: why the synchronizer link ended without its goodbye ("" when it ended
+            normally: a BYE, or ``max_pairs``).
     """
 
     pairs: int = 0
@@ -182,6 +184,7 @@ class EstimatorStats:
     latency_s: list[float] = field(default_factory=list)
     compute_s: list[float] = field(default_factory=list)
     resets: int = 0
+    link_lost: str = ""
 
     def summary(self) -> dict[str, Any]:
         lat = np.asarray(self.latency_s) * 1e3
@@ -194,6 +197,7 @@ class EstimatorStats:
             "latency_p99_ms": float(np.percentile(lat, 99)) if lat.size else None,
             "compute_median_ms": float(np.median(comp)) if comp.size else None,
             "compute_p99_ms": float(np.percentile(comp, 99)) if comp.size else None,
+            "link_lost": self.link_lost,
         }
 
 
@@ -229,7 +233,8 @@ def run_estimator(
         while max_pairs is None or stats.pairs < max_pairs:
             try:
                 msg = link.recv(1.0)
-            except ConnectionError:
+            except ConnectionError as exc:
+                stats.link_lost = f"synchronizer link lost: {exc or 'closed'}"
                 break
             if isinstance(msg, P.Bye):
                 break
@@ -246,7 +251,8 @@ def run_estimator(
             latency = now - msg.real.wall_time_s
             try:
                 link.send_estimate(P.Estimate(msg.step, c_hat, latency))
-            except OSError:
+            except OSError as exc:
+                stats.link_lost = f"synchronizer link lost while sending: {exc or 'closed'}"
                 break
             stats.estimates += 1
             stats.latency_s.append(latency)

@@ -141,6 +141,8 @@ def run_perceive(
             "reflex_enabled": sc.reflex,
             "seed": sc.seed,
             "wall_s": session.wall_s,
+            "exit_codes": dict(session.exit_codes),
+            "errors": dict(session.errors),
         }
     )
     if session.interrupted:

@@ -93,6 +93,8 @@ def run_networked(session: SessionConfig, listeners: tuple[Any, ...] = ()) -> Ru
     # The perception watchdog's safe stop (None: never): the exit code follows it too.
     summary["perception_lost_s"] = real.get("perception_lost_s")
     summary["safe_stop_reason"] = real.get("safe_stop_reason", "")
+    summary["exit_codes"] = dict(res.exit_codes)
+    summary["errors"] = dict(res.errors)
     if res.interrupted:
         summary.update(interrupted=True, interrupted_at_s=res.interrupted_at_s)
     return RunResult(log=res.log, events=res.events, summary=summary)

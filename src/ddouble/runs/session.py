@@ -157,6 +157,7 @@ class SessionResult:
             the session's temporary folder is gone when it returns).
         interrupted: the run was cut short by Ctrl-C (SIGINT) or SIGTERM.
         interrupted_at_s: simulated time of the last recorded pair when it was cut short.
+        errors: per process that exited with an error, the last ``error:`` line it wrote.
     """
 
     log: TableLog
@@ -167,6 +168,7 @@ class SessionResult:
     snapshots: dict[str, bytes] = field(default_factory=dict)
     interrupted: bool = False
     interrupted_at_s: float | None = None
+    errors: dict[str, str] = field(default_factory=dict)
 
 
 #: prctl(2) option: the signal a process gets when its parent (thread) dies.
@@ -496,15 +498,35 @@ def _run_session(
         snapshots,
         interrupted=interrupted,
         interrupted_at_s=(float(last["time_s"]) if last else 0.0) if interrupted else None,
+        errors={n: _last_error(tmp / f"{n}.log") for n, c in codes.items() if c not in (0, None)},
     )
 
 
 def _wait_for(path: Path, proc: subprocess.Popen, log_path: Path, what: str) -> None:
+    """Wait for a child's ready file; a child that exits or takes over 60 s first is a
+    :class:`SessionError` carrying its own error line."""
     deadline = time.monotonic() + 60
     while not path.exists():
-        if proc.poll() is not None or time.monotonic() > deadline:
-            raise RuntimeError(f"{what} did not start: {log_path.read_text()[-2000:]}")
+        exited = proc.poll() is not None
+        if exited or time.monotonic() > deadline:
+            details = ""
+            with contextlib.suppress(OSError):
+                details = log_path.read_text()[-2000:]
+            name = log_path.stem
+            if not _last_error(log_path):
+                why = "exited" if exited else "took over 60 s"
+                details += f"\nddouble {name}: error: {what} {why} before it was ready"
+            raise SessionError({name: proc.returncode}, details)
         time.sleep(0.02)
+
+
+def _last_error(path: Path) -> str:
+    """The last line of a child's output that reports an error ("" when none)."""
+    with contextlib.suppress(OSError):
+        for line in reversed(path.read_text().splitlines()):
+            if "error:" in line.lower():
+                return line.strip()
+    return ""
 
 
 def _last_json(path: Path) -> dict[str, Any]:
