@@ -17,8 +17,8 @@ $(BIN)/python:
 	$(PYTHON) -m venv $(VENV) || python3 -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 
-$(STAMP): $(BIN)/python pyproject.toml
-	$(BIN)/python -m pip install --quiet -e '.[all,dev]'
+$(STAMP): $(BIN)/python pyproject.toml requirements.lock
+	$(BIN)/python -m pip install --quiet -c requirements.lock -e '.[all,dev]'
 	touch $(STAMP)
 
 demo: $(STAMP)
@@ -47,14 +47,29 @@ clean:
 # `make model` reproduces the shipped models/default.* exactly (deterministic CPU training,
 # one thread); `make perception-table` reproduces the four-model comparison in runs/perception.
 # Datasets already collected are used as they are (their checksums are verified on load).
-.PHONY: datasets model perception-table
+.PHONY: datasets selection-sets model perception-table perception-gap
 RAND_TRIALS  ?= 160
+RIGID_TRIALS ?= 60
+DYN_TRIALS   ?= 64
 SHIPPED      ?= cnn
+# The reality-gap recipes (issue 13): the training sets of each, compared by
+# `make perception-gap`; SHIPPED_RECIPE is the one chosen on the selection sets.
+DATA_base      := data/randomized data/paper
+DATA_rigid     := data/randomized data/paper data/rigid
+DATA_dyn       := data/randomized data/paper data/randomized_dyn
+DATA_rigid_dyn := data/randomized data/paper data/rigid data/randomized_dyn
+GAP_RECIPES    := base rigid dyn rigid_dyn
+SHIPPED_RECIPE ?= base
+TRAIN_RECIPE := --epochs 24 --lr 1e-4 --seed 0 --patience 6 --threads 1 --loss l1 --json
 TRAIN_MIXED  := --data data/randomized data/paper --epochs 12 --lr 1e-4 --seed 0 --patience 3 --threads 1 --json
-TRAIN_SHIPPED := --data data/randomized data/paper --epochs 24 --lr 1e-4 --seed 0 --patience 6 --threads 1 --loss l1 --json
+TRAIN_SHIPPED := --data $(DATA_$(SHIPPED_RECIPE)) $(TRAIN_RECIPE)
 TRAIN_PAPER  := --data data/paper --epochs 20 --lr 1e-4 --seed 0 --threads 1 --json
+# Validation-only sets that choose between the recipes (seeds no training set uses).
+SELECT := data/select/randomized data/select/randomized_dyn data/select/rigid data/select/rigid_dyn
 
-datasets: data/paper/manifest.json data/randomized/manifest.json
+datasets: data/paper/manifest.json data/randomized/manifest.json \
+          data/rigid/manifest.json data/randomized_dyn/manifest.json
+selection-sets: $(addsuffix /manifest.json,$(SELECT))
 
 # (re-run `ddouble collect` by hand to resume an interrupted collection)
 data/paper/manifest.json: | $(STAMP)
@@ -63,10 +78,34 @@ data/paper/manifest.json: | $(STAMP)
 data/randomized/manifest.json: | $(STAMP)
 	$(BIN)/ddouble collect --protocol randomized --trials $(RAND_TRIALS) --out data/randomized --json
 
+data/rigid/manifest.json: | $(STAMP)
+	$(BIN)/ddouble collect --protocol rigid --trials $(RIGID_TRIALS) --seed 0 --out data/rigid --json
+
+data/randomized_dyn/manifest.json: | $(STAMP)
+	$(BIN)/ddouble collect --protocol randomized --randomize-dynamics --trials $(DYN_TRIALS) --seed 1 --out data/randomized_dyn --json
+
+data/select/randomized/manifest.json: | $(STAMP)
+	$(BIN)/ddouble collect --protocol randomized --trials 12 --seed 101 --out data/select/randomized --json
+data/select/randomized_dyn/manifest.json: | $(STAMP)
+	$(BIN)/ddouble collect --protocol randomized --randomize-dynamics --trials 12 --seed 102 --out data/select/randomized_dyn --json
+data/select/rigid/manifest.json: | $(STAMP)
+	$(BIN)/ddouble collect --protocol rigid --trials 12 --seed 101 --out data/select/rigid --json
+data/select/rigid_dyn/manifest.json: | $(STAMP)
+	$(BIN)/ddouble collect --protocol rigid --randomize-dynamics --trials 8 --seed 102 --out data/select/rigid_dyn --json
+
 model: datasets
 	$(BIN)/ddouble train --model $(SHIPPED) $(TRAIN_SHIPPED) --out models/default.safetensors
 	$(BIN)/ddouble evaluate --model models/default.safetensors --data data/paper --out models/eval/paper
 	$(BIN)/ddouble evaluate --model models/default.safetensors --data data/randomized --out models/eval/randomized
+
+# Every recipe trained the shipped way, chosen on the selection sets, judged on the
+# held-out benchmark (collected on first use): runs/perception_gap/summary.json.
+perception-gap: datasets selection-sets
+	$(foreach r,$(GAP_RECIPES),$(BIN)/ddouble train --model $(SHIPPED) --data $(DATA_$(r)) \
+	  $(TRAIN_RECIPE) --out runs/perception_gap/$(r).safetensors > /dev/null && ) true
+	$(BIN)/ddouble benchmark perception --out runs/benchmark/perception --json > /dev/null
+	$(BIN)/python tools/perception_gap.py --select $(SELECT) --out runs/perception_gap \
+	  $(foreach r,$(GAP_RECIPES),--model $(r)=runs/perception_gap/$(r).safetensors)
 
 perception-table: datasets
 	for m in cnn gru rnn tcn; do \

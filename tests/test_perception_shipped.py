@@ -82,9 +82,19 @@ def test_shipped_weights_carry_their_card():
     assert meta["format"] == "ddouble-collapsibility-model"
     training, metrics = json.loads(meta["training"]), json.loads(meta["metrics"])
     assert training["loss"] == "l1" and training["seed"] == 0
-    assert metrics["test_window_mae_pct"] > 0
+    # Chosen on validation only: the card holds no test figure, and says what it saw.
+    assert metrics["val_window_mae_pct"] > 0
+    assert not any(k.startswith("test_") for k in metrics)
     datasets = json.loads(meta["datasets"])
-    assert {d["protocol"] for d in datasets} == {"paper", "randomized"}
+    assert (
+        {"paper", "randomized"}
+        <= {d["protocol"] for d in datasets}
+        <= {
+            "paper",
+            "randomized",
+            "rigid",
+        }
+    )
     assert all(len(d["checksum"]) == 64 for d in datasets)
     joined = "\n".join(d["checksum"] for d in datasets)
     assert meta["data_checksum"] == hashlib.sha256(joined.encode()).hexdigest()
@@ -100,4 +110,39 @@ def test_shipped_weights_carry_their_card():
     assert card["metrics"] == metrics
     markdown = path.with_suffix(".md").read_text()
     assert command in markdown and meta["data_checksum"] in markdown
-    assert f"test MAE {metrics['test_window_mae_pct']:.3f} %" in markdown
+    assert f"validation MAE {metrics['val_window_mae_pct']:.3f} %" in markdown
+    seen = card["seen_trial_hashes"]
+    assert seen["train"] and seen["val"] and card["test_trial_hashes"]
+
+
+def test_make_model_trains_the_shipped_model_with_the_command_its_card_records() -> None:
+    """`make model` runs exactly the command the shipped card records (so it reproduces the
+    weights byte for byte: training is deterministic)."""
+    import subprocess
+
+    repo = DEFAULT_MODEL.parents[1]
+    dry = subprocess.run(
+        ["make", "-n", "-s", "model"], cwd=repo, capture_output=True, text=True, check=True
+    ).stdout
+    train = next(line for line in dry.splitlines() if " train " in line)
+    card = json.loads(DEFAULT_MODEL.with_suffix(".json").read_text())
+    recorded = card["command"].split()
+    made = train.split()[train.split().index("train") - 1 :]
+    made[0] = "ddouble"
+    made = [a for a in made if a != "--json"]
+
+    # The recorded command spells out the defaults; every argument make passes is in it,
+    # with the same value, and the data folders come in the same order.
+    def args(words):
+        out, key = {}, None
+        for w in words[2:]:
+            if w.startswith("--"):
+                key = w
+                out[key] = []
+            else:
+                out[key].append(w)
+        return out
+
+    rec, mk = args(recorded), args(made)
+    for key, value in mk.items():
+        assert rec.get(key) == value, key

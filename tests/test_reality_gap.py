@@ -79,7 +79,7 @@ def test_randomized_dynamics_are_reproducible_valid_and_change_the_trial_hash() 
 
 
 def test_imperfection_overrides_name_a_bad_field_and_refuse_a_bad_value() -> None:
-    with pytest.raises(ConfigError, match="kpscale.*valid: .*kp_scale"):
+    with pytest.raises(ConfigError, match=r"kpscale.*valid: .*kp_scale"):
         Imperfections().with_overrides({"kpscale": 1.0})
     with pytest.raises(ConfigError, match="motor_strength_scale"):
         Imperfections(motor_strength_scale=0.0)

@@ -354,3 +354,39 @@ def stops_on_sigterm(run):
             signal.signal(signal.SIGTERM, previous)
 
     return wrapper
+
+
+class _TokenOnCommandLine(argparse.Action):
+    """``--token VALUE``: refused, with the two private ways to hand a token over."""
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        parser.error(
+            "--token on the command line is readable by every user of the host "
+            "(/proc/PID/cmdline): put the token in DDOUBLE_TOKEN, or in a file only you can "
+            "read (chmod 600) given as --token-file PATH or DDOUBLE_TOKEN_FILE"
+        )
+
+
+def add_token_arg(parser: argparse.ArgumentParser, what: str) -> None:
+    """``--token-file PATH`` (and a refused ``--token``) of the commands that authenticate."""
+    parser.add_argument(
+        "--token-file",
+        metavar="PATH",
+        default=None,
+        help=f"private file (mode 0600) holding the session token {what}; default: the "
+        "token in $DDOUBLE_TOKEN, else in the file named by $DDOUBLE_TOKEN_FILE",
+    )
+    parser.add_argument("--token", action=_TokenOnCommandLine, help=argparse.SUPPRESS)
+
+
+def token_from_args(args: argparse.Namespace) -> str:
+    """The token of ``--token-file`` ("" without one: the process falls back to the
+    environment).  Raises :class:`CliError` for a missing, empty or shared file."""
+    from ddouble.sync.token import TokenError, read_token_file
+
+    if not args.token_file:
+        return ""
+    try:
+        return read_token_file(args.token_file)
+    except TokenError as exc:
+        raise CliError(exc) from None

@@ -6,7 +6,7 @@ import argparse
 from pathlib import Path
 
 from ddouble.cli._common import CliError, emit
-from ddouble.data.protocols import TRAINING_PROTOCOLS
+from ddouble.data import TRAINING_PROTOCOLS
 from ddouble.io.progress import count_progress
 
 NAME = "collect"

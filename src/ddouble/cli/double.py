@@ -13,9 +13,11 @@ from ddouble.cli._common import (
     add_camera_args,
     add_grant_wait_arg,
     add_scenario_args,
+    add_token_arg,
     load_scenario_or_error,
     scenario_or_error,
     snapshot_times,
+    token_from_args,
 )
 
 if TYPE_CHECKING:
@@ -27,7 +29,7 @@ NAME = "double"
 def add_parser(sub) -> argparse.ArgumentParser:
     dbl = sub.add_parser(NAME, help="the digital double (connects to a synchronizer)")
     dbl.add_argument("--connect", required=True, metavar="HOST:PORT")
-    dbl.add_argument("--token", default="")
+    add_token_arg(dbl, "(to join as the double)")
     dbl.add_argument("--no-sync", action="store_true", help="run free, not paced by the real")
     add_grant_wait_arg(dbl, "poll")  # split deployment: the real robot runs elsewhere
     add_anchor_arg(dbl)
@@ -44,7 +46,7 @@ def config_from_args(args: argparse.Namespace) -> DoubleChild:
     try:
         return DoubleChild(
             connect=args.connect,
-            token=args.token,
+            token=token_from_args(args),
             scenario=args.scenario,
             overrides=tuple(args.set),
             sync=not args.no_sync,

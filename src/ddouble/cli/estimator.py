@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from ddouble.cli._common import CliError
+from ddouble.cli._common import CliError, add_token_arg, token_from_args
 
 if TYPE_CHECKING:
     from ddouble.runs.children import EstimatorChild
@@ -21,7 +21,7 @@ def add_parser(sub) -> argparse.ArgumentParser:
         NAME, help="the online collapsibility estimator (an observer of a synchronizer)"
     )
     est.add_argument("--connect", required=True, metavar="HOST:PORT")
-    est.add_argument("--token", default="")
+    add_token_arg(est, "(to join as the estimator)")
     est.add_argument("--model", default=None, metavar="PATH", help="default: the shipped model")
     est.add_argument("--pair-every", type=int, default=10, metavar="K")
     est.add_argument("--ready-file", default=None, help=argparse.SUPPRESS)
@@ -35,7 +35,7 @@ def config_from_args(args: argparse.Namespace) -> EstimatorChild:
     try:
         return EstimatorChild(
             connect=args.connect,
-            token=args.token,
+            token=token_from_args(args),
             model=args.model,
             pair_every=args.pair_every,
             ready_file=args.ready_file,

@@ -13,9 +13,11 @@ from ddouble.cli._common import (
     add_camera_args,
     add_real_args,
     add_scenario_args,
+    add_token_arg,
     load_scenario_or_error,
     parse_times,
     positive_float,
+    token_from_args,
 )
 
 if TYPE_CHECKING:
@@ -27,7 +29,7 @@ NAME = "real-side"
 def add_parser(sub) -> argparse.ArgumentParser:
     real = sub.add_parser(NAME, help="the real side (simulated, MuJoCo or a replay)")
     real.add_argument("--connect", required=True, metavar="HOST:PORT")
-    real.add_argument("--token", default="")
+    add_token_arg(real, "(to join as the real side)")
     add_real_args(real)
     real.add_argument("--duration", type=positive_float, default=None, metavar="S")
     real.add_argument("--seed", type=int, default=0)
@@ -84,7 +86,7 @@ def config_from_args(args: argparse.Namespace) -> RealSideChild:
         raise CliError(exc) from None
     return RealSideChild(
         connect=args.connect,
-        token=args.token,
+        token=token_from_args(args),
         real=args.real,
         real_options=options,
         scenario=args.scenario,

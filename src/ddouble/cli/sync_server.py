@@ -7,7 +7,7 @@ import json
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from ddouble.cli._common import CliError
+from ddouble.cli._common import CliError, add_token_arg, token_from_args
 
 if TYPE_CHECKING:
     from ddouble.runs.children import SyncServerChild
@@ -19,7 +19,7 @@ def add_parser(sub) -> argparse.ArgumentParser:
     srv = sub.add_parser(NAME, help="the time synchronizer (localhost by default)")
     srv.add_argument("--host", default="127.0.0.1", help="bind address (default 127.0.0.1)")
     srv.add_argument("--port", type=int, default=7700, help="TCP port (default 7700; 0: any)")
-    srv.add_argument("--token", default="", help="auth token (required off loopback)")
+    add_token_arg(srv, "(required off loopback)")
     srv.add_argument(
         "--pair-every",
         type=int,
@@ -51,7 +51,7 @@ def config_from_args(args: argparse.Namespace) -> SyncServerChild:
         return SyncServerChild(
             host=args.host,
             port=args.port,
-            token=args.token,
+            token=token_from_args(args),
             pair_every=args.pair_every,
             sync=not args.no_sync,
             exit_when_done=args.exit_when_done,

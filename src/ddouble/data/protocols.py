@@ -31,6 +31,7 @@ from typing import Any
 
 import numpy as np
 
+from ddouble.data import TRAINING_PROTOCOLS
 from ddouble.data.layouts import RIGID_RANGE_KEYS, TrialSpec, rigid_trial, walk_commands
 
 LEADS = ("FL", "FR", "BL", "BR")
@@ -50,8 +51,6 @@ RANDOM_RANGES = {
     "pit_depth_collapsible_m": (0.15, 0.35),
 }
 
-#: The training protocols (``ddouble collect --protocol``; the benchmark is not one).
-TRAINING_PROTOCOLS = ("paper", "randomized", "rigid")
 
 #: Sizes of the ``rigid`` protocol's negatives (the benchmark's
 #: :data:`~ddouble.data.benchmark_suite.RIGID_RANGES` reach further: 10 cm, 12°, 7 cm, 4 cm).
