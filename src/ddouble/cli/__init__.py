@@ -9,6 +9,8 @@ cannot go on raises :class:`CliError`: :func:`main` prints it as one line,
 from __future__ import annotations
 
 import argparse
+import contextlib
+import os
 import sys
 
 from ddouble import __version__
@@ -90,3 +92,8 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:
+        # The reader went away (`ddouble … | head`): stop quietly, as Unix tools do.
+        with contextlib.suppress(OSError):
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 141

@@ -86,10 +86,14 @@ def run(args: argparse.Namespace) -> int:
         "protocol": args.protocol,
         "trials_ok": len(ok),
         "trials_failed": len(manifest["failed"]),
+        "trials_found": manifest["trials_found"],
+        "trials_run": manifest["trials_run"],
         "failed": manifest["failed"],
         "rows": int(sum(e["rows"] for e in ok)),
         "collect_wall_s": manifest["collect_wall_s"],
         "dataset": str(Path(args.out) / "manifest.json"),
     }
     emit(summary, Path(args.out), args.json, "ddouble collect")
+    if not args.json and not manifest["trials_run"]:
+        print(f"nothing to do: all {manifest['trials_found']} trials were already in {args.out}")
     return 0 if not manifest["failed"] else 1

@@ -9,6 +9,7 @@ from ddouble.cli._common import (
     add_live_arg,
     add_perception_loss_arg,
     add_real_loop_arg,
+    positive_float,
     stops_on_sigterm,
 )
 
@@ -25,7 +26,14 @@ def add_parser(sub) -> argparse.ArgumentParser:
     demo.add_argument("--real", default="sim", help="sim | mujoco (default sim)")
     demo.add_argument("--model", default=None, metavar="PATH", help="default: the shipped model")
     demo.add_argument("--no-reflex", action="store_true", help="estimate but never react")
-    demo.add_argument("--seed", type=int, default=0)
+    demo.add_argument("--seed", type=int, default=0, help="seed of the real robot's imperfections")
+    demo.add_argument(
+        "--duration",
+        type=positive_float,
+        default=None,
+        metavar="S",
+        help="simulated seconds (default: the demo scenario's 8 s)",
+    )
     add_perception_loss_arg(demo)
     add_real_loop_arg(demo)
     add_live_arg(demo)
@@ -45,6 +53,7 @@ def run(args: argparse.Namespace) -> int:
             model=args.model,
             reflex=not args.no_reflex,
             seed=args.seed,
+            duration_s=args.duration,
             snapshots_s=(2.5, 3.5, 6.5),
             real_loop_period_ms=args.real_loop_ms,
         )

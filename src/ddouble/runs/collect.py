@@ -259,7 +259,9 @@ def collect(
         _write_manifest(manifest_path, cfg, specs, entries, time.monotonic() - t0)
         if on_progress:
             on_progress(len(entries), len(specs), f"{entry['trial_id']}: {entry['status']}")
-    return _write_manifest(manifest_path, cfg, specs, entries, time.monotonic() - t0)
+    manifest = _write_manifest(manifest_path, cfg, specs, entries, time.monotonic() - t0)
+    # What this call did (not stored: the manifest describes the dataset, not one call).
+    return {**manifest, "trials_found": len(done), "trials_run": len(todo)}
 
 
 def _execute(
