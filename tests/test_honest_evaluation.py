@@ -7,6 +7,7 @@ from __future__ import annotations
 import copy
 import json
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pyarrow as pa
@@ -295,21 +296,37 @@ def test_evaluate_refuses_trials_seen_in_training_even_when_the_dataset_checksum
 
 
 @pytest.mark.slow
-def test_the_shipped_model_evaluates_with_its_provenance_flagged_unknown(tmp_path) -> None:
+def test_a_card_without_trial_hashes_is_flagged_and_the_shipped_one_has_them(tmp_path) -> None:
+    import shutil
+
     from ddouble.perception.evaluate import PROVENANCE_UNKNOWN, EvalConfig, evaluate
     from ddouble.perception.online import default_model_path
     from perception_fakes import make_dataset
 
+    shipped = default_model_path()
+    old = tmp_path / "old"
+    old.mkdir()
+    for suffix in (".safetensors", ".json", ".md"):
+        shutil.copy(shipped.with_suffix(suffix), old / f"cnn{suffix}")
+    card = json.loads((old / "cnn.json").read_text())
+    card.pop("seen_trial_hashes", None)  # as the cards written before trial hashes existed
+    (old / "cnn.json").write_text(json.dumps(card))
     data = make_dataset(tmp_path / "data", n_per_kind=1, rows=60)
-    s = evaluate(
-        EvalConfig(
-            models=[str(default_model_path())],
-            data=str(data),
-            out=str(tmp_path / "e"),
-            figures=False,
-            timing_repeats=5,
+
+    def run(model: Path, name: str) -> dict:
+        return evaluate(
+            EvalConfig(
+                models=[str(model)],
+                data=str(data),
+                out=str(tmp_path / name),
+                figures=False,
+                timing_repeats=5,
+            )
         )
-    )
+
+    s = run(old / "cnn.safetensors", "e_old")
     assert s["provenance_unknown"] == ["cnn"]
     assert s["models"]["cnn"]["provenance"] == PROVENANCE_UNKNOWN
     assert len(s["trials"]) == 3 and s["trials_seen_excluded"] == []
+    s = run(shipped, "e_shipped")
+    assert s["provenance_unknown"] == [] and len(s["trials"]) == 3

@@ -59,6 +59,22 @@ class TableLog:
             table = table.replace_schema_metadata({**(table.schema.metadata or {}), **metadata})
         return table
 
+    def to_pandas(self):
+        """The log as a ``pandas.DataFrame`` (pandas is not a dependency of ddouble).
+
+        Raises:
+            ImportError: pandas is not installed; the message says how to get it (or use
+                :meth:`to_arrow`, which needs nothing more).
+        """
+        try:
+            import pandas  # noqa: F401
+        except ImportError:
+            raise ImportError(
+                "TableLog.to_pandas needs pandas, which ddouble does not install: "
+                "pip install pandas (or use log.to_arrow(), a pyarrow Table)"
+            ) from None
+        return self.to_arrow().to_pandas()
+
     def write(self, path: str | Path, metadata: dict[str, str] | None = None) -> Path:
         """Write the log to ``path`` (Parquet, zstd)."""
         path = Path(path)
