@@ -197,6 +197,7 @@ def emit(
     if as_json:
         print(summary_text(summary))
         return
+    warnings = list(summary.get("warnings", []))
     if keys is not None:
         summary = {k: summary[k] for k in keys if k in summary}
     from rich.console import Console
@@ -212,6 +213,8 @@ def emit(
             text = str(value)
         table.add_row(key, text)
     Console().print(table)
+    for line in warnings:
+        Console(stderr=True).print(f"[yellow]warning:[/yellow] {line}")
     if out is not None:
         Console().print(f"wrote {out / 'summary.json'}")
 

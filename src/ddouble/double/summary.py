@@ -103,3 +103,28 @@ def position_gaps(log: TableLog) -> dict[str, float]:
 def anchor_figures(double_figures: dict[str, Any]) -> dict[str, Any]:
     """The re-anchoring figures among those the double reported (none when it was off)."""
     return {k: v for k, v in double_figures.items() if k.startswith("anchor")}
+
+
+#: A loop this much slower than its target (%) is reported as overrunning.
+LOOP_OVERRUN_PCT = 10.0
+
+
+def loop_overrun(summary: dict[str, Any], target_ms: float) -> dict[str, Any]:
+    """The real loop's pace against its target: ``real_loop_target_ms``,
+    ``real_loop_overrun_pct`` and, past :data:`LOOP_OVERRUN_PCT`, a ``warnings`` line
+    (the machine could not keep the pace: timings and latencies are not representative)."""
+    mean = summary.get("real_loop_mean_ms")
+    out: dict[str, Any] = {"real_loop_target_ms": target_ms}
+    if not isinstance(mean, int | float) or not np.isfinite(mean) or target_ms <= 0:
+        return out
+    pct = 100.0 * (mean / target_ms - 1.0)
+    out["real_loop_overrun_pct"] = pct
+    if pct > LOOP_OVERRUN_PCT:
+        out["warnings"] = [
+            *summary.get("warnings", []),
+            f"the real loop ran at {mean:.2f} ms against its {target_ms:.2f} ms target "
+            f"(+{pct:.0f} %): this machine could not keep the pace, so timings and "
+            "latencies are not representative",
+        ]
+    return out
+

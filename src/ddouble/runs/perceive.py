@@ -34,7 +34,7 @@ from typing import Any
 import numpy as np
 
 from ddouble.double.discrepancy import STATE_NAMES
-from ddouble.double.summary import anchor_figures, summarize_run
+from ddouble.double.summary import anchor_figures, loop_overrun, summarize_run
 from ddouble.io.config import check
 from ddouble.io.table_log import TableLog
 from ddouble.perception.detection import first_upward_crossing
@@ -145,6 +145,7 @@ def run_perceive(
             "errors": dict(session.errors),
         }
     )
+    summary.update(loop_overrun(summary, sc.real_loop_target_ms))
     if session.interrupted:
         summary.update(interrupted=True, interrupted_at_s=session.interrupted_at_s)
     return PerceiveResult(log, summary, session)

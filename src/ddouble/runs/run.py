@@ -81,7 +81,7 @@ def run_in_lockstep(
 
 def run_networked(session: SessionConfig, listeners: tuple[Any, ...] = ()) -> RunResult:
     """Run ``session`` as processes on localhost and sum it up."""
-    from ddouble.double.summary import anchor_figures
+    from ddouble.double.summary import anchor_figures, loop_overrun
     from ddouble.runs.session import run_session
 
     res = run_session(session, None, listeners)
@@ -94,6 +94,7 @@ def run_networked(session: SessionConfig, listeners: tuple[Any, ...] = ()) -> Ru
     summary["perception_lost_s"] = real.get("perception_lost_s")
     summary["safe_stop_reason"] = real.get("safe_stop_reason", "")
     summary["exit_codes"] = dict(res.exit_codes)
+    summary.update(loop_overrun(summary, session.real_loop_target_ms))
     summary["errors"] = dict(res.errors)
     if res.interrupted:
         summary.update(interrupted=True, interrupted_at_s=res.interrupted_at_s)

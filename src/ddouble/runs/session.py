@@ -44,6 +44,8 @@ from ddouble.sync import token as sync_token
 from ddouble.sync.client import ObserverLink
 from ddouble.sync.grant_wait import GRANT_WAITS
 
+#: The real control loop's nominal period (500 Hz), ms.
+NOMINAL_LOOP_PERIOD_MS = 2.0
 
 @dataclass(frozen=True, kw_only=True)
 class SessionConfig:
@@ -140,6 +142,12 @@ class SessionConfig:
             "a folder path or None",
             self.partial_log_dir,
         )
+
+    @property
+    def real_loop_target_ms(self) -> float:
+        """The real loop's target period, ms (``real_loop_period_ms``, else the nominal 2 ms
+        of the 500 Hz control loop)."""
+        return self.real_loop_period_ms or NOMINAL_LOOP_PERIOD_MS
 
 
 @dataclass
