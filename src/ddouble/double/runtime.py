@@ -112,6 +112,25 @@ class _Stop:
         self.requested = True
 
 
+#: Longest wait without looking at a stop request (Ctrl-C, SIGTERM), s.
+STOP_CHECK_S = 0.25
+#: How long a side waits for the synchronizer's START, s.
+START_TIMEOUT_S = 60.0
+
+
+def wait_for_start(link, stop: _Stop, timeout_s: float = START_TIMEOUT_S):
+    """``link.wait_start`` in slices of :data:`STOP_CHECK_S`, so that Ctrl-C or SIGTERM
+    ends the wait at once (KeyboardInterrupt); None on timeout."""
+    deadline = time.monotonic() + timeout_s
+    while not stop.requested and (remaining := deadline - time.monotonic()) > 0:
+        started = link.wait_start(min(remaining, STOP_CHECK_S))
+        if started is not None and started is not False:
+            return started
+    if stop.requested:
+        raise KeyboardInterrupt
+    return None
+
+
 def sleep_until(deadline: float) -> None:
     """Sleep until ``time.monotonic()`` reaches ``deadline`` (s): one long sleep, then
     short ones, since a sleep may overshoot by a good part of a millisecond."""
@@ -131,7 +150,13 @@ def _run_real_side(cfg: RealSideConfig, stop: _Stop) -> dict[str, Any]:
     side = Side(make_robot(cfg.spec), REAL_EXTRAS, control_rate_hz=rate)
     side.reset()
     link = RealLink(cfg.host, cfg.port, REAL_EXTRAS, cfg.token)
-    if not link.wait_start(60.0):
+    try:
+        started = wait_for_start(link, stop)
+    except BaseException:
+        link.close()
+        side.close()
+        raise
+    if not started:
         link.close()
         side.close()
         raise TimeoutError("no START from the synchronizer within 60 s (is a double connected?)")
@@ -274,7 +299,12 @@ def _run_double_side(cfg: DoubleSideConfig, stop: _Stop) -> dict[str, Any]:
     link = DoubleLink(
         cfg.host, cfg.port, DOUBLE_EXTRAS, cfg.token, period_s=1.0 / rate, wait=cfg.grant_wait
     )
-    start = link.wait_start(60.0)
+    try:
+        start = wait_for_start(link, stop)
+    except BaseException:
+        link.close()
+        side.close()
+        raise
     if start is None:
         link.close()
         side.close()
