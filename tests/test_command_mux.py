@@ -199,3 +199,24 @@ def test_a_run_exits_non_zero_naming_each_piece_that_failed(capsys) -> None:
     only_estimator = {"perception_lost_s": None, "exit_codes": {"estimator": 1, "real": 0}}
     assert perception_exit(only_estimator, True) == 0
     assert perception_exit({**lost, "perception_lost_s": 1.2}, False) == PERCEPTION_LOST_EXIT
+
+
+def test_a_stop_request_ends_the_wait_for_start_at_once() -> None:
+    from ddouble.double.runtime import _Stop, wait_for_start
+
+    class Link:
+        def __init__(self, answers):
+            self.answers, self.calls = list(answers), []
+
+        def wait_start(self, timeout_s):
+            self.calls.append(timeout_s)
+            return self.answers.pop(0) if self.answers else None
+
+    stop = _Stop()
+    link = Link([None, None, 0])  # START at step 0 on the third slice
+    assert wait_for_start(link, stop, timeout_s=5.0) == 0
+    assert max(link.calls) <= 0.25  # never blind to a stop request for longer
+    stop.requested = True
+    with pytest.raises(KeyboardInterrupt):
+        wait_for_start(Link([]), stop, timeout_s=5.0)
+    assert wait_for_start(Link([False] * 3), _Stop(), timeout_s=0.0) is None
