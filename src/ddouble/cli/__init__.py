@@ -32,6 +32,7 @@ from ddouble.cli import (
     run,
     scenarios,
     sync_server,
+    teleop,
     train,
     walk,
 )
@@ -48,6 +49,7 @@ COMMANDS = (
     double,
     real_side,
     estimator,
+    teleop,
     run,
     assess_sync,
     assess_anchor,

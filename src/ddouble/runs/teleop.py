@@ -1,0 +1,237 @@
+"""Operator input: drive the real robot from the keyboard, as the multiplexer's ``operator``.
+
+``ddouble teleop --connect HOST:PORT`` joins a running session's synchronizer as an
+OPERATOR (it needs the session token, like every role that steers) and sends the operator
+command 20 times a second.  The real side's multiplexer ranks it below the reflex and the
+safe stop and above the scenario's script, and drops it 0.5 s after the last one
+(``MuxConfig.timeouts_s["operator"]``): a teleop that dies or loses its link stops the
+robot instead of leaving it walking.  Every commanded field is clamped again on the real
+side.
+
+Keys (:data:`KEYMAP`): ``w``/``s`` forward/back, ``a``/``d`` left/right, ``q``/``e`` turn
+left/right, ``r``/``f`` body up/down, space: stop (zero velocity), ``x`` or Ctrl-C: quit
+(a stop is sent first).  The screen shows the key map, the command being sent, the command
+the real robot executes (and which source won: a reflex overrides the operator), and Ĉ per
+foot from the estimator.
+
+The key source is an interface (:class:`KeySource`): :class:`TerminalKeys` reads a
+terminal in raw mode; tests feed :class:`ScriptedKeys`.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from abc import ABC, abstractmethod
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+import numpy as np
+
+from ddouble.io.config import check, positive
+from ddouble.robot.types import Command
+from ddouble.sync import protocol as P
+from ddouble.sync.client import ObserverLink
+
+#: Key → (field, step) of the operator command; ``None`` fields: stop / quit.
+KEYMAP: dict[str, tuple[str, float]] = {
+    "w": ("vx_m_s", +0.1),
+    "s": ("vx_m_s", -0.1),
+    "a": ("vy_m_s", +0.1),
+    "d": ("vy_m_s", -0.1),
+    "q": ("yaw_rate_rad_s", +0.2),
+    "e": ("yaw_rate_rad_s", -0.2),
+    "r": ("body_height_m", +0.01),
+    "f": ("body_height_m", -0.01),
+}
+STOP_KEYS = (" ",)
+QUIT_KEYS = ("x", "\x03", "\x1b")  # x, Ctrl-C, Esc
+KEY_HELP = "w/s forward/back · a/d left/right · q/e turn · r/f body up/down · space stop · x quit"
+
+
+@dataclass(frozen=True, kw_only=True)
+class TeleopConfig:
+    """Teleoperation settings.
+
+    Attributes:
+        max_vx_m_s, max_vy_m_s, max_yaw_rate_rad_s: the operator's own limits (the real
+            side clamps again, to its own).
+        min_body_height_m, max_body_height_m: body height range, m.
+        nominal_body_height_m: the starting body height, m.
+        rate_hz: how often the command is sent (the real side drops it 0.5 s after the
+            last one).
+    """
+
+    max_vx_m_s: float = 1.0
+    max_vy_m_s: float = 0.5
+    max_yaw_rate_rad_s: float = 1.0
+    min_body_height_m: float = 0.2
+    max_body_height_m: float = 0.32
+    nominal_body_height_m: float = 0.28
+    rate_hz: float = 20.0
+
+    def __post_init__(self) -> None:
+        for name in ("max_vx_m_s", "max_vy_m_s", "max_yaw_rate_rad_s", "rate_hz"):
+            positive(self, name)
+        ok = 0 < self.min_body_height_m <= self.nominal_body_height_m <= self.max_body_height_m
+        check(ok, self, "nominal_body_height_m", "within the body height range", ok)
+
+
+@dataclass
+class TeleopState:
+    """The operator command the keys have set, and what the session reports back."""
+
+    config: TeleopConfig = field(default_factory=TeleopConfig)
+    command: Command = field(default_factory=Command)
+    quit: bool = False
+    executed: P.CommandMsg | None = None
+    c_hat: np.ndarray | None = None
+    sent: int = 0
+
+    def __post_init__(self) -> None:
+        self.command = replace(self.command, body_height_m=self.config.nominal_body_height_m)
+
+    def press(self, key: str) -> None:
+        """Apply one key (unknown keys are ignored)."""
+        cfg = self.config
+        if key in QUIT_KEYS:
+            self.quit = True
+            self.command = replace(self.command, vx_m_s=0.0, vy_m_s=0.0, yaw_rate_rad_s=0.0)
+            return
+        if key in STOP_KEYS:
+            self.command = replace(self.command, vx_m_s=0.0, vy_m_s=0.0, yaw_rate_rad_s=0.0)
+            return
+        if key not in KEYMAP:
+            return
+        name, step = KEYMAP[key]
+        limits = {
+            "vx_m_s": (-cfg.max_vx_m_s, cfg.max_vx_m_s),
+            "vy_m_s": (-cfg.max_vy_m_s, cfg.max_vy_m_s),
+            "yaw_rate_rad_s": (-cfg.max_yaw_rate_rad_s, cfg.max_yaw_rate_rad_s),
+            "body_height_m": (cfg.min_body_height_m, cfg.max_body_height_m),
+        }
+        lo, hi = limits[name]
+        value = round(min(max(getattr(self.command, name) + step, lo), hi), 4)
+        self.command = replace(self.command, **{name: value})
+
+    def message(self) -> P.CommandMsg:
+        c = self.command
+        return P.CommandMsg(
+            0, c.vx_m_s, c.vy_m_s, c.yaw_rate_rad_s, c.body_height_m, P.CommandSource.OPERATOR
+        )
+
+    def absorb(self, msg: P.Message) -> None:
+        """Take in what the session sends observers (executed commands, estimates)."""
+        if isinstance(msg, P.CommandMsg):
+            self.executed = msg
+        elif isinstance(msg, P.Estimate):
+            self.c_hat = np.asarray(msg.c_hat, float)
+
+
+class KeySource(ABC):
+    """Where key presses come from."""
+
+    @abstractmethod
+    def keys(self, timeout_s: float) -> list[str]:
+        """The keys pressed since the last call, waiting at most ``timeout_s`` for one."""
+
+    def close(self) -> None:  # noqa: B027 (optional)
+        """Give the device back."""
+
+
+class ScriptedKeys(KeySource):
+    """Keys from a list, one batch per call (tests; ``None`` entries: nothing pressed)."""
+
+    def __init__(self, batches: Iterable[str | None]) -> None:
+        self._batches = list(batches)
+
+    def keys(self, timeout_s: float) -> list[str]:
+        time.sleep(min(timeout_s, 0.005))
+        if not self._batches:
+            return ["x"]
+        batch = self._batches.pop(0)
+        return list(batch) if batch else []
+
+
+class TerminalKeys(KeySource):
+    """The controlling terminal in raw mode (no echo, no line buffering), read with select.
+
+    Raises:
+        OSError: standard input is not a terminal.
+    """
+
+    def __init__(self) -> None:
+        import sys
+        import termios
+        import tty
+
+        if not sys.stdin.isatty():
+            raise OSError("ddouble teleop needs a terminal (standard input is not one)")
+        self._fd = sys.stdin.fileno()
+        self._saved = termios.tcgetattr(self._fd)
+        tty.setcbreak(self._fd)
+
+    def keys(self, timeout_s: float) -> list[str]:
+        import os
+        import select
+
+        ready, _, _ = select.select([self._fd], [], [], timeout_s)
+        if not ready:
+            return []
+        return list(os.read(self._fd, 64).decode(errors="ignore"))
+
+    def close(self) -> None:
+        import termios
+
+        termios.tcsetattr(self._fd, termios.TCSADRAIN, self._saved)
+
+
+def run_teleop(
+    link: ObserverLink,
+    keys: KeySource,
+    config: TeleopConfig | None = None,
+    on_update: Callable[[TeleopState], None] | None = None,
+    max_s: float = math.inf,
+) -> dict[str, Any]:
+    """Send the keys' operator command at ``config.rate_hz`` until quit (or ``max_s``);
+    a stop is the last command sent.  Returns figures (commands sent, how it ended).
+
+    Raises:
+        ConnectionError: the synchronizer link was lost (the real side stops by itself
+            0.5 s after the last operator command).
+    """
+    state = TeleopState(config or TeleopConfig())
+    period = 1.0 / state.config.rate_hz
+    t0 = time.monotonic()
+    next_send = t0
+    try:
+        while not state.quit and time.monotonic() - t0 < max_s:
+            for key in keys.keys(max(0.0, min(period, next_send - time.monotonic()))):
+                state.press(key)
+            while (msg := link.recv(0.0)) is not None:
+                state.absorb(msg)
+            now = time.monotonic()
+            if now >= next_send or state.quit:
+                link.send_command(state.message())
+                state.sent += 1
+                next_send = now + period
+                if on_update is not None:
+                    on_update(state)
+    except KeyboardInterrupt:
+        state.press("x")
+    finally:
+        try:
+            state.command = replace(state.command, vx_m_s=0.0, vy_m_s=0.0, yaw_rate_rad_s=0.0)
+            link.send_command(state.message())
+            state.sent += 1
+        except OSError:
+            pass
+        keys.close()
+        link.close()
+    return {
+        "commands_sent": state.sent,
+        "duration_s": time.monotonic() - t0,
+        "quit_by_key": state.quit,
+        "last_executed_source": state.executed.source.name.lower() if state.executed else "",
+    }
