@@ -68,6 +68,7 @@ class FakeA1:
         self.silent = False
         self.corrupt = False
         self.nan_replies = 0
+        self.remote = bytes(40)  # the handheld remote's 40 bytes in every LowState
         self.frozen_tick = False  # answer with the same tick every time (a replay)
         self.received: list[JointCommand] = []
         self.refused = 0
@@ -101,6 +102,7 @@ class FakeA1:
             low = W.robot_state_to_low_state(
                 _state(self.q, self.dq), W.FootForceCalibration(), self.tick
             )
+            low.wireless_remote = self.remote
             if self.nan_replies > 0:
                 self.nan_replies -= 1
                 low.dq_rad_s[4] = np.nan
@@ -511,3 +513,22 @@ def test_out_of_range_a1_ports_are_refused(port):
         parse_a1_address(f"127.0.0.1:{port}")
     with pytest.raises(ValueError, match="1–65535"):
         A1LinkConfig(host="127.0.0.1", port=0).validate()
+
+
+def test_the_handheld_remote_drives_the_robot_only_when_asked(peer):
+    from ddouble.hardware.a1_remote import RemoteState, encode_remote
+    from ddouble.robot.interface import OperatorInput
+
+    peer.remote = encode_remote(RemoteState(frozenset(), lx=0.0, rx=0.5, ry=0.0, l2=0.0, ly=0.8))
+    robot = _started(peer, FakeClock(), use_remote=True)
+    assert isinstance(robot, OperatorInput)
+    cmd = robot.operator_command()
+    assert cmd.vx_m_s == pytest.approx(0.8) and cmd.yaw_rate_rad_s == pytest.approx(-0.5)
+    robot.close()
+    off = _started(peer, FakeClock())  # the default: the remote is ignored
+    assert off.operator_command() is None
+    off.close()
+    peer.remote = b"\0\0\0\0" + np.array([9.0, 0, 0, 0, 0], "<f4").tobytes() + bytes(16)
+    bad = _started(peer, FakeClock(), use_remote=True)
+    assert bad.operator_command() is None and bad.stats.refused["remote_refused"] == 1
+    bad.close()

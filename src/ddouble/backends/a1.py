@@ -19,10 +19,13 @@ class A1Options:
     """Attributes:
     address: ``HOST:PORT`` of the A1 (``192.168.123.10:8007``) or of ``ddouble a1-emulator``.
     confirm: allow torque to a non-loopback A1 (a real robot).
+    remote: the handheld remote's sticks drive the robot (the operator source; its byte
+        layout is not yet verified on a physical A1).
     """
 
     address: str = ""
     confirm: bool = False
+    remote: bool = False
 
     def __post_init__(self) -> None:
         if not self.address:
@@ -47,6 +50,7 @@ class A1Hardware(Backend):
                 opts.address,
                 confirm_hardware=opts.confirm,
                 control_rate_hz=setup.control_rate_hz,
+                use_remote=opts.remote,
             ),
             robot=setup.robot,
         )
@@ -64,9 +68,18 @@ class A1Hardware(Backend):
             help="with --real a1: allow torque to a non-loopback (real) A1",
         )
 
+        parser.add_argument(
+            "--a1-remote",
+            action="store_true",
+            help="with --real a1: the A1's handheld remote drives it (left stick walks, right "
+            "stick turns, select/B stops; layout unverified on a physical A1)",
+        )
+
     def options_from_args(self, args: argparse.Namespace) -> dict[str, Any]:
-        return {"address": args.a1_address, "confirm": args.a1_confirm}
+        return {"address": args.a1_address, "confirm": args.a1_confirm, "remote": args.a1_remote}
 
     def to_argv(self, options: Mapping[str, Any]) -> list[str]:
         argv = ["--a1-address", str(options.get("address", ""))]
-        return [*argv, "--a1-confirm"] if options.get("confirm") else argv
+        if options.get("confirm"):
+            argv.append("--a1-confirm")
+        return [*argv, "--a1-remote"] if options.get("remote") else argv

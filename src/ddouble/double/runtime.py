@@ -34,7 +34,7 @@ from ddouble.double.sides import (
     make_robot,
 )
 from ddouble.io.config import check, positive
-from ddouble.robot.interface import FaultSource
+from ddouble.robot.interface import FaultSource, OperatorInput
 from ddouble.robot.types import Command
 from ddouble.sim.snapshot import Camera
 from ddouble.sync import protocol as P
@@ -195,6 +195,10 @@ def _run_real_side(cfg: RealSideConfig, stop: _Stop) -> dict[str, Any]:
                     )
             if not link.alive:
                 mux.perception_lost(f"synchronizer link lost: {link.error or 'closed'}")
+            if isinstance(side.robot, OperatorInput):
+                held = side.robot.operator_command()
+                if held is not None:
+                    mux.submit("operator", held, t)
             out = mux.select(t)
             source = _SOURCES.get(out.source, P.CommandSource.SCRIPT)
             if last != (out.command, source):

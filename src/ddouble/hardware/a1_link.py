@@ -135,6 +135,9 @@ class A1LinkConfig:
         guard_thread: run the hold / controller-timeout / damping keep-alive thread.
         handle_sigint: turn Ctrl-C into damping (chained to the previous handler).
         close_damping_packets: damping packets sent by ``close``.
+        use_remote: read the handheld remote's sticks from every LowState as the
+            operator's command (:mod:`ddouble.hardware.a1_remote`; its layout is unverified
+            on a physical A1: off by default).
     """
 
     host: str = ROBOT_HOST
@@ -166,6 +169,7 @@ class A1LinkConfig:
     guard_thread: bool = True
     handle_sigint: bool = True
     close_damping_packets: int = 5
+    use_remote: bool = False
 
     def __post_init__(self) -> None:
         self.validate()
@@ -296,6 +300,21 @@ class A1Robot:
         self._hold_q = np.asarray(self.config.stand_joint_angles_rad, float).copy()
 
     # -- public ----------------------------------------------------------------------------
+    def operator_command(self):
+        """The handheld remote's command from the newest LowState (``use_remote``), or None:
+        remote off, no state yet, sticks centred, or a refused frame (counted as
+        ``remote_refused`` in :attr:`stats`)."""
+        if not self.config.use_remote or self._last_low is None:
+            return None
+        from ddouble.hardware.a1_remote import RemoteError, decode_remote, remote_command
+
+        try:
+            state = decode_remote(bytes(self._last_low.wireless_remote))
+        except RemoteError:
+            self.stats.refuse("remote_refused")
+            return None
+        return remote_command(state)
+
     @property
     def fault(self) -> str:
         """Why the link went to damping ("" while healthy)."""

@@ -80,6 +80,16 @@ class FaultSource(Protocol):
 
 
 @runtime_checkable
+class OperatorInput(Protocol):
+    """A robot that carries its own operator input (the A1's wireless remote)."""
+
+    def operator_command(self):
+        """The operator's velocity command now (a ``Command``), or None when the operator
+        asks for nothing (the multiplexer's other sources keep the robot)."""
+        ...
+
+
+@runtime_checkable
 class Movable(Protocol):
     """A robot that can be moved rigidly (a simulated double being re-anchored)."""
 
