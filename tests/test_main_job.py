@@ -60,6 +60,12 @@ def test_run_folder_has_log_plots_pictures_and_a_self_contained_report(flat_run)
     page = (out / "report.html").read_text()
     assert page.count("data:image/png;base64,") >= 6
     assert "src='http" not in page and "mae_percent_FR" in page
+    # It opens with the pass/fail card, captions its plots, and defines its terms.
+    assert page.index("At a glance") < page.index("Headline figures")
+    assert "kept out of the pit" in page and "✔ pass" in page
+    assert "no collapse in this run" in page  # flat ground: nothing to detect
+    assert "reflex threshold 0.2" in page and "<dt>C_gt</dt>" in page
+    assert page.count("<h2>") == len(set(__import__("re").findall(r"<h2>(.*?)</h2>", page)))
 
 
 def test_cli_run_with_a_missing_model_is_a_clear_error(tmp_path, capsys):

@@ -35,6 +35,29 @@ def grid_table(header: list[str], rows: list[list[Any]]) -> str:
     return f"<table class='grid'><tr>{head}</tr>{body}</table>"
 
 
+def check_card(checks: list[tuple[str, str, bool | None, str]]) -> str:
+    """The pass/fail card a report opens with: one row per check.
+
+    Args:
+        checks: (what, measured value with its unit, passed: True / False / None for
+            "not applicable", one-line meaning) per row.
+    """
+    rows = []
+    for label, value, ok, meaning in checks:
+        mark, cls = {True: ("✔ pass", "ok"), False: ("✘ fail", "bad"), None: ("–", "na")}[ok]
+        rows.append(
+            f"<tr class='{cls}'><td class='mark'>{mark}</td><td><b>{html.escape(label)}</b></td>"
+            f"<td>{html.escape(value)}</td><td class='meaning'>{html.escape(meaning)}</td></tr>"
+        )
+    return f"<table class='card'>{''.join(rows)}</table>"
+
+
+def glossary(terms: dict[str, str]) -> str:
+    """A definition list of the report's terms."""
+    items = "".join(f"<dt>{html.escape(k)}</dt><dd>{html.escape(v)}</dd>" for k, v in terms.items())
+    return f"<dl class='glossary'>{items}</dl>"
+
+
 def image_tag(path: Path, caption: str = "") -> str:
     """A PNG embedded as a data URI, with a caption."""
     data = base64.b64encode(Path(path).read_bytes()).decode("ascii")
@@ -49,6 +72,12 @@ h1{font-size:1.5em} h2{font-size:1.2em;border-bottom:1px solid #ddd;padding-bott
 table{border-collapse:collapse;margin:.5em 0} td,th{border:1px solid #ddd;padding:.25em .6em;
 font-size:.9em;text-align:left} th{background:#f4f4f4} figure{margin:1em 0}
 img{max-width:100%} figcaption{font-size:.85em;color:#555} .ok{color:#080} .bad{color:#b00}
+table.card{width:100%} table.card td{font-size:1em;padding:.4em .7em}
+table.card tr.ok{background:#eef8ee} table.card tr.bad{background:#fbecec}
+table.card tr.na{background:#f6f6f6;color:#666} td.mark{white-space:nowrap;font-weight:bold}
+td.meaning{color:#555;font-size:.85em} .banner{background:#fff4d6;border:1px solid #e0c060;
+padding:.5em .8em} dl.glossary dt{font-weight:bold;margin-top:.4em}
+dl.glossary dd{margin-left:1.2em}
 """
 
 

@@ -343,6 +343,116 @@ HEADLINE_KEYS = [
 ]
 
 
+#: Captions of the run's plots, by file name.
+CAPTIONS = {
+    "collapsibility.png": "Estimated collapsibility Ĉ (line) against the true C_gt (shaded) per "
+    "foot; the dashed line is the reflex threshold 0.2",
+    "reflex.png": "The commanded forward speed: the scenario's script against what the real "
+    "robot executed (the reflex reverses it)",
+    "stiffness_vs_collapsibility.png": "A stiffness baseline's estimate against the learned "
+    "model's, per foot",
+    "discrepancy.png": "The discrepancy (real minus double) of every state over time",
+    "fr_hip_real_vs_double.png": "The front-right hip joint: the real robot and its double",
+    "loop_times.png": "The control loops' periods, real side and double (the target is 2 ms)",
+    "ground_truth.png": "The ground's true sinking and collapsibility under each foot",
+}
+#: Terms of a run's report.
+GLOSSARY = {
+    "double": "a simulated copy of the robot, on ideal rigid ground, running the same "
+    "controller and the same commands, kept in step with the real robot",
+    "discrepancy": "the real robot's state minus the double's, step by step",
+    "C_gt": "the ground's true collapsibility under a foot: its sinking over 10 cm, 0 to 1",
+    "Ĉ": "the estimated collapsibility of a foot, from the discrepancy (the learned model)",
+    "MAE": "mean absolute error of Ĉ against C_gt, in % of the 0–1 range",
+    "false alarm": "an estimate Ĉ ≥ 0.2 where the true C_gt is 0 (rigid ground)",
+    "reflex": "when Ĉ ≥ 0.2 on a foot, the robot reverses its motion for a hold time",
+    "detection latency": "from the moment a foot's ground starts to give way to the "
+    "estimate first crossing 0.2",
+}
+
+
+def _caption(path) -> str:
+    from pathlib import Path
+
+    return CAPTIONS.get(Path(path).name, "")
+
+
+def run_checks(s: dict) -> list[tuple[str, str, bool | None, str]]:
+    """The pass/fail card of a run's summary (see :func:`ddouble.report.html.check_card`)."""
+
+    def num(key: str) -> float | None:
+        v = s.get(key)
+        return float(v) if isinstance(v, int | float) and np.isfinite(v) else None
+
+    checks: list[tuple[str, str, bool | None, str]] = []
+    trunk = num("trunk_height_min_m")
+    checks.append(
+        (
+            "kept out of the pit",
+            f"lowest trunk {trunk:.3f} m" if trunk is not None else "no trunk height",
+            not s.get("went_down"),
+            "the robot did not fall and its trunk stayed above 0.20 m",
+        )
+    )
+    latency = num("detection_latency_s")
+    if s.get("collapse_onset_s") is None:
+        checks.append(("collapse detected", "no collapse in this run", None, "nothing to detect"))
+    else:
+        ok = bool(s.get("detected")) and latency is not None and latency <= 0.06
+        text = f"{latency * 1e3:.0f} ms after the onset" if latency is not None else "missed"
+        checks.append(("collapse detected", text, ok, "Ĉ crossed 0.2 within 60 ms of the onset"))
+    fa = s.get("false_alarms")
+    checks.append(
+        (
+            "no false alarm",
+            f"{fa} estimates ≥ 0.2 on rigid ground" if fa is not None else "no estimates",
+            fa == 0 if fa is not None else None,
+            "no foot on rigid ground was taken for collapsible",
+        )
+    )
+    mae = num("mae_percent_mean")
+    checks.append(
+        (
+            "estimate accuracy",
+            f"MAE {mae:.2f} %" if mae is not None else "no estimates",
+            mae <= 5.0 if mae is not None else None,
+            "mean |Ĉ − C_gt| over the four feet ≤ 5 % (the paper's simulation level)",
+        )
+    )
+    lag, ahead = num("step_lag_p99"), s.get("double_ahead_pairs")
+    checks.append(
+        (
+            "double in step",
+            f"lag p99 {lag:.0f} steps, {ahead} pairs ahead" if lag is not None else "no pairs",
+            (lag <= 5 and ahead == 0) if lag is not None else None,
+            "the double trailed the real robot by ≤ 5 control steps and was never ahead",
+        )
+    )
+    lost = s.get("perception_lost_s")
+    checks.append(
+        (
+            "perception alive",
+            "no safe stop"
+            if lost is None
+            else f"safe stop at {lost:.2f} s: {s.get('safe_stop_reason')}",
+            lost is None,
+            "the real side always had a fresh estimate (else it stops and stands)",
+        )
+    )
+    over = num("real_loop_overrun_pct")
+    checks.append(
+        (
+            "loop pace",
+            f"{num('real_loop_mean_ms') or float('nan'):.2f} ms per step ({over:+.0f} %)"
+            if over is not None
+            else "not measured",
+            over <= 10.0 if over is not None else None,
+            "the real control loop kept within 10 % of its 2 ms target",
+        )
+    )
+    return checks
+
+
 def script_vx(log: TableLog, scenario: str, overrides: list[str]) -> np.ndarray | None:
     """The scenario's scripted forward command at each log row (what the operator asked)."""
     from ddouble.sim.scenario import ScenarioError, load_scenario
@@ -360,7 +470,7 @@ def write_run_folder(result: PerceiveResult, cfg: PerceiveConfig, out) -> list:
     from pathlib import Path
 
     from ddouble.io.table_log import PARTIAL_LOG_NAME
-    from ddouble.report.html import image_tag, summary_table, write_report
+    from ddouble.report.html import check_card, glossary, image_tag, summary_table, write_report
     from ddouble.report.perception_plots import plot_perception
     from ddouble.report.run_plots import plot_run
 
@@ -391,13 +501,22 @@ def write_run_folder(result: PerceiveResult, cfg: PerceiveConfig, out) -> list:
         verdict = "the robot did not go down" + (
             "" if s.get("reflex_count") else " (the reflex never fired)"
         )
+    others = [k for k in s if k not in HEADLINE_KEYS]
     sections = [
+        ("At a glance", check_card(run_checks(s))),
         ("Headline figures", summary_table(s, HEADLINE_KEYS)),
-        ("Collapsibility and reflex", "".join(image_tag(p) for p in percep)),
+        ("Collapsibility and reflex", "".join(image_tag(p, _caption(p)) for p in percep)),
         ("Real robot and double at the same instants", _snapshot_html(pictures)),
-        ("Synchronisation and discrepancy", "".join(image_tag(p) for p in sync)),
-        ("All figures", summary_table(s)),
+        ("Synchronisation and discrepancy", "".join(image_tag(p, _caption(p)) for p in sync)),
+        ("Other figures", summary_table(s, others)),
+        ("Glossary", glossary(GLOSSARY)),
     ]
+    if s.get("interrupted"):
+        banner = (
+            f"<p class='banner'>This run was interrupted at {s.get('interrupted_at_s', 0):.2f} s"
+            " (Ctrl-C or SIGTERM): the figures cover what was recorded until then.</p>"
+        )
+        sections.insert(0, ("Interrupted", banner))
     paths.append(
         write_report(
             out / "report.html",
