@@ -201,7 +201,7 @@ def test_mcap_round_trip(run_dir: Path, capsys: pytest.CaptureFixture[str]) -> N
     for schema, channel, message in msgs:
         by_topic.setdefault(channel.topic, []).append((schema, message))
     for topic in fx.TOPICS:
-        expected = 2 if topic == "/events" else N_ROWS
+        expected = {"/events": 2, "/robot": 1}.get(topic, N_ROWS)  # the scene: once a second
         assert len(by_topic[topic]) == expected, topic
     # log time = simulated time; JSON with a named JSON schema
     schema, _ = by_topic["/real/state"][0]
@@ -233,8 +233,20 @@ def test_mcap_round_trip(run_dir: Path, capsys: pytest.CaptureFixture[str]) -> N
     assert q == pytest.approx(list(ref))
     schema, message = by_topic["/tf"][0]
     assert schema.name == "foxglove.FrameTransforms"
-    children = [_pb(t)[3][0] for t in _pb(message.data)[1]]
-    assert children == [b"real_trunk", b"double_trunk"]
+    frames = {_pb(t)[3][0]: _pb(t) for t in _pb(message.data)[1]}
+    assert {b"real_trunk", b"double_trunk", b"real_FR_lower", b"double_RL_toe"} <= set(frames)
+    # A joint's frame turns about its axis by the row's angle (FR knee: about y).
+    knee = frames[b"real_FR_lower"]
+    assert knee[2] == [b"real_FR_upper"]  # parent frame
+    angle = synthetic_row(0)["real_q_FR_lower_rad"]
+    assert _vec(knee[5][0], 4) == pytest.approx(
+        [0.0, math.sin(angle / 2), 0.0, math.cos(angle / 2)]
+    )
+    # The robot itself: one frame-locked entity per link with primitives, for both sides.
+    schema, message = by_topic["/robot"][0]
+    assert schema.name == "foxglove.SceneUpdate"
+    entity_frames = {_pb(e)[2][0] for e in _pb(message.data)[2]}
+    assert {b"real_trunk", b"double_trunk", b"real_FR_lower", b"double_FL_hip"} <= entity_frames
     events = [(m.log_time, _pb(m.data)) for _, m in by_topic["/events"]]
     assert events[1][0] == round(0.06 * 1e9)
     assert b"reflex fired" in events[1][1][3][0]  # foxglove.Log.message

@@ -36,7 +36,15 @@ from typing import Any
 import numpy as np
 
 from ddouble.double.discrepancy import STATE_NAMES
+from ddouble.report.robot_scene import (
+    joint_angles_of_row,
+    joint_transforms,
+    robot_description,
+    scene_entities,
+)
 from ddouble.robot import a1_constants as a1
+from ddouble.robot.robots.a1 import A1
+from ddouble.robot.spec import RobotSpec
 from ddouble.sync import protocol as P
 
 #: Address the live server binds to (loopback only).
@@ -58,6 +66,7 @@ TOPICS: tuple[str, ...] = (
     "/real/pose",
     "/double/pose",
     "/tf",
+    "/robot",
     "/events",
 )
 #: ``cmd_source`` codes and names (:class:`ddouble.sync.protocol.CommandSource`).
@@ -262,9 +271,14 @@ class RunChannels:
     Args:
         context: the ``foxglove.Context`` the channels belong to.
         with_events: also create ``/events`` (exported files).
+        robot: the robot drawn on ``/robot`` (its URDF's primitives, moved by its joints'
+            frames on ``/tf``; default: the A1).
     """
 
-    def __init__(self, context: Any, with_events: bool = False) -> None:
+    #: How often the robot scene is re-sent (simulated s), for clients that join late.
+    SCENE_EVERY_S = 1.0
+
+    def __init__(self, context: Any, with_events: bool = False, robot: RobotSpec = A1) -> None:
         fg = require_foxglove("Foxglove output")
         self._fg = fg
         self.json: dict[str, Any] = {}
@@ -285,6 +299,9 @@ class RunChannels:
             for side in ("real", "double")
         }
         self.tf = ch.FrameTransformsChannel("/tf", context=context)
+        self.robot = robot
+        self.scene = ch.SceneUpdateChannel("/robot", context=context)
+        self._next_scene_s = -math.inf
         self.events = ch.LogChannel("/events", context=context) if with_events else None
 
     def _log_json(self, topic: str, msg: dict[str, Any], t_ns: int) -> None:
@@ -329,8 +346,40 @@ class RunChannels:
                     rotation=rotation,
                 )
             )
+            transforms += self._joint_frames(row, side, stamp)
         if transforms:
             self.tf.log(m.FrameTransforms(transforms=transforms), log_time=t_ns)
+            if row["time_s"] >= self._next_scene_s:
+                self._publish_scene(stamp, t_ns)
+                self._next_scene_s = row["time_s"] + self.SCENE_EVERY_S
+
+    def _joint_frames(self, row: Mapping[str, Any], side: str, stamp: Any) -> list[Any]:
+        """One side's joint frames (parent link → child link at the row's angles)."""
+        m = self._fg.messages
+        q = joint_angles_of_row(row, side, self.robot)
+        if q is None:
+            return []
+        out = []
+        for joint, (tx, ty, tz), (qx, qy, qz, qw) in joint_transforms(
+            robot_description(self.robot), q
+        ):
+            out.append(
+                m.FrameTransform(
+                    timestamp=stamp,
+                    parent_frame_id=f"{side}_{joint.parent}",
+                    child_frame_id=f"{side}_{joint.child}",
+                    translation=m.Vector3(x=tx, y=ty, z=tz),
+                    rotation=m.Quaternion(x=qx, y=qy, z=qz, w=qw),
+                )
+            )
+        return out
+
+    def _publish_scene(self, stamp: Any, t_ns: int) -> None:
+        m = self._fg.messages
+        entities = [
+            e for side in ("real", "double") for e in scene_entities(m, self.robot, side, stamp)
+        ]
+        self.scene.log(m.SceneUpdate(entities=entities), log_time=t_ns)
 
     def publish_event(self, time_s: float, step: int, text: str) -> None:
         """Log a sync event on ``/events`` (simulated time ``time_s``, s)."""
