@@ -14,7 +14,7 @@ def add_parser(sub) -> argparse.ArgumentParser:
     bench = sub.add_parser(NAME, help="measure speed against the reference figures")
     bench.add_argument(
         "what",
-        choices=["controller", "qp", "sync", "perception", "a1-link"],
+        choices=["controller", "qp", "sync", "perception", "a1-link", "faults"],
         help="what to measure",
     )
     bench.add_argument(
@@ -28,14 +28,56 @@ def add_parser(sub) -> argparse.ArgumentParser:
         type=positive_float,
         default=8.0,
         metavar="S",
-        help="simulated seconds for `controller` (default 8)",
+        help="simulated seconds for `controller` and each run of `faults` (default 8)",
     )
     bench.add_argument("--out", metavar="DIR", help="write summary.json")
     bench.add_argument("--json", action="store_true", help="print the summary as JSON")
     return bench
 
 
+def _print_faults(summary: dict) -> None:
+    from rich.console import Console
+    from rich.table import Table
+
+    t = Table(
+        title="ddouble bench faults: SIGKILL of one piece of a run (semi_fr, --model default)"
+    )
+    cols = ("fault", "killed at s", "detected after ms", "robot", "reason", "exit", "rows kept")
+    for col in cols:
+        t.add_column(col, justify="left" if col in ("fault", "robot", "reason") else "right")
+
+    def f(v, fmt):
+        return "–" if v is None else format(v, fmt)
+
+    for r in summary["faults"]:
+        if r["fault"] == "run":
+            robot = f"children gone after {r['children_gone_after_s']:.2f} s"
+            reason, detected = "the session itself", None
+        else:
+            robot, reason, detected = (
+                r["robot_state"],
+                r["safe_stop_reason"],
+                r["detected_after_ms"],
+            )
+        t.add_row(r["fault"], f(r["killed_at_s"], ".2f"), f(detected, ".0f"), robot, reason,
+                  str(r["exit_code"]), str(r["rows_kept"]))  # fmt: skip
+    Console().print(t)
+
+
 def run(args: argparse.Namespace) -> int:
+    if args.what == "faults":
+        from ddouble.bench.faults_bench import run_faults_bench
+        from ddouble.io.summary import summary_text, write_summary
+
+        summary = run_faults_bench(duration_s=args.duration)
+        if args.out:
+            write_summary(args.out, summary)
+        if args.json:
+            print(summary_text(summary))
+        else:
+            _print_faults(summary)
+        ok = summary["all_stopped_within_bound"] and summary["no_orphans"]
+        return 0 if ok else 1
     if args.what == "controller":
         from ddouble.bench.controller_bench import ControllerBenchConfig, run_controller_bench
 
