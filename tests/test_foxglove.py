@@ -393,3 +393,29 @@ def test_recorder_streams_pairs_and_estimates_live(live) -> None:
     assert coll["step"] == 20 and coll["c_hat_FR"] == pytest.approx(0.9)
     assert rec.listeners == [stream], "the raising listener is dropped, the stream kept"
     assert len(rec.log) == 4
+
+
+def test_a_log_that_names_its_scenario_exports_its_terrain(run_dir: Path, tmp_path: Path) -> None:
+    _need_live()
+    reader_mod = pytest.importorskip("mcap.reader", reason=CLIENT_REASON)
+    from ddouble.io.table_log import read_log
+    from ddouble.report.terrain_scene import stiffness_rgba
+
+    table = read_log(run_dir / "log.parquet")
+    summary = {"scenario": "semi_fr", "overrides": ["terrain.tile.stiffness_n_m=300"]}
+    table = table.replace_schema_metadata(
+        {**(table.schema.metadata or {}), b"summary": json.dumps(summary).encode()}
+    )
+    import pyarrow.parquet as pq
+
+    named = tmp_path / "named"
+    named.mkdir()
+    pq.write_table(table, named / "log.parquet")
+    out = fx.export_mcap(named)
+    with out.open("rb") as f:
+        msgs = [(c.topic, m) for _, c, m in reader_mod.make_reader(f).iter_messages()]
+    scenes = [m for topic, m in msgs if topic == fx.TERRAIN_TOPIC]
+    assert len(scenes) == 1
+    cubes = _pb(_pb(scenes[0].data)[2][0])[8]  # SceneEntity.cubes
+    colors = [tuple(_vec(_pb(c)[3][0], 4)) for c in cubes]  # CubePrimitive.color (r, g, b, a)
+    assert tuple(pytest.approx(v) for v in stiffness_rgba(300.0)) in colors  # the soft tile

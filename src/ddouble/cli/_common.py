@@ -282,14 +282,21 @@ def live_ready(port: int | None, prog: str) -> None:
 
 
 @contextlib.contextmanager
-def live_stream(port: int | None, estimates: bool):
-    """The live Foxglove stream of a networked run (None without ``--live``), closed after."""
+def live_stream(port: int | None, estimates: bool, scenario: str = "", overrides=()):
+    """The live Foxglove stream of a networked run (None without ``--live``), closed after;
+    with the scenario's terrain on ``/terrain`` when ``scenario`` loads."""
     if port is None:
         yield None
         return
     from ddouble.report.foxglove_io import LiveStream
+    from ddouble.sim.scenario import ScenarioError, load_scenario
 
-    stream = LiveStream(port, estimates=estimates)  # before any process: a taken port fails
+    terrain = None
+    if scenario:
+        with contextlib.suppress(ScenarioError, FileNotFoundError, ValueError):
+            terrain = load_scenario(scenario, list(overrides)).terrain
+    # Before any process starts: a port already taken fails the run at once.
+    stream = LiveStream(port, estimates=estimates, terrain=terrain)
     try:
         yield stream
     finally:

@@ -38,7 +38,8 @@ def perceive_and_report(
     except (ModelLoadError, FileNotFoundError) as exc:
         raise CliError(exc, title) from None
     try:
-        with live_stream(live, estimates=True) as stream:
+        session = cfg.session
+        with live_stream(live, True, session.scenario, session.overrides) as stream:
             listeners = (stream,) if stream is not None else ()
             if as_json:
                 result = perceive.run_perceive(cfg, None, listeners)

@@ -117,7 +117,7 @@ def run(args: argparse.Namespace) -> int:
 
         live_ready(args.live, "ddouble run")
         try:
-            with live_stream(args.live, estimates=False) as stream:
+            with live_stream(args.live, False, args.scenario, args.set) as stream:
                 result = run_networked(session, (stream,) if stream is not None else ())
         except (LiveError, SessionError) as exc:
             raise CliError(exc) from None

@@ -69,6 +69,8 @@ TOPICS: tuple[str, ...] = (
     "/robot",
     "/events",
 )
+#: The terrain's scene (only when the run's terrain is known: its scenario).
+TERRAIN_TOPIC = "/terrain"
 #: ``cmd_source`` codes and names (:class:`ddouble.sync.protocol.CommandSource`).
 SOURCE_NAMES = {int(s): s.name.lower() for s in P.CommandSource}
 INSTALL_HINT = "pip install 'ddouble[live]'"
@@ -273,12 +275,19 @@ class RunChannels:
         with_events: also create ``/events`` (exported files).
         robot: the robot drawn on ``/robot`` (its URDF's primitives, moved by its joints'
             frames on ``/tf``; default: the A1).
+        terrain: the real robot's terrain, drawn on ``/terrain`` (None: no such channel).
     """
 
     #: How often the robot scene is re-sent (simulated s), for clients that join late.
     SCENE_EVERY_S = 1.0
 
-    def __init__(self, context: Any, with_events: bool = False, robot: RobotSpec = A1) -> None:
+    def __init__(
+        self,
+        context: Any,
+        with_events: bool = False,
+        robot: RobotSpec = A1,
+        terrain: Any | None = None,
+    ) -> None:
         fg = require_foxglove("Foxglove output")
         self._fg = fg
         self.json: dict[str, Any] = {}
@@ -301,6 +310,10 @@ class RunChannels:
         self.tf = ch.FrameTransformsChannel("/tf", context=context)
         self.robot = robot
         self.scene = ch.SceneUpdateChannel("/robot", context=context)
+        self.terrain = terrain
+        self.terrain_scene = (
+            ch.SceneUpdateChannel(TERRAIN_TOPIC, context=context) if terrain is not None else None
+        )
         self._next_scene_s = -math.inf
         self.events = ch.LogChannel("/events", context=context) if with_events else None
 
@@ -380,6 +393,11 @@ class RunChannels:
             e for side in ("real", "double") for e in scene_entities(m, self.robot, side, stamp)
         ]
         self.scene.log(m.SceneUpdate(entities=entities), log_time=t_ns)
+        if self.terrain_scene is not None:
+            from ddouble.report.terrain_scene import terrain_entity
+
+            entity = terrain_entity(m, self.terrain, stamp, WORLD_FRAME)
+            self.terrain_scene.log(m.SceneUpdate(entities=[entity]), log_time=t_ns)
 
     def publish_event(self, time_s: float, step: int, text: str) -> None:
         """Log a sync event on ``/events`` (simulated time ``time_s``, s)."""
@@ -410,6 +428,24 @@ def _log_path(run: Path) -> Path:
     return run / "log.parquet"
 
 
+def _terrain_of(meta: Mapping[str, str]) -> Any | None:
+    """The real robot's terrain of a log, from its summary's scenario and overrides (None
+    when the log does not say, or the scenario cannot be loaded any more)."""
+    try:
+        summary = json.loads(meta.get("summary", "{}"))
+    except ValueError:
+        return None
+    name = summary.get("scenario") if isinstance(summary, dict) else None
+    if not isinstance(name, str) or not name:
+        return None
+    from ddouble.sim.scenario import ScenarioError, load_scenario
+
+    try:
+        return load_scenario(name, list(summary.get("overrides") or [])).terrain
+    except (ScenarioError, FileNotFoundError, ValueError):
+        return None
+
+
 def export_mcap(run: str | Path, out: str | Path | None = None) -> Path:
     """Write a recorded run as an MCAP file for Foxglove; return its path.
 
@@ -437,7 +473,7 @@ def export_mcap(run: str | Path, out: str | Path | None = None) -> Path:
     meta = {k.decode(): v.decode() for k, v in (table.schema.metadata or {}).items()}
     rows = table.to_pylist()
     context = fg.Context()
-    channels = RunChannels(context, with_events=True)
+    channels = RunChannels(context, with_events=True, terrain=_terrain_of(meta))
     with fg.open_mcap(out_path, allow_overwrite=True, context=context) as writer:
         writer.write_metadata(
             "ddouble.run", {"log": str(path), **{k: v for k, v in meta.items() if k != "events"}}
@@ -476,10 +512,12 @@ class LiveStream:
 
     _KEEP_ROWS = 256
 
-    def __init__(self, port: int = DEFAULT_LIVE_PORT, estimates: bool = True) -> None:
+    def __init__(
+        self, port: int = DEFAULT_LIVE_PORT, estimates: bool = True, terrain: Any | None = None
+    ) -> None:
         fg = require_foxglove("--live")
         self.context = fg.Context()
-        self.channels = RunChannels(self.context)
+        self.channels = RunChannels(self.context, terrain=terrain)
         self.estimates = estimates
         self._rows: dict[int, Mapping[str, Any]] = {}
         self._last_time_s = 0.0

@@ -136,6 +136,7 @@ def run_perceive(
     summary.update(
         {
             "scenario": sc.scenario,
+            "overrides": list(sc.overrides),
             "real": sc.real,
             "model": model,
             "reflex_enabled": sc.reflex,

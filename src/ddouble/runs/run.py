@@ -106,6 +106,7 @@ def _summary(log, events, session: SessionConfig, lockstep: bool, anchor: dict) 
 
     summary = summarize_run(log, events, sync=session.sync, lockstep=lockstep)
     summary.update(anchor)
+    summary.update(scenario=session.scenario, overrides=list(session.overrides))
     return summary
 
 
@@ -114,6 +115,7 @@ def write_run_folder(result: RunResult, out: Path) -> None:
     from ddouble.io.table_log import PARTIAL_LOG_NAME
     from ddouble.report.run_plots import plot_run
 
-    result.log.write(out / "log.parquet", {"events": json.dumps(result.events)})
+    meta = {"events": json.dumps(result.events), "summary": json.dumps(result.summary, default=str)}
+    result.log.write(out / "log.parquet", meta)
     (out / PARTIAL_LOG_NAME).unlink(missing_ok=True)  # log.parquet holds all its rows
     plot_run(result.log, out)
