@@ -50,7 +50,7 @@ clean:
 .PHONY: datasets selection-sets model perception-table perception-gap
 RAND_TRIALS  ?= 160
 RIGID_TRIALS ?= 60
-DYN_TRIALS   ?= 64
+DYN_TRIALS   ?= 40
 SHIPPED      ?= cnn
 # The reality-gap recipes (issue 13): the training sets of each, compared by
 # `make perception-gap`; SHIPPED_RECIPE is the one chosen on the selection sets.

@@ -38,7 +38,7 @@ def _training_trials():
     # The robust recipe's sets (rigid negatives, randomized dynamics) and the selection sets.
     for name, n, seed, dynamics in (
         ("rigid", 60, 0, False),
-        ("randomized", 64, 1, True),
+        ("randomized", 40, 1, True),
         ("randomized", 12, 101, False),
         ("randomized", 12, 102, True),
         ("rigid", 12, 101, False),
