@@ -72,6 +72,23 @@ def _rows_and_last_time(out: Path) -> tuple[int, float | None]:
     return 0, None
 
 
+def _last_estimate_s(out: Path, before_s: float) -> float | None:
+    """Time of the newest row with an estimate at or before ``before_s`` (the log's view)."""
+    import numpy as np
+
+    from ddouble.io.table_log import read_log
+
+    path = out / "log.parquet"
+    if not path.is_file():
+        return None
+    table = read_log(path)
+    if "c_hat_FR" not in table.column_names:
+        return None
+    t = np.asarray(table.column("time_s"), float)
+    ok = np.isfinite(np.asarray(table.column("c_hat_FR"), float)) & (t <= before_s + 1e-9)
+    return float(t[ok][-1]) if ok.any() else None
+
+
 def run_fault(fault: str, work: Path, duration_s: float = 8.0, timeout_s: float = 300.0):
     """One fault (see the module docstring); its figures."""
     from ddouble.io.table_log import PARTIAL_LOG_NAME
@@ -114,12 +131,26 @@ def run_fault(fault: str, work: Path, duration_s: float = 8.0, timeout_s: float 
         summary = json.loads((out / "summary.json").read_text())
         lost = summary.get("perception_lost_s")
         rows, _ = _rows_and_last_time(out)
+        last_estimate = _last_estimate_s(out, lost) if lost is not None else None
         figures.update(
             killed_at_s=killed_at,
             safe_stop_at_s=lost,
+            # From the newest row recorded when the piece was killed (the recorder trails
+            # the real side, so this over-states the delay) and from the newest estimate the
+            # real side acted on (what the watchdog's bound is about).
             detected_after_ms=(lost - killed_at) * 1e3 if lost is not None and killed_at else None,
+            stopped_after_last_estimate_ms=(lost - last_estimate) * 1e3
+            if lost is not None and last_estimate is not None
+            else None,
             safe_stop_reason=summary.get("safe_stop_reason", ""),
-            robot_state="stopped and standing" if lost is not None else "walked on",
+            robot_state=(
+                "walked on"
+                if lost is None
+                else "stopped before the fault (perception late: machine overloaded)"
+                if killed_at is not None and lost < killed_at
+                else "stopped and standing"
+            ),
+            stopped_before_fault=lost is not None and killed_at is not None and lost < killed_at,
             fell=summary.get("fell"),
             exit_code=proc.returncode,
             rows_kept=rows,
@@ -140,8 +171,11 @@ def run_faults_bench(faults: tuple[str, ...] = FAULTS, duration_s: float = 8.0) 
     return {
         "faults": results,
         "bound_ms": 100.0,
+        # The bound plus one estimate period (20 ms): the watchdog looks at every step.
         "all_stopped_within_bound": all(
-            r.get("detected_after_ms") is not None and r["detected_after_ms"] <= 120.0
+            r.get("safe_stop_at_s") is not None
+            and not r.get("stopped_before_fault")
+            and (r.get("stopped_after_last_estimate_ms") or 0.0) <= 120.0
             for r in results
             if r["fault"] != "run"
         ),

@@ -42,9 +42,10 @@ def _print_faults(summary: dict) -> None:
     t = Table(
         title="ddouble bench faults: SIGKILL of one piece of a run (semi_fr, --model default)"
     )
-    cols = ("fault", "killed at s", "detected after ms", "robot", "reason", "exit", "rows kept")
+    cols = ("fault", "killed at s", "stop after kill ms", "after last estimate ms", "robot",
+            "exit", "rows kept")  # fmt: skip
     for col in cols:
-        t.add_column(col, justify="left" if col in ("fault", "robot", "reason") else "right")
+        t.add_column(col, justify="left" if col in ("fault", "robot") else "right")
 
     def f(v, fmt):
         return "–" if v is None else format(v, fmt)
@@ -52,16 +53,21 @@ def _print_faults(summary: dict) -> None:
     for r in summary["faults"]:
         if r["fault"] == "run":
             robot = f"children gone after {r['children_gone_after_s']:.2f} s"
-            reason, detected = "the session itself", None
+            detected = after = None
         else:
-            robot, reason, detected = (
-                r["robot_state"],
-                r["safe_stop_reason"],
-                r["detected_after_ms"],
-            )
-        t.add_row(r["fault"], f(r["killed_at_s"], ".2f"), f(detected, ".0f"), robot, reason,
-                  str(r["exit_code"]), str(r["rows_kept"]))  # fmt: skip
+            robot = r["robot_state"]
+            detected, after = r["detected_after_ms"], r["stopped_after_last_estimate_ms"]
+        t.add_row(r["fault"], f(r["killed_at_s"], ".2f"), f(detected, ".0f"), f(after, ".0f"),
+                  robot, str(r["exit_code"]), str(r["rows_kept"]))  # fmt: skip
     Console().print(t)
+    for r in summary["faults"]:
+        if r.get("safe_stop_reason"):
+            Console().print(f"{r['fault']}: {r['safe_stop_reason']}")
+    Console().print(
+        "stop after kill: from the newest row recorded at the kill (the recorder trails the "
+        "real side: an upper bound); after last estimate: from the newest estimate the real "
+        "side had (the watchdog's bound: 100 ms)"
+    )
 
 
 def run(args: argparse.Namespace) -> int:
