@@ -168,3 +168,14 @@ def test_the_child_command_is_not_listed_and_refuses_a_bad_file(tmp_path, capsys
     bad.write_text("{}")
     assert main(["child", str(bad)]) == 2
     assert "not a child config file" in capsys.readouterr().err
+
+
+def test_a_misspelled_name_gets_a_did_you_mean(capsys) -> None:
+    from ddouble.cli import main
+
+    assert main(["walk", "--scenario", "semi_f"]) == 2
+    assert "(did you mean 'semi_fr'?)" in capsys.readouterr().err
+    assert main(["run", "--real", "mujco"]) == 2
+    assert "(did you mean 'mujoco'?)" in capsys.readouterr().err
+    assert main(["train", "--model", "cnnn", "--data", "x", "--out", "y"]) == 2
+    assert "(did you mean 'cnn'?)" in capsys.readouterr().err

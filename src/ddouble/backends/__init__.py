@@ -28,6 +28,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, ClassVar
 
+from ddouble.io.config import did_you_mean
 from ddouble.robot.robots.a1 import A1
 from ddouble.robot.spec import RobotSpec
 
@@ -188,7 +189,8 @@ def get(name: str) -> Backend:
     target = BUILTIN.get(name)
     if target is None:
         valid = ", ".join(_label(n) for n in names())
-        raise BackendError(f"unknown real side {name!r} (choose from: {valid})")
+        hint = did_you_mean(name, names())
+        raise BackendError(f"unknown real side {name!r}{hint} (choose from: {valid})")
     module, cls = target.split(":")
     backend = getattr(importlib.import_module(module), cls)()
     _loaded[name] = backend

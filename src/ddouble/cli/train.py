@@ -61,7 +61,10 @@ def run(args: argparse.Namespace) -> int:
     from ddouble.report.markdown import write_model_card_markdown
 
     if args.model not in MODELS:
-        raise CliError(f"unknown model {args.model!r} (choose from {', '.join(MODELS)})")
+        from ddouble.io.config import did_you_mean
+
+        hint = did_you_mean(args.model, MODELS)
+        raise CliError(f"unknown model {args.model!r}{hint} (choose from {', '.join(MODELS)})")
     try:
         cfg = TrainConfig(
             model=args.model,

@@ -127,4 +127,3 @@ def loop_overrun(summary: dict[str, Any], target_ms: float) -> dict[str, Any]:
             "latencies are not representative",
         ]
     return out
-

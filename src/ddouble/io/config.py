@@ -23,6 +23,14 @@ class ConfigError(ValueError):
     """A config field with a value it cannot have (the message names the field)."""
 
 
+def did_you_mean(name: str, valid) -> str:
+    """ " (did you mean 'x'?)" when ``name`` is close to one of ``valid``, else ""."""
+    import difflib
+
+    close = difflib.get_close_matches(str(name), [str(v) for v in valid], n=1, cutoff=0.6)
+    return f" (did you mean {close[0]!r}?)" if close else ""
+
+
 def check(ok: bool, cls: object, name: str, what: str, value: Any) -> None:
     """Raise ``ConfigError("Cls.name must be WHAT, got VALUE")`` unless ``ok``."""
     if not ok:

@@ -26,6 +26,8 @@ from typing import Any
 import torch
 from torch import nn
 
+from ddouble.io.config import did_you_mean
+
 
 class PaperCNN(nn.Module):
     """The paper's CNN (see the module docstring)."""
@@ -152,7 +154,10 @@ def build_model(name: str, in_channels: int, length: int, n_outputs: int, **kwar
     try:
         cls = MODELS[name]
     except KeyError:
-        raise ValueError(f"unknown model {name!r} (choose from {', '.join(MODELS)})") from None
+        hint = did_you_mean(name, MODELS)
+        raise ValueError(
+            f"unknown model {name!r}{hint} (choose from {', '.join(MODELS)})"
+        ) from None
     return cls(in_channels=in_channels, length=length, n_outputs=n_outputs, **kwargs)
 
 

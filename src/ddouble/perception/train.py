@@ -32,6 +32,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from ddouble.io.config import did_you_mean
 from ddouble.io.progress import count_progress
 from ddouble.perception.card import model_card
 from ddouble.perception.checkpoint import save_checkpoint
@@ -112,7 +113,10 @@ class TrainConfig:
         if not 0.0 <= self.val_fraction < 1.0:
             raise ValueError(f"val_fraction must be in [0, 1), got {self.val_fraction}")
         if self.model not in MODELS:
-            raise ValueError(f"unknown model {self.model!r} (choose from {', '.join(MODELS)})")
+            hint = did_you_mean(self.model, MODELS)
+            raise ValueError(
+                f"unknown model {self.model!r}{hint} (choose from {', '.join(MODELS)})"
+            )
         if self.epochs < 1 or self.batch_size < 1 or self.threads < 1 or self.patience < 0:
             raise ValueError("epochs, batch size and threads must be ≥ 1 and patience ≥ 0")
         if not (math.isfinite(self.lr) and self.lr > 0):

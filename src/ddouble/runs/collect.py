@@ -208,6 +208,7 @@ def protocol_specs(cfg: CollectConfig) -> list[TrialSpec]:
         )
     return make_protocol(cfg.protocol, cfg.trials, cfg.seed, dynamics=cfg.randomize_dynamics)
 
+
 def collect(
     cfg: CollectConfig, on_progress: Callable[[int, int, str], None] | None = None
 ) -> dict[str, Any]:

@@ -47,6 +47,7 @@ from ddouble.sync.grant_wait import GRANT_WAITS
 #: The real control loop's nominal period (500 Hz), ms.
 NOMINAL_LOOP_PERIOD_MS = 2.0
 
+
 @dataclass(frozen=True, kw_only=True)
 class SessionConfig:
     """A networked run.

@@ -41,6 +41,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
+from ddouble.io.config import did_you_mean
 from ddouble.robot.types import Command
 from ddouble.sim.terrain import InvalidElement, Terrain, TerrainElement, element_types
 
@@ -117,7 +118,8 @@ def load_scenario(name_or_path: str, overrides: list[str] | None = None) -> Scen
         path = scenario_dir() / f"{name_or_path}.toml"
     if not path.is_file():
         names = ", ".join(n for n, _ in list_scenarios())
-        raise ScenarioError(f"unknown scenario {name_or_path!r}; shipped scenarios: {names}")
+        hint = did_you_mean(name_or_path, [n for n, _ in list_scenarios()])
+        raise ScenarioError(f"unknown scenario {name_or_path!r}{hint}; shipped scenarios: {names}")
     data = _read_toml(path)
     data.setdefault("name", path.stem)
     for item in overrides or []:
