@@ -275,3 +275,18 @@ def test_cli_demo_reaches_the_main_job_on_the_demo_scenario(monkeypatch, tmp_pat
     with pytest.raises(Reached):
         cli.main(["demo", "--json"])
     assert seen["cfg"].session.scenario == "demo" and seen["cfg"].session.reflex
+
+
+def test_scenarios_show_lists_keys_that_set_accepts(capsys) -> None:
+    import json as _json
+
+    from ddouble.cli import main
+    from ddouble.sim.scenario import list_scenarios, load_scenario, settable_keys
+
+    for name, _ in list_scenarios():
+        for key, value in settable_keys(name).items():
+            load_scenario(name, [f"{key}={_json.dumps(value)}"])  # every shown key is settable
+    assert main(["scenarios", "show", "semi_fr"]) == 0
+    out = capsys.readouterr().out
+    assert "stiffness_n_m = 4905.0" in out and "terrain.tile.stiffness_n_m" in out
+    assert main(["scenarios", "show"]) == 2

@@ -113,18 +113,54 @@ def load_scenario(name_or_path: str, overrides: list[str] | None = None) -> Scen
     Raises:
         ScenarioError: unknown scenario, malformed file, unknown key, bad value.
     """
-    path = Path(name_or_path)
-    if not path.suffix:
-        path = scenario_dir() / f"{name_or_path}.toml"
-    if not path.is_file():
-        names = ", ".join(n for n, _ in list_scenarios())
-        hint = did_you_mean(name_or_path, [n for n, _ in list_scenarios()])
-        raise ScenarioError(f"unknown scenario {name_or_path!r}{hint}; shipped scenarios: {names}")
+    path = scenario_path(name_or_path)
     data = _read_toml(path)
     data.setdefault("name", path.stem)
     for item in overrides or []:
         apply_override(data, item)
     return build_scenario(data)
+
+
+def scenario_path(name_or_path: str) -> Path:
+    """The TOML file of a shipped scenario name (or the path itself).
+
+    Raises:
+        ScenarioError: no such scenario (with the valid names).
+    """
+    path = Path(name_or_path)
+    if not path.suffix:
+        path = scenario_dir() / f"{name_or_path}.toml"
+    if not path.is_file():
+        names = [n for n, _ in list_scenarios()]
+        hint = did_you_mean(name_or_path, names)
+        raise ScenarioError(
+            f"unknown scenario {name_or_path!r}{hint}; shipped scenarios: {', '.join(names)}"
+        )
+    return path
+
+
+def settable_keys(name_or_path: str) -> dict[str, Any]:
+    """Every ``--set KEY=VALUE`` key of a scenario with its current value: top-level
+    settings, then ``terrain.<element name>.<field>`` for each named terrain element."""
+    data = _read_toml(scenario_path(name_or_path))
+    out: dict[str, Any] = {}
+    for key, value in data.items():
+        if key not in ("commands", "terrain", "name", "description"):
+            out[key] = value
+
+    def leaves(prefix: str, node: dict[str, Any]) -> None:
+        for key, value in node.items():
+            if isinstance(value, dict):
+                leaves(f"{prefix}.{key}", value)
+            else:
+                out[f"{prefix}.{key}"] = value
+
+    for i, entry in enumerate(data.get("terrain", {}).get("elements", [])):
+        leaves(
+            f"terrain.{_element_name(entry, i)}",
+            {k: v for k, v in entry.items() if k not in ("type", "name")},
+        )
+    return out
 
 
 def _read_toml(path: Path) -> dict[str, Any]:
