@@ -238,10 +238,14 @@ def train(
         )
         if not train_ids:
             raise ValueError(f"{root}: no training trials after the split")
-        clash = seen.intersection(e["trial_id"] for e in ds.trials)
+        # The same trial (by what defines it, not by its name: two protocols may both
+        # call a trial rand_00000) must not come twice.
+        clash = sorted(e["trial_id"] for e in ds.trials if entry_trial_hash(e) in seen)
         if clash:
-            raise ValueError(f"{root}: trial ids {sorted(clash)[:3]} also in another dataset")
-        seen.update(e["trial_id"] for e in ds.trials)
+            raise ValueError(
+                f"{root}: trials {clash[:3]} are also in another dataset (same trial hash)"
+            )
+        seen.update(entry_trial_hash(e) for e in ds.trials)
         trials = {t.trial_id: t for t in load_trials(ds)}
         train_trials += [trials[i] for i in train_ids]
         val_trials += [trials[i] for i in val_ids]
