@@ -37,7 +37,7 @@ def test_commands_are_clamped_and_non_finite_ones_become_a_stop() -> None:
 
 
 def test_reflex_reverses_the_motion_for_its_hold_time_then_hands_back() -> None:
-    mux = CommandMux(MuxConfig(reflex_gain=2.5, reflex_hold_s=1.0))
+    mux = CommandMux(MuxConfig(reflex_gain=2.5, reflex_hold_s=1.0, reflex_confirm_s=0.0))
     mux.submit("script", Command(0.4, 0.0), 0.0)
     mux.select(0.0)
     assert not mux.observe_collapsibility(np.array([0.0, 0.19, 0.0, 0.0]), 0.5)
@@ -52,9 +52,10 @@ def test_reflex_reverses_the_motion_for_its_hold_time_then_hands_back() -> None:
 
 
 def test_sideways_reflex_steps_back_sideways() -> None:
-    mux = CommandMux()
+    mux = CommandMux()  # the default confirmation: 20 ms of estimates at or above 0.2
     mux.submit("operator", Command(0.0, -0.3), 0.0)
     mux.select(0.0)
+    assert not mux.observe_collapsibility(np.array([0.0, 0.3, 0.0, 0.3]), 0.08)
     assert mux.observe_collapsibility(np.array([0.0, 0.3, 0.0, 0.3]), 0.1)
     out = mux.select(0.2)
     assert out.command.vx_m_s == pytest.approx(0.0)
@@ -88,7 +89,8 @@ def test_every_commanded_field_is_clamped_whatever_the_source() -> None:
     assert out.yaw_rate_rad_s == -cfg.max_yaw_rate_rad_s
     assert out.body_height_m == cfg.min_body_height_m
     # The reflex keeps the (clamped) height of the motion it reverses.
-    mux.observe_collapsibility(np.array([0.0, 0.9, 0.0, 0.0]), 0.1, Command(0.5, 0, 0, 0.01))
+    for t in (0.08, 0.1):  # confirmed: 20 ms at or above the threshold
+        mux.observe_collapsibility(np.array([0.0, 0.9, 0.0, 0.0]), t, Command(0.5, 0, 0, 0.01))
     reflex = mux.select(0.1)
     assert reflex.source == "reflex" and reflex.command.body_height_m == cfg.min_body_height_m
 
@@ -146,6 +148,7 @@ def test_fresh_estimates_keep_the_normal_command() -> None:
 def test_the_safe_command_is_zero_velocity_at_nominal_height_and_outranks_operator_and_reflex():
     mux = _watched()
     mux.submit("operator", Command(0.8, 0.2, 0.5, 0.30), 0.69)
+    assert not mux.observe_collapsibility(np.array([0.0, 0.9, 0.0, 0.0]), 0.67)
     assert mux.observe_collapsibility(np.array([0.0, 0.9, 0.0, 0.0]), 0.69)
     out = mux.select(0.7)
     assert out.source == "safe" and not out.reflex_active

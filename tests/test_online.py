@@ -4,6 +4,7 @@ the reflex on the real side, and the main job's figures."""
 from __future__ import annotations
 
 import threading
+import time
 
 import numpy as np
 import pytest
@@ -163,7 +164,10 @@ def test_the_real_side_reflex_reverses_the_motion_on_a_high_estimate():
         double.expect(P.Start, 20.0)
         forward = obs.expect(P.CommandMsg, 10.0, where=lambda m: m.vx_m_s > 0)
         assert forward.source == P.CommandSource.SCRIPT
+        # Two estimates 50 ms apart: the reflex waits for 20 ms of them (its confirmation).
         obs.send(P.Estimate(forward.step, np.array([0.0, 0.6, 0.0, 0.0]), 0.01))
+        time.sleep(0.05)
+        obs.send(P.Estimate(forward.step + 25, np.array([0.0, 0.6, 0.0, 0.0]), 0.01))
         reflex = obs.expect(P.CommandMsg, 10.0, where=lambda m: m.source == P.CommandSource.REFLEX)
         th.join(20)
         while double.recv(0.3) is not None:
@@ -173,7 +177,7 @@ def test_the_real_side_reflex_reverses_the_motion_on_a_high_estimate():
     assert reflex.vx_m_s == pytest.approx(-2.5 * 0.5)
     assert reflex.step > forward.step
     figures = box["figures"]
-    assert figures["estimates_received"] == 1
+    assert figures["estimates_received"] == 2
     assert len(figures["reflexes"]) == 1 and figures["reflexes"][0]["c_hat"][1] == 0.6
     # The double was sent the same executed command.
     sent = [m for m in double.received if isinstance(m, P.CommandMsg)]
@@ -261,7 +265,6 @@ def test_summary_counts_an_estimate_already_high_at_onset_as_an_early_alarm():
 def test_the_real_side_stops_and_stands_when_the_estimator_goes_quiet():
     """The estimator speaks until ~0.8 s, then dies: the real side's watchdog stops the robot
     (SAFE, zero velocity, forwarded to the double) ~100 ms later and says so in its figures."""
-    import time
 
     srv = ServerThread()
     double = RawPeer(srv.port, P.Role.DOUBLE)

@@ -107,7 +107,8 @@ def test_shipped_weights_carry_their_card():
     assert card["command"] == command
     # The JSON and Markdown cards say the same: config, data checksum, metrics, command.
     assert card["config"] == config and card["data_checksum"] == meta["data_checksum"]
-    assert card["metrics"] == metrics
+    # The card adds the run's timings; the weights file leaves them out (byte for byte).
+    assert {k: v for k, v in card["metrics"].items() if not k.endswith("_time_s")} == metrics
     markdown = path.with_suffix(".md").read_text()
     assert command in markdown and meta["data_checksum"] in markdown
     assert f"validation MAE {metrics['val_window_mae_pct']:.3f} %" in markdown
@@ -143,6 +144,15 @@ def test_make_model_trains_the_shipped_model_with_the_command_its_card_records()
                 out[key].append(w)
         return out
 
+    def norm(values):
+        out = []
+        for v in values or []:
+            try:
+                out.append(float(v))
+            except ValueError:
+                out.append(v)
+        return out
+
     rec, mk = args(recorded), args(made)
     for key, value in mk.items():
-        assert rec.get(key) == value, key
+        assert norm(rec.get(key)) == norm(value), key

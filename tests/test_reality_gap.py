@@ -62,9 +62,7 @@ def test_randomized_dynamics_are_reproducible_valid_and_change_the_trial_hash() 
     dyn = make_protocol("randomized", 20, seed=5, dynamics=True)
     assert dyn == randomize_dynamics(plain, 5)
     assert all("dynamics" not in t.to_dict() for t in plain)  # old trials keep their hashes
-    assert {trial_hash(t.to_dict()) for t in plain}.isdisjoint(
-        trial_hash(t.to_dict()) for t in dyn
-    )
+    assert {trial_hash(t.to_dict()) for t in plain}.isdisjoint(trial_hash(t.to_dict()) for t in dyn)
     compliant = 0
     for t in dyn:
         imp = Imperfections.of(seed=t.seed).with_overrides(t.dynamics)  # every key is a field
