@@ -38,9 +38,11 @@ WALL_CLOCK_COLUMNS = {
 }
 
 
-def tiny_protocol(name: str, n_trials: int | None = None, seed: int = 0) -> list[TrialSpec]:
+def tiny_protocol(
+    name: str, n_trials: int | None = None, seed: int = 0, *, dynamics: bool = False
+) -> list[TrialSpec]:
     """Stand-in for ``make_protocol``: two short paper trials and one unbuildable trial."""
-    assert name == "paper"
+    assert name == "paper" and not dynamics
     good = [replace(s, duration_s=TINY_S) for s in paper_protocol(seed) if s.trial_id in GOOD]
     broken = TrialSpec(
         trial_id=BROKEN,

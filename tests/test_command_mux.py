@@ -201,6 +201,10 @@ def test_a_run_exits_non_zero_naming_each_piece_that_failed(capsys) -> None:
     assert "estimator" not in capsys.readouterr().err
     only_estimator = {"perception_lost_s": None, "exit_codes": {"estimator": 1, "real": 0}}
     assert perception_exit(only_estimator, True) == 0
+    # Allowed: the real side's own "perception lost" exit (3) is not a failed piece.
+    allowed = {"perception_lost_s": 1.9, "exit_codes": {"real": PERCEPTION_LOST_EXIT}}
+    assert perception_exit(allowed, True) == 0
+    assert perception_exit({"perception_lost_s": None, "exit_codes": {"real": 1}}, True) == 4
     assert perception_exit({**lost, "perception_lost_s": 1.2}, False) == PERCEPTION_LOST_EXIT
 
 

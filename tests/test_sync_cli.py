@@ -128,4 +128,5 @@ def test_a_child_that_fails_is_reported_in_its_own_line_without_a_traceback(
     assert main(["run", "--real", f"replay:{not_a_run}", "--duration", "1"]) == 2
     err = capsys.readouterr().err
     assert "Traceback" not in err
+    # The real side's own reason comes first (the double's lost link is a consequence).
     assert "ddouble run: error: ddouble real-side: error:" in err and "is not a" in err

@@ -336,7 +336,10 @@ def perception_exit(summary: dict, allow: bool) -> int:
     failed = {
         name: code
         for name, code in (summary.get("exit_codes") or {}).items()
-        if code not in (0, None) and not (allow and name == "estimator")
+        if code not in (0, None)
+        and not (allow and name == "estimator")
+        # The real side's own "perception lost" exit, asked to be forgiven.
+        and not (allow and name == "real" and code == PERCEPTION_LOST_EXIT)
     }
     errors = summary.get("errors") or {}
     for name, code in failed.items():

@@ -340,6 +340,8 @@ class SessionError(RuntimeError):
 
     def __init__(self, failed: dict[str, int | None], details: str) -> None:
         lines = [ln for ln in details.splitlines() if ln.startswith("ddouble ") and "error:" in ln]
+        # A lost synchronizer link is a consequence: the other children's reasons come first.
+        lines.sort(key=lambda ln: "synchronizer" in ln)
         super().__init__("; ".join(lines) or f"run failed ({failed}): {details[-300:]}")
         self.failed, self.details = failed, details
 
