@@ -21,6 +21,7 @@ Writes ``<out>/summary.json`` (both stages, the choice and the rule) and prints 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import math
 import sys
 from pathlib import Path
@@ -61,7 +62,8 @@ def select_figures(est, datasets: list[str], confirm_s: float) -> dict[str, Any]
         overlap = [e["trial_id"] for e in ds.trials if entry_trial_hash(e) in seen_hashes]
         if overlap:
             raise SystemExit(f"{root}: {len(overlap)} trials were seen in training ({overlap[:3]})")
-        trials += load_trials(ds)
+        # Trial ids repeat across protocols (rand_00000 …): name them by their dataset.
+        trials += [dataclasses.replace(t, trial_id=f"{root}:{t.trial_id}") for t in load_trials(ds)]
     estimates = {t.trial_id: est.estimate_trial(t) for t in trials}
     fig = benchmark_figures(trials, estimates, est.spec.first_index, confirm_s=confirm_s)
     soft = fig["soft_reflex"]
