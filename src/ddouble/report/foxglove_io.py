@@ -39,6 +39,7 @@ from ddouble.double.discrepancy import STATE_NAMES
 from ddouble.report.robot_scene import (
     joint_angles_of_row,
     joint_transforms,
+    quat_from_rpy,
     robot_description,
     scene_entities,
 )
@@ -194,17 +195,8 @@ def log_time_ns(time_s: float) -> int:
     return round(float(time_s) * 1e9)
 
 
-def quaternion_from_rpy(roll: float, pitch: float, yaw: float) -> tuple[float, float, float, float]:
-    """(x, y, z, w) of R = Rz(yaw)·Ry(pitch)·Rx(roll) (angles in rad)."""
-    cr, sr = math.cos(roll / 2), math.sin(roll / 2)
-    cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
-    cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
-    return (
-        sr * cp * cy - cr * sp * sy,
-        cr * sp * cy + sr * cp * sy,
-        cr * cp * sy - sr * sp * cy,
-        cr * cp * cy + sr * sp * sy,
-    )
+#: (x, y, z, w) of R = Rz(yaw)·Ry(pitch)·Rx(roll): one definition, the robot scene's.
+quaternion_from_rpy = quat_from_rpy
 
 
 def row_messages(row: Mapping[str, Any]) -> dict[str, dict[str, Any]]:
