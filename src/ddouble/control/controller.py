@@ -8,6 +8,7 @@ optional ``timer`` (e.g. ``time.perf_counter``) is only used to report where tim
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any
@@ -18,6 +19,7 @@ from ddouble.control.contact import ContactConfig, ContactLogic
 from ddouble.control.estimator import BaseEstimate, EstimatorConfig, StateEstimator
 from ddouble.control.gait import Gait, GaitScheduler, LegPhase, stand, trot
 from ddouble.control.mpc import ConvexMPC, MPCConfig, MPCProblem, gravity_state
+from ddouble.control.support import SupportConfig, SupportMonitor, SupportReflex
 from ddouble.control.swing import (
     SwingConfig,
     nominal_foot_xy,
@@ -102,6 +104,7 @@ class ControllerConfig:
     swing: SwingConfig = field(default_factory=SwingConfig)
     estimator: EstimatorConfig = field(default_factory=EstimatorConfig)
     contact: ContactConfig = field(default_factory=ContactConfig)
+    support: SupportConfig = field(default_factory=SupportConfig)
 
     def __post_init__(self) -> None:
         freeze_tuple(self, "base_kp", "base_kd")
@@ -134,6 +137,7 @@ class ControllerConfig:
             ("swing", SwingConfig),
             ("estimator", EstimatorConfig),
             ("contact", ContactConfig),
+            ("support", SupportConfig),
         ):
             value = getattr(self, name)
             check(isinstance(value, kind), self, name, f"a {kind.__name__}", value)
@@ -168,6 +172,9 @@ class ControllerTelemetry:
         mpc_solved: True if the MPC was solved at this tick.
         wbc_ok: True if the WBC QP met the torque limits.
         timings_s: seconds spent per stage (estimator, mpc, swing, wbc), when timed.
+        support_phase: the support-loss reflex's phase (``idle`` when not engaged; see
+            :mod:`ddouble.control.support`).
+        support_events: support losses so far (reflex engagements).
     """
 
     estimate: BaseEstimate
@@ -183,6 +190,8 @@ class ControllerTelemetry:
     mpc_solved: bool
     wbc_ok: bool
     timings_s: dict[str, float]
+    support_phase: str = "idle"
+    support_events: int = 0
 
 
 class Controller:
@@ -224,8 +233,12 @@ class Controller:
         self.dt_s = 1.0 / cfg.control_rate_hz
         self.estimator = StateEstimator(self.dt_s, cfg.estimator, foot_radius_m=robot.foot_radius_m)
         self.mpc = ConvexMPC(cfg.mpc)
+        #: The MPC while the support-loss reflex holds the body (its own weights).
+        self.catch_mpc = ConvexMPC(replace(cfg.mpc, weights=cfg.support.catch_mpc_weights))
         self.contact = ContactLogic(cfg.contact)
         self.wbc = WholeBodyController(cfg.wbc)
+        self.support_monitor = SupportMonitor(robot.n_legs, cfg.support)
+        self.support_reflex = SupportReflex(robot.n_legs, cfg.support)
         self.inertia_base = self.model.centroidal_inertia_base(robot.stand_joint_angles_rad)
         self._inv_inertia_base = np.linalg.inv(self.inertia_base)
         self.trot_gait: Gait = trot(cfg.gait_period_s, cfg.gait_duty)
@@ -246,7 +259,10 @@ class Controller:
         self._prev_stance = np.ones(self._n_legs, dtype=bool)
         self._liftoff = np.zeros((self._n_legs, 3))
         self._touchdown_target = np.zeros((self._n_legs, 3))
+        self._last_support = np.zeros((self._n_legs, 3))
         self.contact.reset()
+        self.support_monitor.reset()
+        self.support_reflex.reset()
         self._forces = np.zeros((self._n_legs, 3))
         self._ground_z = 0.0
         self._vel_est = np.zeros(3)
@@ -267,6 +283,7 @@ class Controller:
         if self._p_des is not None:
             self._p_des = self._p_des + d
         self._liftoff += d
+        self._last_support += d
         self._touchdown_target += d
         self._ground_z += float(d[2])
 
@@ -313,13 +330,23 @@ class Controller:
         return JointCommand.damping_command(state.q_rad, reason=reason)
 
     # -- the step ------------------------------------------------------------------------
-    def step(self, state: RobotState, command: Command, t_s: float) -> JointCommand:
+    def step(
+        self,
+        state: RobotState,
+        command: Command,
+        t_s: float,
+        *,
+        collapsibility: np.ndarray | None = None,
+    ) -> JointCommand:
         """Compute the joint command for the measured ``state`` at time ``t_s``.
 
         Args:
             state: latest sensor readings.
             command: operator velocity command (heading frame).
             t_s: controller time, s (monotonic, from the caller's clock).
+            collapsibility: (n_legs,) the estimator's newest Ĉ per foot, when there is
+                one: a stance foot whose ground gives way engages the support-loss reflex
+                (:mod:`ddouble.control.support`), as does a foot that finds no ground.
 
         Returns:
             The joint command; a damping command (``damping=True``, with ``reason``) when
@@ -333,13 +360,38 @@ class Controller:
         timings: dict[str, float] = {}
         t0 = self._now()
 
+        reflex = self.support_reflex
+        if reflex.phase != "idle":
+            command = reflex.command(command)
         cmd = self._filter_command(command)
-        self._select_gait(cmd, t_s)
+        if not reflex.active:
+            self._select_gait(cmd, t_s)
         phase = self.gait.update(t_s)
         contact = self.contact.update(phase, state.foot_contact, self.trot_gait.stance_s)
         stance = contact.stance
+        lost: list[tuple[int, str]] = []
+        if cfg.support.enabled:
+            if reflex.phase != "idle":
+                reflex.update_landings(t_s, state.foot_contact)
+            lost = self.support_monitor.update(
+                t_s, phase.stance, state.foot_contact, stance, collapsibility, set(reflex.moves)
+            )
+            if reflex.active or lost:
+                # The reflex decides which feet are down: the lost ones are not, from this
+                # tick on, nor the feet it is still moving.
+                down = stance.tolist()
+                for leg, move in reflex.moves.items():
+                    down[leg] = move.landed
+                for leg, _ in lost:
+                    down[leg] = False
+                stance = np.array(down, dtype=bool)
         # Early-touchdown feet are trusted little at first, like any fresh stance.
         est_progress = np.where(contact.early, 0.05, phase.progress)
+        est_stance = stance
+        if cfg.support.enabled:
+            # A foot put in stance that has felt nothing yet is no measurement of the base:
+            # it may be over a hole.
+            est_stance = stance & np.array(self.support_monitor.felt(), dtype=bool)
 
         quat = state.base_quat_xyzw
         snap = self.model.update(quat, state.q_rad, self._vel_est, state.gyro_rad_s, state.dq_rad_s)
@@ -349,11 +401,19 @@ class Controller:
         # The foot sphere rolls: its ground contact point, not its centre, is at rest.
         rel_vel = snap.foot_contact_velocity_world_m_s - self._vel_est
         est = self.estimator.update(
-            rot, state.accel_m_s2, snap.foot_offset_world_m, rel_vel, stance, est_progress
+            rot, state.accel_m_s2, snap.foot_offset_world_m, rel_vel, est_stance, est_progress
         )
         self._vel_est = est.lin_vel_world_m_s
         p, v = est.position_world_m, est.lin_vel_world_m_s
         feet = p + snap.foot_offset_world_m
+        if cfg.support.enabled:
+            # Where each foot was last felt on the ground: where the reflex puts it back.
+            felt_down = (stance & state.foot_contact).tolist()
+            for i in range(self._n_legs):
+                if felt_down[i]:
+                    self._last_support[i] = feet[i]
+            if lost:
+                self._engage_support(t_s, lost, feet, stance, p, v, state)
         t1 = self._now()
         timings["estimator"] = t1 - t0
 
@@ -411,12 +471,29 @@ class Controller:
             heights = feet[:, 2].tolist()
             ground = sum(heights[i] for i in down) / len(down) - self._foot_radius_m
             self._ground_z += 0.02 * (ground - self._ground_z)
+        moves = reflex.moves if reflex.active else {}
+        if moves:
+            # Hold the body still over the support the reflex is building: the feet that
+            # stay or are put down (not the lost ones).
+            support = [
+                moves[i].end if i in moves else feet[i]
+                for i in range(self._n_legs)
+                if i not in reflex.lost
+            ]
+            cx = sum(float(f[0]) for f in support) / len(support)
+            cy = sum(float(f[1]) for f in support) / len(support)
+            pdx = px + clip_float(cx - px, -lim, lim)
+            pdy = py + clip_float(cy - py, -lim, lim)
+            v_des = np.zeros(3)
+            v_ref = np.zeros(3)
+            vrx = vry = 0.0
         p_des = np.array([pdx, pdy, self._ground_z + cmd.body_height_m])
         self._p_des = p_des
 
-        # Lift-off bookkeeping for swing trajectories.
+        # Lift-off bookkeeping for swing trajectories (not of the feet the reflex moves:
+        # it sends them back to their last lift-off points).
         for i in range(self._n_legs):
-            if prev_l[i] and not stance_l[i]:
+            if prev_l[i] and not stance_l[i] and i not in moves:
                 self._liftoff[i] = feet[i]
         contact_changed = stance_l != prev_l
         self._prev_stance = stance.copy()
@@ -427,6 +504,9 @@ class Controller:
         footholds = feet.copy()
         nominal_xy = self._nominal_xy
         for leg in swinging:
+            if leg in moves:
+                footholds[leg] = moves[leg].end
+                continue
             if late_l[leg]:
                 continue
             footholds[leg] = raibert_foothold(
@@ -467,7 +547,9 @@ class Controller:
             foot_vel_l = snap.foot_velocity_world_m_s.tolist()
             kp_foot, kd_foot = cfg.swing_foot_kp, cfg.swing_foot_kd
         for leg in swinging:
-            if late_l[leg]:
+            if leg in moves:
+                pos, vel, acc = moves[leg].at(t_s)
+            elif late_l[leg]:
                 pos, vel, acc = (
                     a.tolist()
                     for a in searching_trajectory(
@@ -560,9 +642,42 @@ class Controller:
             mpc_solved=mpc_solved,
             wbc_ok=wbc.ok,
             timings_s=timings,
+            support_phase=reflex.phase,
+            support_events=reflex.events,
         )
         self._ticks += 1
         return joint_cmd
+
+    def _engage_support(
+        self,
+        t_s: float,
+        lost: list[tuple[int, str]],
+        feet: np.ndarray,
+        stance: np.ndarray,
+        p: np.ndarray,
+        v: np.ndarray,
+        state: RobotState,
+    ) -> None:
+        """Start the support-loss reflex for the ``lost`` feet (see
+        :mod:`ddouble.control.support`): stand still on the remaining support."""
+        yaw = float(state.base_rpy_rad[2])
+        c, s = math.cos(yaw), math.sin(yaw)
+        vx, vy = float(v[0]), float(v[1])
+        leg = lost[0][0]
+        dx, dy = float(feet[leg][0] - p[0]), float(feet[leg][1] - p[1])
+        self.support_reflex.engage(
+            t_s,
+            lost,
+            feet,
+            self._last_support,
+            stance,
+            (c * vx + s * vy, -s * vx + c * vy),
+            (c * dx + s * dy, -s * dx + c * dy),
+        )
+        # Stop at once (no ramp, no integral action left over), all four feet planned down.
+        self._cmd = Command(body_height_m=self._cmd.body_height_m)
+        self._vel_int[:] = [0.0, 0.0, 0.0]
+        self.gait = GaitScheduler(self._stand_gait, t_s)
 
     def _solve_mpc(
         self, state, snap, p, v, p_des, v_des, cmd, footholds, feet, t_s, stance_now
@@ -587,13 +702,20 @@ class Controller:
         x_ref[:, 9:12] = v_des
         x_ref[:, 12] = gravity_state()
         contact = self.gait.contact_schedule(t_s, dt, n)
+        reflex = self.support_reflex
+        if reflex.active:
+            # Feet the reflex moves are planned down only once they are due to land.
+            times = t_s + (np.arange(n) + 0.5) * dt
+            for leg in reflex.moves:
+                contact[:, leg] = times >= reflex.landing_time(leg)
         contact[0] = stance_now
         foot_world = np.where(stance_now[:, None], feet, footholds)
         # Lever arms from the CoM as it is predicted to move (not from the reference,
         # which may lead or lag the robot).
         com_pred = (p + com_off)[None, :] + v_des[None, :] * (k * dt)
         offsets = foot_world[None, :, :] - com_pred[:, None, :]
-        sol = self.mpc.solve(
+        mpc = self.catch_mpc if reflex.active else self.mpc
+        sol = mpc.solve(
             MPCProblem(x0, x_ref, offsets, contact, self.model.mass_kg, self.inertia_base)
         )
         if sol.ok:
