@@ -1,0 +1,167 @@
+"""Falls over hidden pits with and without the support-loss reflex, in both engines.
+
+    python tools/withstand.py --out models/eval/withstand [--engines pybullet,mujoco]
+
+A controller-only walk (no double, no estimator: the reflex's own evidence) straight at a
+0.6 × 1.2 m pit under grass, for each depth × speed, with the support-loss reflex
+(:mod:`ddouble.control.support`) on and off.  A run counts as a fall when the trunk gets
+within 0.15 m of the nominal ground (the lawn's surface) or tilts past 1 rad, as in
+``ddouble walk``.  Prints a table, writes ``summary.json`` and ``results.md`` in ``--out``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+from ddouble.control.controller import Controller, ControllerConfig
+from ddouble.control.support import SupportConfig
+from ddouble.sim.imperfections import Imperfections
+from ddouble.sim.scenario import build_scenario
+from ddouble.sim.simulated_a1 import SimConfig
+
+DEPTHS_M = (0.15, 0.2, 0.3, 0.4)
+SPEEDS_M_S = (0.3, 0.5, 1.0)
+PIT_CENTER_X_M, PIT_LENGTH_M = 1.5, 0.6
+RATE_HZ = 500.0
+
+
+def pit_scenario(depth_m: float, speed_m_s: float) -> dict:
+    """The pit layout, walked into at ``speed_m_s`` (2 s more than it takes to cross)."""
+    return {
+        "name": f"pit_{depth_m:.2f}m_{speed_m_s:.1f}m_s",
+        "duration_s": 0.5 + (PIT_CENTER_X_M - 0.2) / speed_m_s + 2.0,
+        "commands": [{"t_s": 0.0}, {"t_s": 0.5, "vx_m_s": speed_m_s}],
+        "terrain": {
+            "elements": [
+                {
+                    "type": "pit",
+                    "name": "pit",
+                    "center_xy_m": [PIT_CENTER_X_M, 0.0],
+                    "size_xy_m": [PIT_LENGTH_M, 1.2],
+                    "depth_m": depth_m,
+                    "grass": True,
+                }
+            ]
+        },
+    }
+
+
+def _sim(engine: str):
+    if engine == "mujoco":
+        from ddouble.sim.mujoco_world import MuJoCoA1
+
+        return MuJoCoA1
+    from ddouble.sim.pybullet_world import PyBulletA1
+
+    return PyBulletA1
+
+
+def run_one(engine: str, depth_m: float, speed_m_s: float, reflex: bool) -> dict:
+    sc = build_scenario(pit_scenario(depth_m, speed_m_s))
+    sim = _sim(engine)(SimConfig(), sc.terrain, Imperfections.none())
+    ctl = Controller(ControllerConfig(support=SupportConfig(enabled=reflex)))
+    fell_s = None
+    first = None
+    try:
+        state = sim.reset()
+        for k in range(round(sc.duration_s * RATE_HZ)):
+            t = k / RATE_HZ
+            state_cmd = ctl.step(state, sc.command_at(t), t)
+            if first is None and ctl.support_reflex.events:
+                first = t
+            state = sim.step(state_cmd)
+            pos = sim.true_base_state().position_world_m
+            tilt = max(abs(state.base_rpy_rad[0]), abs(state.base_rpy_rad[1]))
+            if pos[2] - sc.terrain.nominal_height(*pos[:2]) < 0.15 or tilt > 1.0:
+                fell_s = (k + 1) / RATE_HZ
+                break
+        x = float(sim.true_base_state().position_world_m[0])
+    finally:
+        sim.close()
+    return {
+        "engine": engine,
+        "depth_m": depth_m,
+        "speed_m_s": speed_m_s,
+        "support_reflex": reflex,
+        "fell": fell_s is not None,
+        "fall_time_s": fell_s,
+        "reflex_events": ctl.support_reflex.events,
+        "first_reflex_s": first,
+        "final_x_m": x,
+        "ended_before_pit": fell_s is None and x < PIT_CENTER_X_M - PIT_LENGTH_M / 2,
+    }
+
+
+def _outcome(row: dict) -> str:
+    return "fell" if row["fell"] else "stood"
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", required=True, help="output folder")
+    ap.add_argument("--engines", default="pybullet,mujoco", help="comma-separated engines")
+    args = ap.parse_args(argv)
+    engines = [e for e in args.engines.split(",") if e]
+    bad = [e for e in engines if e not in ("pybullet", "mujoco")]
+    if bad:
+        print(f"error: unknown engines {bad} (choose from pybullet, mujoco)", file=sys.stderr)
+        return 2
+    plan = [
+        (e, d, v, r) for e in engines for d in DEPTHS_M for v in SPEEDS_M_S for r in (True, False)
+    ]
+    rows, t0 = [], time.monotonic()
+    for i, (e, d, v, r) in enumerate(plan):
+        rows.append(run_one(e, d, v, r))
+        done = i + 1
+        eta = (time.monotonic() - t0) / done * (len(plan) - done)
+        print(
+            f"[{done}/{len(plan)}] {e} pit {d:.2f} m at {v:.1f} m/s, "
+            f"reflex {'on' if r else 'off'}: {_outcome(rows[-1])} (ETA {eta:.0f} s)",
+            file=sys.stderr,
+            flush=True,
+        )
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    summary = {"runs": rows}
+    for e in engines:
+        for r in (True, False):
+            sel = [x for x in rows if x["engine"] == e and x["support_reflex"] == r]
+            key = f"{e}_{'reflex' if r else 'no_reflex'}"
+            summary[f"{key}_falls"] = sum(x["fell"] for x in sel)
+            summary[f"{key}_runs"] = len(sel)
+    lines = [
+        "| engine | depth m | speed m/s | falls with the reflex | without |",
+        "|---|---|---|---|---|",
+    ]
+    for e in engines:
+        for d in DEPTHS_M:
+            for v in SPEEDS_M_S:
+                on = next(
+                    x
+                    for x in rows
+                    if (x["engine"], x["depth_m"], x["speed_m_s"], x["support_reflex"])
+                    == (e, d, v, True)
+                )
+                off = next(
+                    x
+                    for x in rows
+                    if (x["engine"], x["depth_m"], x["speed_m_s"], x["support_reflex"])
+                    == (e, d, v, False)
+                )
+                lines.append(f"| {e} | {d:.2f} | {v:.1f} | {_outcome(on)} | {_outcome(off)} |")
+    table = "\n".join(lines)
+    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    (out / "results.md").write_text(table + "\n")
+    print(table)
+    for k, v in summary.items():
+        if k != "runs":
+            print(f"{k}: {v}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
