@@ -1,12 +1,19 @@
 """Falls over hidden pits with and without the support-loss reflex, in both engines.
 
     python tools/withstand.py --out models/eval/withstand [--engines pybullet,mujoco]
+    python tools/withstand.py --out models/eval/withstand/rigid --rigid 20
+
 
 A controller-only walk (no double, no estimator: the reflex's own evidence) straight at a
 0.6 × 1.2 m pit under grass, for each depth × speed, with the support-loss reflex
 (:mod:`ddouble.control.support`) on and off.  A run counts as a fall when the trunk gets
 within 0.15 m of the nominal ground (the lawn's surface) or tilts past 1 rad, as in
 ``ddouble walk``.  Prints a table, writes ``summary.json`` and ``results.md`` in ``--out``.
+
+``--rigid N`` instead walks the first N trials of the ``rigid`` protocol with seed 101 (the
+selection seed: no training set uses it) in PyBullet with their imperfections, reflex on
+and off, and reports falls, reflex engagements and the longest time from a planned
+touchdown to the first felt contact.
 """
 
 from __future__ import annotations
@@ -96,6 +103,78 @@ def run_one(engine: str, depth_m: float, speed_m_s: float, reflex: bool) -> dict
     }
 
 
+def rigid_one(spec, reflex: bool) -> dict:
+    """One rigid trial: falls, reflex engagements, longest wait for a touchdown (ms)."""
+    sc = spec.build()
+    sim = _sim("pybullet")(
+        SimConfig(start_xy_m=sc.start_xy_m, start_yaw_rad=sc.start_yaw_rad),
+        sc.terrain,
+        Imperfections(seed=spec.seed),
+    )
+    ctl = Controller(ControllerConfig(support=SupportConfig(enabled=reflex)))
+    touchdown, prev, felt, waits = [0.0] * 4, [True] * 4, [True] * 4, []
+    fell = False
+    try:
+        state = sim.reset()
+        for k in range(round(sc.duration_s * RATE_HZ)):
+            t = k / RATE_HZ
+            joint_cmd = ctl.step(state, sc.command_at(t), t)
+            planned, sensed = ctl.telemetry.phase.stance.tolist(), state.foot_contact.tolist()
+            for i in range(4):
+                if planned[i] and not prev[i]:
+                    touchdown[i], felt[i] = t, False
+                if sensed[i] and not felt[i]:
+                    felt[i] = True
+                    waits.append(t - touchdown[i])
+                prev[i] = planned[i]
+            state = sim.step(joint_cmd)
+            pos = sim.true_base_state().position_world_m
+            tilt = max(abs(state.base_rpy_rad[0]), abs(state.base_rpy_rad[1]))
+            if pos[2] - sc.terrain.nominal_height(*pos[:2]) < 0.15 or tilt > 1.0:
+                fell = True
+                break
+    finally:
+        sim.close()
+    return {
+        "trial": spec.trial_id,
+        "support_reflex": reflex,
+        "fell": fell,
+        "reflex_events": ctl.support_reflex.events,
+        "max_touchdown_wait_ms": max(waits) * 1e3 if waits else None,
+    }
+
+
+def rigid_main(out: Path, n: int) -> int:
+    from ddouble.data.protocols import rigid_protocol
+
+    rows = []
+    for spec in rigid_protocol(n, seed=101):
+        for reflex in (True, False):
+            rows.append(rigid_one(spec, reflex))
+            r = rows[-1]
+            print(
+                f"{r['trial']} reflex {'on' if reflex else 'off'}: fell {r['fell']}, "
+                f"engaged {r['reflex_events']}, longest wait {r['max_touchdown_wait_ms']:.0f} ms",
+                file=sys.stderr,
+                flush=True,
+            )
+    summary = {"runs": rows}
+    for reflex in (True, False):
+        sel = [r for r in rows if r["support_reflex"] == reflex]
+        key = "reflex" if reflex else "no_reflex"
+        summary[f"rigid_{key}_falls"] = sum(r["fell"] for r in sel)
+        summary[f"rigid_{key}_engaged_trials"] = sum(r["reflex_events"] > 0 for r in sel)
+        summary[f"rigid_{key}_max_touchdown_wait_ms"] = max(
+            r["max_touchdown_wait_ms"] or 0.0 for r in sel
+        )
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    for k, v in summary.items():
+        if k != "runs":
+            print(f"{k}: {v}")
+    return 0
+
+
 def _outcome(row: dict) -> str:
     return "fell" if row["fell"] else "stood"
 
@@ -104,7 +183,10 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", required=True, help="output folder")
     ap.add_argument("--engines", default="pybullet,mujoco", help="comma-separated engines")
+    ap.add_argument("--rigid", type=int, default=0, metavar="N", help="walk N rigid trials")
     args = ap.parse_args(argv)
+    if args.rigid > 0:
+        return rigid_main(Path(args.out), args.rigid)
     engines = [e for e in args.engines.split(",") if e]
     bad = [e for e in engines if e not in ("pybullet", "mujoco")]
     if bad:
