@@ -7,7 +7,12 @@ import numpy as np
 import pytest
 
 from ddouble.control.controller import Controller, ControllerConfig
-from ddouble.control.support import SupportConfig, SupportMonitor, SupportReflex
+from ddouble.control.support import (
+    SupportConfig,
+    SupportMonitor,
+    SupportReflex,
+    SupportReport,
+)
 from ddouble.robot.types import Command
 from ddouble.sim.imperfections import Imperfections
 from ddouble.sim.pybullet_world import PyBulletA1, SimConfig
@@ -26,93 +31,138 @@ def _planned(*down: int) -> np.ndarray:
 
 
 # -- the evidence ----------------------------------------------------------------------------
-def test_a_foot_planned_down_that_feels_nothing_is_lost_after_lost_after_s_and_not_before():
-    mon = _monitor(lost_after_s=0.1)
+def test_a_foot_planned_down_that_feels_nothing_is_late_after_brace_after_s_and_not_before():
+    mon = _monitor(brace_after_s=0.04)
     # Leg 1 swings, then is planned down at t = 0 and never feels the ground.
     mon.update(-DT, _planned(1, 0, 1, 1), _planned(1, 0, 1, 1), DOWN, None)
     first = None
     for k in range(100):
         t = k * DT
-        lost = mon.update(t, DOWN, _planned(1, 0, 1, 1), DOWN, None)
-        if lost and first is None:
+        reports = mon.update(t, DOWN, _planned(1, 0, 1, 1), DOWN, None)
+        if reports and first is None:
             first = t
-            assert [leg for leg, _ in lost] == [1]
-            assert "nothing felt" in lost[0][1]
-    assert first == pytest.approx(0.1, abs=DT / 2)
+            assert [(r.leg, r.kind) for r in reports] == [(1, "late")]
+            assert "nothing felt" in reports[0].why
+    assert first == pytest.approx(0.04, abs=DT / 2)
+    assert mon.touchdown_s(1) == 0.0
 
 
-def test_a_foot_that_touches_down_in_time_is_never_lost():
-    mon = _monitor(lost_after_s=0.1)
+def test_a_foot_that_touches_down_in_time_is_never_late():
+    mon = _monitor(brace_after_s=0.04)
     mon.update(-DT, _planned(1, 0, 1, 1), _planned(1, 0, 1, 1), DOWN, None)
     for k in range(200):
-        sensed = DOWN if k >= 20 else _planned(1, 0, 1, 1)  # felt 40 ms late
+        sensed = DOWN if k >= 15 else _planned(1, 0, 1, 1)  # felt 30 ms late
         assert mon.update(k * DT, DOWN, sensed, DOWN, None) == []
 
 
-def test_a_stance_foot_whose_ground_gives_way_is_lost_at_the_collapsibility_threshold():
+def test_a_stance_foot_whose_ground_gives_way_is_reported_at_the_collapsibility_threshold():
     mon = _monitor(lost_collapsibility=0.6)
     c_hat = np.array([0.0, 0.59, 0.0, 0.0])
     assert mon.update(0.0, DOWN, DOWN, DOWN, c_hat) == []
     c_hat[1] = 0.6
-    lost = mon.update(DT, DOWN, DOWN, DOWN, c_hat)
-    assert [leg for leg, _ in lost] == [1] and "gives way" in lost[0][1]
+    reports = mon.update(DT, DOWN, DOWN, DOWN, c_hat)
+    assert [(r.leg, r.kind) for r in reports] == [(1, "giving_way")]
     # ... but not a foot in the air, nor one the reflex is already moving.
     assert mon.update(2 * DT, DOWN, DOWN, _planned(1, 0, 1, 1), c_hat) == []
     assert mon.update(3 * DT, DOWN, DOWN, DOWN, c_hat, ignore={1}) == []
 
 
 def test_support_config_names_the_bad_field():
+    with pytest.raises(ValueError, match="brace_after_s"):
+        SupportConfig(brace_after_s=0.0)
     with pytest.raises(ValueError, match="lost_after_s"):
-        SupportConfig(lost_after_s=0.0)
+        SupportConfig(brace_after_s=0.1, lost_after_s=0.05)
     with pytest.raises(ValueError, match="lost_collapsibility"):
         SupportConfig(lost_collapsibility=1.5)
-    with pytest.raises(ValueError, match="catch_mpc_weights"):
-        SupportConfig(catch_mpc_weights=(1.0, 2.0))
+    with pytest.raises(ValueError, match="hold_mpc_weights"):
+        SupportConfig(hold_mpc_weights=(1.0, 2.0))
 
 
 # -- the reflex's phases ---------------------------------------------------------------------
-def _engaged(config: SupportConfig) -> tuple[SupportReflex, np.ndarray]:
+FEET = np.array([[0.2, 0.13, 0.05], [0.25, -0.13, -0.01], [-0.2, 0.13, 0.02], [-0.2, -0.13, 0.06]])
+#: Where each foot was last felt on the ground.
+SUPPORT = FEET - np.array([0.1, 0.0, 0.0]) * np.ones((4, 1))
+SUPPORT[:, 2] = 0.02
+#: Where each foot would stop the body (ahead of its last support).
+CAPTURE = SUPPORT + np.array([0.15, 0.0, 0.0])
+
+
+def _braced(config: SupportConfig) -> SupportReflex:
+    """Trot: leg 1 was due down and is late; leg 2 is down; legs 0 and 3 are in the air."""
     reflex = SupportReflex(4, config)
-    feet = np.array(
-        [[0.2, 0.13, 0.05], [0.25, -0.13, -0.05], [-0.2, 0.13, 0.02], [-0.2, -0.13, 0.06]]
-    )
-    support = feet.copy()
-    support[:, 0] -= 0.1
-    support[:, 2] = 0.02
-    # Trot: legs 1 (lost) and 2 were due down; 0 and 3 are in the air.
-    reflex.engage(
-        1.0,
-        [(1, "nothing felt")],
-        feet,
-        support,
-        np.array([False, False, True, False]),
-        (0.5, 0.0),
-        (0.25, -0.13),
-    )
-    return reflex, support
+    late = [SupportReport(1, "late", "nothing felt")]
+    supporting = np.array([False, False, True, False])
+    reflex.react(1.0, late, FEET, SUPPORT, supporting, (0.5, 0.0), 0.0, [0.96] * 4, CAPTURE)
+    return reflex
 
 
-def test_the_reflex_puts_the_lost_foot_and_the_feet_in_the_air_back_where_they_last_stood():
-    cfg = SupportConfig(enabled=True)
-    reflex, support = _engaged(cfg)
-    assert reflex.phase == "catch" and reflex.lost == [1]
+def test_a_late_foot_makes_the_robot_brace_and_search_and_the_feet_in_the_air_come_down():
+    cfg = SupportConfig(enabled=True, edge_margin_m=0.04)
+    reflex = _braced(cfg)
+    assert reflex.phase == "brace" and reflex.braces == 1 and reflex.lost == []
     assert sorted(reflex.moves) == [0, 1, 3]  # the stance foot (2) stays
-    lost = reflex.moves[1]
-    assert lost.lift and np.allclose(lost.end, support[1])
-    # The lost foot is lifted clear of both ends before it moves back.
-    apex = max(support[1][2], -0.05) + cfg.retreat_clearance_m
-    mid = lost.at(1.0 + 0.5 * cfg.retreat_swing_s)[0]
-    assert mid[2] == pytest.approx(apex)
-    early = lost.at(1.0 + 0.2 * cfg.retreat_swing_s)[0]
-    assert early[0] == pytest.approx(0.25) and early[2] > -0.05  # straight up first
-    end = lost.at(1.0 + cfg.retreat_swing_s)[0]
-    assert np.allclose(end, support[1])
-    assert np.allclose(reflex.moves[0].at(1.0 + cfg.catch_swing_s)[0], support[0])
+    search = reflex.moves[1]
+    assert search.kind == "search" and reflex.landing_time(1) == float("inf")
+    # It searches straight down, at most reach_m below its last support.
+    pos = search.at(1.0 + 10.0)[0]
+    assert pos[:2] == pytest.approx(FEET[1][:2].tolist())
+    assert pos[2] == pytest.approx(SUPPORT[1][2] - cfg.reach_m)
+    # The feet in the air land where they would stop the body, but no further forward than
+    # the frontmost last support of the feet not in doubt (leg 0's, x = 0.1), less the margin.
+    assert reflex.moves[0].kind == "return"
+    end0 = reflex.moves[0].at(1.0 + cfg.catch_swing_s)[0]
+    assert end0[0] == pytest.approx(0.1 - 0.04) and end0[1] == pytest.approx(0.13)
+    end3 = reflex.moves[3].at(1.0 + cfg.catch_swing_s)[0]
+    assert end3[0] == pytest.approx(CAPTURE[3][0])
 
 
-def test_the_reflex_settles_backs_out_against_the_motion_and_holds_until_released():
+def test_a_late_foot_that_finds_the_ground_within_reach_lets_the_robot_walk_on():
+    reflex = _braced(SupportConfig(enabled=True))
+    t = 1.0
+    for _ in range(30):
+        t += DT
+        reflex.update_landings(t, np.array([False, False, True, False]))
+    assert reflex.phase == "brace"
+    reflex.update_landings(t + DT, DOWN)  # the late foot touches (a step down)
+    assert reflex.phase == "idle" and reflex.losses == 0 and reflex.moves == {}
+    assert reflex.command(Command(vx_m_s=0.5)).vx_m_s == 0.5
+
+
+def test_a_late_foot_with_no_ground_within_reach_is_lifted_back_to_known_ground():
+    cfg = SupportConfig(enabled=True)
+    reflex = _braced(cfg)
+    # The foot reached the bottom of its search and felt nothing.
+    deep = FEET.copy()
+    deep[1, 2] = SUPPORT[1][2] - cfg.reach_m
+    reflex.react(
+        1.2,
+        [],
+        deep,
+        SUPPORT,
+        np.array([True, False, True, True]),
+        (0.5, 0.0),
+        0.0,
+        [0.96] * 4,
+        CAPTURE,
+    )
+    assert reflex.phase == "catch" and reflex.lost == [1] and reflex.losses == 1
+    assert "no ground within 12 cm" in reflex.reason
+    lift = reflex.moves[1]
+    assert lift.kind == "lift"
+    # Straight up first, clear of both ends, then back to known ground.
+    apex = max(float(lift.end[2]), float(deep[1, 2])) + cfg.retreat_clearance_m
+    assert lift.at(1.2 + 0.5 * cfg.retreat_swing_s)[0][2] == pytest.approx(apex)
+    early = lift.at(1.2 + 0.2 * cfg.retreat_swing_s)[0]
+    assert early[0] == pytest.approx(FEET[1][0]) and early[2] > deep[1, 2]
+    assert lift.end[0] <= 0.1 - cfg.edge_margin_m + 1e-12
+
+
+def test_after_a_catch_the_robot_settles_backs_out_against_the_motion_and_holds_until_released():
     cfg = SupportConfig(enabled=True, settle_s=0.2, back_out_s=0.5, back_out_speed_m_s=0.3)
-    reflex, _ = _engaged(cfg)
+    reflex = SupportReflex(4, cfg)
+    gives = [SupportReport(1, "giving_way", "C_hat 0.7")]
+    reflex.react(1.0, gives, FEET, SUPPORT, DOWN, (0.5, 0.0), 0.0, [0.9] * 4, CAPTURE)
+    assert reflex.phase == "catch" and reflex.lost == [1]
     forward = Command(vx_m_s=0.5)
     assert reflex.command(forward).vx_m_s == 0.0  # catching: stand still
     t = 1.0
@@ -179,20 +229,20 @@ def _walk(data: dict, config: ControllerConfig, until_s: float):
 
 
 @pytest.mark.slow
-def test_over_a_hidden_pit_the_reflex_engages_at_lost_after_s_and_drops_the_lost_foot():
-    cfg = ControllerConfig(support=SupportConfig(enabled=True, lost_after_s=0.1))
-    ctl, ticks = _walk(_pit_scenario(0.3), cfg, 2.9)
-    engaged = [i for i, (_, phase, _, _) in enumerate(ticks) if phase == "catch"]
-    assert engaged, "the reflex never engaged over the pit"
-    k = engaged[0]
-    t_engage = ticks[k][0]
+def test_over_a_hidden_pit_the_robot_braces_at_brace_after_s_and_drops_the_late_foot():
+    cfg = ControllerConfig(support=SupportConfig(enabled=True, brace_after_s=0.04))
+    ctl, ticks = _walk(_pit_scenario(0.3), cfg, 3.0)
+    braced = [i for i, (_, phase, _, _) in enumerate(ticks) if phase == "brace"]
+    assert braced, "the robot never braced over the pit"
+    k = braced[0]
+    t_brace = ticks[k][0]
     # The front-right foot (leg 1) was planned down at the last touchdown before it.
-    planned_down = [t for t, _, stance, _ in ticks[:k] if stance[1]]
-    touchdown = min(t for t in planned_down if t > t_engage - 0.15)
-    assert t_engage - touchdown == pytest.approx(0.1, abs=DT * 1.01)
-    assert ctl.support_reflex.lost == [1]
-    # From the tick it engaged on, the MPC plans no force on the lost foot.
+    touchdown = min(t for t, _, stance, _ in ticks[:k] if stance[1] and t > t_brace - 0.15)
+    assert t_brace - touchdown == pytest.approx(0.04, abs=DT * 1.01)
+    # From that tick on, the MPC plans no force on it; it finds no ground and is lost.
     assert all(np.all(forces[1] == 0.0) for _, _, _, forces in ticks[k:])
+    assert ctl.support_reflex.losses >= 1
+    assert "catch" in {phase for _, phase, _, _ in ticks[k:]}
 
 
 @pytest.mark.slow
@@ -204,7 +254,7 @@ def test_the_reflex_never_engages_on_flat_ground_at_speed_and_is_off_by_default(
     }
     on = ControllerConfig(support=SupportConfig(enabled=True))
     ctl, ticks = _walk(flat, on, 3.0)
-    assert ctl.support_reflex.events == 0 and {p for _, p, _, _ in ticks} == {"idle"}
+    assert ctl.support_reflex.braces == 0 and {p for _, p, _, _ in ticks} == {"idle"}
     assert ControllerConfig().support.enabled is False
     off, ticks = _walk(_pit_scenario(0.3), ControllerConfig(), 2.9)
-    assert off.support_reflex.events == 0 and {p for _, p, _, _ in ticks} == {"idle"}
+    assert off.support_reflex.braces == 0 and {p for _, p, _, _ in ticks} == {"idle"}

@@ -78,7 +78,7 @@ def run_one(engine: str, depth_m: float, speed_m_s: float, reflex: bool) -> dict
         for k in range(round(sc.duration_s * RATE_HZ)):
             t = k / RATE_HZ
             state_cmd = ctl.step(state, sc.command_at(t), t)
-            if first is None and ctl.support_reflex.events:
+            if first is None and ctl.support_reflex.phase != "idle":
                 first = t
             state = sim.step(state_cmd)
             pos = sim.true_base_state().position_world_m
@@ -96,7 +96,8 @@ def run_one(engine: str, depth_m: float, speed_m_s: float, reflex: bool) -> dict
         "support_reflex": reflex,
         "fell": fell_s is not None,
         "fall_time_s": fell_s,
-        "reflex_events": ctl.support_reflex.events,
+        "braces": ctl.support_reflex.braces,
+        "losses": ctl.support_reflex.losses,
         "first_reflex_s": first,
         "final_x_m": x,
         "ended_before_pit": fell_s is None and x < PIT_CENTER_X_M - PIT_LENGTH_M / 2,
@@ -139,7 +140,8 @@ def rigid_one(spec, reflex: bool) -> dict:
         "trial": spec.trial_id,
         "support_reflex": reflex,
         "fell": fell,
-        "reflex_events": ctl.support_reflex.events,
+        "braces": ctl.support_reflex.braces,
+        "losses": ctl.support_reflex.losses,
         "max_touchdown_wait_ms": max(waits) * 1e3 if waits else None,
     }
 
@@ -154,7 +156,8 @@ def rigid_main(out: Path, n: int) -> int:
             r = rows[-1]
             print(
                 f"{r['trial']} reflex {'on' if reflex else 'off'}: fell {r['fell']}, "
-                f"engaged {r['reflex_events']}, longest wait {r['max_touchdown_wait_ms']:.0f} ms",
+                f"braced {r['braces']}, lost {r['losses']}, "
+                f"longest wait {r['max_touchdown_wait_ms']:.0f} ms",
                 file=sys.stderr,
                 flush=True,
             )
@@ -163,7 +166,8 @@ def rigid_main(out: Path, n: int) -> int:
         sel = [r for r in rows if r["support_reflex"] == reflex]
         key = "reflex" if reflex else "no_reflex"
         summary[f"rigid_{key}_falls"] = sum(r["fell"] for r in sel)
-        summary[f"rigid_{key}_engaged_trials"] = sum(r["reflex_events"] > 0 for r in sel)
+        summary[f"rigid_{key}_braced_trials"] = sum(r["braces"] > 0 for r in sel)
+        summary[f"rigid_{key}_lost_trials"] = sum(r["losses"] > 0 for r in sel)
         summary[f"rigid_{key}_max_touchdown_wait_ms"] = max(
             r["max_touchdown_wait_ms"] or 0.0 for r in sel
         )

@@ -8,7 +8,6 @@ optional ``timer`` (e.g. ``time.perf_counter``) is only used to report where tim
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any
@@ -19,7 +18,12 @@ from ddouble.control.contact import ContactConfig, ContactLogic
 from ddouble.control.estimator import BaseEstimate, EstimatorConfig, StateEstimator
 from ddouble.control.gait import Gait, GaitScheduler, LegPhase, stand, trot
 from ddouble.control.mpc import ConvexMPC, MPCConfig, MPCProblem, gravity_state
-from ddouble.control.support import SupportConfig, SupportMonitor, SupportReflex
+from ddouble.control.support import (
+    SupportConfig,
+    SupportMonitor,
+    SupportReflex,
+    SupportReport,
+)
 from ddouble.control.swing import (
     SwingConfig,
     nominal_foot_xy,
@@ -174,7 +178,8 @@ class ControllerTelemetry:
         timings_s: seconds spent per stage (estimator, mpc, swing, wbc), when timed.
         support_phase: the support-loss reflex's phase (``idle`` when not engaged; see
             :mod:`ddouble.control.support`).
-        support_events: support losses so far (reflex engagements).
+        support_braces: times so far the robot braced for a late foot.
+        support_losses: feet so far found without support (the reflex caught the robot).
     """
 
     estimate: BaseEstimate
@@ -191,7 +196,8 @@ class ControllerTelemetry:
     wbc_ok: bool
     timings_s: dict[str, float]
     support_phase: str = "idle"
-    support_events: int = 0
+    support_braces: int = 0
+    support_losses: int = 0
 
 
 class Controller:
@@ -234,7 +240,7 @@ class Controller:
         self.estimator = StateEstimator(self.dt_s, cfg.estimator, foot_radius_m=robot.foot_radius_m)
         self.mpc = ConvexMPC(cfg.mpc)
         #: The MPC while the support-loss reflex holds the body (its own weights).
-        self.catch_mpc = ConvexMPC(replace(cfg.mpc, weights=cfg.support.catch_mpc_weights))
+        self.hold_mpc = ConvexMPC(replace(cfg.mpc, weights=cfg.support.hold_mpc_weights))
         self.contact = ContactLogic(cfg.contact)
         self.wbc = WholeBodyController(cfg.wbc)
         self.support_monitor = SupportMonitor(robot.n_legs, cfg.support)
@@ -369,21 +375,21 @@ class Controller:
         phase = self.gait.update(t_s)
         contact = self.contact.update(phase, state.foot_contact, self.trot_gait.stance_s)
         stance = contact.stance
-        lost: list[tuple[int, str]] = []
+        reports: list[SupportReport] = []
         if cfg.support.enabled:
             if reflex.phase != "idle":
                 reflex.update_landings(t_s, state.foot_contact)
-            lost = self.support_monitor.update(
+            reports = self.support_monitor.update(
                 t_s, phase.stance, state.foot_contact, stance, collapsibility, set(reflex.moves)
             )
-            if reflex.active or lost:
-                # The reflex decides which feet are down: the lost ones are not, from this
-                # tick on, nor the feet it is still moving.
+            if reflex.active or reports:
+                # The reflex decides which feet are down: the doubtful ones are not, from
+                # this tick on, nor the feet it is still moving.
                 down = stance.tolist()
                 for leg, move in reflex.moves.items():
                     down[leg] = move.landed
-                for leg, _ in lost:
-                    down[leg] = False
+                for r in reports:
+                    down[r.leg] = False
                 stance = np.array(down, dtype=bool)
         # Early-touchdown feet are trusted little at first, like any fresh stance.
         est_progress = np.where(contact.early, 0.05, phase.progress)
@@ -412,8 +418,8 @@ class Controller:
             for i in range(self._n_legs):
                 if felt_down[i]:
                     self._last_support[i] = feet[i]
-            if lost:
-                self._engage_support(t_s, lost, feet, stance, p, v, state)
+            if reports or reflex.active:
+                self._support_react(t_s, reports, feet, stance, p, v, state)
         t1 = self._now()
         timings["estimator"] = t1 - t0
 
@@ -478,8 +484,8 @@ class Controller:
             support = [
                 moves[i].end if i in moves else feet[i]
                 for i in range(self._n_legs)
-                if i not in reflex.lost
-            ]
+                if i not in reflex.lost and not (i in moves and moves[i].kind == "search")
+            ] or [feet[i] for i in range(self._n_legs)]
             cx = sum(float(f[0]) for f in support) / len(support)
             cy = sum(float(f[1]) for f in support) / len(support)
             pdx = px + clip_float(cx - px, -lim, lim)
@@ -643,41 +649,54 @@ class Controller:
             wbc_ok=wbc.ok,
             timings_s=timings,
             support_phase=reflex.phase,
-            support_events=reflex.events,
+            support_braces=reflex.braces,
+            support_losses=reflex.losses,
         )
         self._ticks += 1
         return joint_cmd
 
-    def _engage_support(
+    def _support_react(
         self,
         t_s: float,
-        lost: list[tuple[int, str]],
+        reports: list[SupportReport],
         feet: np.ndarray,
         stance: np.ndarray,
         p: np.ndarray,
         v: np.ndarray,
         state: RobotState,
     ) -> None:
-        """Start the support-loss reflex for the ``lost`` feet (see
-        :mod:`ddouble.control.support`): stand still on the remaining support."""
+        """Hand the support monitor's ``reports`` to the reflex (see
+        :mod:`ddouble.control.support`); when it starts, stop and stand at once."""
+        reflex = self.support_reflex
+        braces = reflex.braces
+        # Where each foot would stop the body: under its hip, ahead by the capture-point
+        # offset v·sqrt(h/g), on the ground.
         yaw = float(state.base_rpy_rad[2])
-        c, s = math.cos(yaw), math.sin(yaw)
-        vx, vy = float(v[0]), float(v[1])
-        leg = lost[0][0]
-        dx, dy = float(feet[leg][0] - p[0]), float(feet[leg][1] - p[1])
-        self.support_reflex.engage(
+        c, s = np.cos(yaw), np.sin(yaw)
+        lead = float(np.sqrt(max(self._cmd.body_height_m, 0.05) / GRAVITY_M_S2))
+        capture = np.empty((self._n_legs, 3))
+        for i, (ox, oy) in enumerate(self._nominal_xy):
+            capture[i] = (
+                p[0] + c * ox - s * oy + float(v[0]) * lead,
+                p[1] + s * ox + c * oy + float(v[1]) * lead,
+                self._ground_z + self._foot_radius_m,
+            )
+        reflex.react(
             t_s,
-            lost,
+            reports,
             feet,
             self._last_support,
             stance,
-            (c * vx + s * vy, -s * vx + c * vy),
-            (c * dx + s * dy, -s * dx + c * dy),
+            (float(v[0]), float(v[1])),
+            float(state.base_rpy_rad[2]),
+            [self.support_monitor.touchdown_s(i) for i in range(self._n_legs)],
+            capture,
         )
-        # Stop at once (no ramp, no integral action left over), all four feet planned down.
-        self._cmd = Command(body_height_m=self._cmd.body_height_m)
-        self._vel_int[:] = [0.0, 0.0, 0.0]
-        self.gait = GaitScheduler(self._stand_gait, t_s)
+        if reflex.braces != braces:
+            # No ramp, no integral action left over; all four feet planned down.
+            self._cmd = Command(body_height_m=self._cmd.body_height_m)
+            self._vel_int[:] = [0.0, 0.0, 0.0]
+            self.gait = GaitScheduler(self._stand_gait, t_s)
 
     def _solve_mpc(
         self, state, snap, p, v, p_des, v_des, cmd, footholds, feet, t_s, stance_now
@@ -714,7 +733,7 @@ class Controller:
         # which may lead or lag the robot).
         com_pred = (p + com_off)[None, :] + v_des[None, :] * (k * dt)
         offsets = foot_world[None, :, :] - com_pred[:, None, :]
-        mpc = self.catch_mpc if reflex.active else self.mpc
+        mpc = self.hold_mpc if reflex.active else self.mpc
         sol = mpc.solve(
             MPCProblem(x0, x_ref, offsets, contact, self.model.mass_kg, self.inertia_base)
         )

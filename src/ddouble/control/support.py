@@ -5,25 +5,32 @@ the estimator sees soft ground; it leaves the legs on their trot schedule.  Over
 pit that is not enough: the foot due in stance finds no ground, the diagonal pair that
 just lifted off leaves a single foot under the robot, and the MPC plans forces on a foot
 that has nothing under it.  This layer, inside the controller and below the velocity
-reflex, reacts within the control tick in which the evidence is complete:
+reflex, reacts within the control tick in which the evidence is complete.
 
-* **Evidence** (:class:`SupportMonitor`), per foot, from the controller's own inputs — no
-  simulator: a foot planned in stance that has felt nothing for ``lost_after_s`` since
-  its planned touchdown (its ground is missing), or a stance foot whose estimated
-  collapsibility Ĉ (an input from the estimator, optional) reaches
-  ``lost_collapsibility`` (its ground is giving way).
-* **Reflex** (:class:`SupportReflex`), in phases:
+**Evidence** (:class:`SupportMonitor`), per foot, from the controller's own inputs (no
+simulator):
 
-  1. ``catch`` — the lost foot leaves the contact schedule at once (the MPC and the WBC
-     re-plan on the remaining support); the feet that are in the air are brought back
-     down to where they last lifted off (ground they stood on a moment ago), so the robot
-     stands on three legs; the lost foot is lifted clear of the edge and put back at its
-     own last lift-off point; the body is held still over the remaining support.
-  2. ``settle`` — four feet on known ground, standing, for ``settle_s``.
-  3. ``back_out`` — trot away from the lost support (opposite to the velocity it had when
-     the support was lost) at ``back_out_speed_m_s`` for ``back_out_s``.
-  4. ``hold`` — stand until the operator releases the command (a zero command), so that a
-     stick still held forward does not walk the robot straight back into the hole.
+* *late* — a foot planned in stance that has felt nothing ``brace_after_s`` after its
+  planned touchdown (a step down, or a hole);
+* *giving way* — a stance foot whose estimated collapsibility Ĉ (an optional input from
+  the estimator) reaches ``lost_collapsibility``.
+
+**Reflex** (:class:`SupportReflex`), in phases:
+
+1. ``brace`` (a late foot) — the robot stops and stands on the feet it has: the feet in the
+   air are brought straight back down to where they were last felt on the ground (a little
+   behind it, away from an edge), the body is held over that support, and the late foot
+   keeps searching downwards, out of the contact schedule and out of the state estimate.
+   If it finds the ground within ``reach_m`` below where it was due, it was a step down:
+   the robot walks on (back to ``idle``).
+2. ``catch`` — a foot lost (not found within reach, or its ground giving way): it is lifted
+   straight up, carried back to where it was last felt on the ground and set down; the
+   body is held still over the remaining support.
+3. ``settle`` — four feet on known ground, standing, for ``settle_s``.
+4. ``back_out`` — trot away from the lost support (opposite to the velocity it had when the
+   reflex started) at ``back_out_speed_m_s`` for ``back_out_s``.
+5. ``hold`` — stand until the operator releases the command (a zero command), so that a
+   stick still held forward does not walk the robot straight back into the hole.
 
 Positions are in the controller's world frame (the state estimator's), m; times in s.
 """
@@ -46,15 +53,14 @@ from ddouble.io.config import (
 )
 from ddouble.robot.types import Command
 
-#: A moved foot not felt at the end of its move keeps descending at this speed, m/s, ...
-SEARCH_SPEED_M_S = 0.3
-#: ... down to this far below its target, m, ...
-SEARCH_DEPTH_M = 0.03
-#: ... for at most this long, s (then it counts as down).
-SEARCH_S = 0.1
-
 #: Phases of the reflex, in order (``idle`` when it is not engaged).
-PHASES = ("idle", "catch", "settle", "back_out", "hold")
+PHASES = ("idle", "brace", "catch", "settle", "back_out", "hold")
+#: A returned or retreated foot not felt at the end of its move keeps descending at this
+#: speed, m/s, down to :data:`LANDING_SEARCH_DEPTH_M` below its target, for at most
+#: :data:`LANDING_SEARCH_S` (then it counts as down).
+LANDING_SEARCH_SPEED_M_S = 0.3
+LANDING_SEARCH_DEPTH_M = 0.03
+LANDING_SEARCH_S = 0.1
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -63,35 +69,46 @@ class SupportConfig:
 
     Attributes:
         enabled: False turns the layer off (the controller then behaves as without it).
-        lost_after_s: a foot planned in stance that has felt nothing this long after its
-            planned touchdown has lost its support, s.
+        brace_after_s: a foot planned in stance that has felt nothing this long after its
+            planned touchdown makes the robot brace, s.
+        search_speed_m_s: downward speed of the late foot while the robot braces.
+        reach_m: how far below where it was due the late foot searches before its
+            support counts as lost, m.
+        lost_after_s: a late foot not felt this long after its planned touchdown has lost
+            its support, whatever its depth, s.
         lost_collapsibility: Ĉ of a stance foot at or above which its ground is giving way
             (collapsible, not merely soft: the velocity reflex handles that at 0.2).
-        catch_swing_s: time for a foot in the air to get back to its lift-off point, s.
-        retreat_swing_s: time for the lost foot to lift, move back to its own last
-            lift-off point and set down, s.
-        retreat_clearance_m: height above its lift-off point the lost foot is lifted to.
+        catch_swing_s: time for a foot in the air to get back down to its last support, s.
+        retreat_swing_s: time for a lost foot to lift, move back to its last support and
+            set down, s.
+        retreat_clearance_m: height above its last support the lost foot is lifted to.
+        edge_margin_m: feet put back down land this far behind their last support (against
+            the direction of travel), away from an edge they may have stood on, m.
         settle_s: standing time on four feet before backing out, s.
         back_out_speed_m_s: speed of the back-out walk.
         back_out_s: duration of the back-out walk, s.
         release_speed_m_s: an operator command below this speed (and turning rate below
             ``release_speed_m_s`` rad/s) releases the final hold.
-        catch_mpc_weights: (12,) the MPC's state weights while the reflex holds the body
+        hold_mpc_weights: (12,) the MPC's state weights while the reflex holds the body
             (rpy, p, ω, v): position and velocity count for more than in a trot, so that
             the body stops over the support.
     """
 
     enabled: bool = False
-    lost_after_s: float = 0.1
+    brace_after_s: float = 0.04
+    search_speed_m_s: float = 0.5
+    reach_m: float = 0.12
+    lost_after_s: float = 0.4
     lost_collapsibility: float = 0.6
     catch_swing_s: float = 0.03
     retreat_swing_s: float = 0.15
     retreat_clearance_m: float = 0.08
+    edge_margin_m: float = 0.04
     settle_s: float = 0.3
     back_out_speed_m_s: float = 0.3
     back_out_s: float = 1.0
     release_speed_m_s: float = 0.05
-    catch_mpc_weights: tuple[float, ...] = (
+    hold_mpc_weights: tuple[float, ...] = (
         2.0,
         2.0,
         10.0,
@@ -108,10 +125,18 @@ class SupportConfig:
 
     def __post_init__(self) -> None:
         check(isinstance(self.enabled, bool), self, "enabled", "a bool", self.enabled)
-        for name in ("lost_after_s", "catch_swing_s", "retreat_swing_s"):
+        for name in (
+            "brace_after_s",
+            "search_speed_m_s",
+            "lost_after_s",
+            "catch_swing_s",
+            "retreat_swing_s",
+        ):
             positive(self, name)
         for name in (
+            "reach_m",
             "retreat_clearance_m",
+            "edge_margin_m",
             "settle_s",
             "back_out_speed_m_s",
             "back_out_s",
@@ -119,8 +144,19 @@ class SupportConfig:
         ):
             non_negative(self, name)
         within(self, "lost_collapsibility", 0.0, 1.0)
-        freeze_tuple(self, "catch_mpc_weights")
-        non_negative_seq(self, "catch_mpc_weights", 12)
+        ok = self.lost_after_s > self.brace_after_s
+        check(ok, self, "lost_after_s", "longer than brace_after_s", self.lost_after_s)
+        freeze_tuple(self, "hold_mpc_weights")
+        non_negative_seq(self, "hold_mpc_weights", 12)
+
+
+@dataclass(frozen=True)
+class SupportReport:
+    """One foot's support evidence: ``kind`` is ``late`` or ``giving_way``."""
+
+    leg: int
+    kind: str
+    why: str
 
 
 class SupportMonitor:
@@ -144,8 +180,8 @@ class SupportMonitor:
         stance: np.ndarray,
         collapsibility: np.ndarray | None,
         ignore: frozenset[int] | set[int] = frozenset(),
-    ) -> list[tuple[int, str]]:
-        """The feet that have lost their support at ``t_s``, with the evidence.
+    ) -> list[SupportReport]:
+        """The feet whose support is in doubt at ``t_s``, with the evidence.
 
         Args:
             t_s: controller time, s.
@@ -153,11 +189,11 @@ class SupportMonitor:
             sensed: (n_legs,) contact flags from the foot sensors.
             stance: (n_legs,) feet the contact logic treats as supporting.
             collapsibility: (n_legs,) Ĉ per foot, or None when no estimate is available.
-            ignore: legs not to judge (the ones the reflex is moving).
+            ignore: legs not to judge (the ones the reflex is already moving).
         """
         cfg = self.config
         felt, prev, touchdown = self._felt, self._prev_planned, self._touchdown_s
-        lost: list[tuple[int, str]] = []
+        out: list[SupportReport] = []
         planned_l = np.asarray(planned).tolist()
         touch = np.asarray(sensed).tolist()
         supporting = np.asarray(stance).tolist()
@@ -171,48 +207,65 @@ class SupportMonitor:
             if i in ignore:
                 continue
             waited = t_s - touchdown[i]
-            if down and not felt[i] and waited >= cfg.lost_after_s:
-                lost.append((i, f"nothing felt {waited * 1e3:.0f} ms after its touchdown"))
+            if down and not felt[i] and waited >= cfg.brace_after_s:
+                out.append(
+                    SupportReport(i, "late", f"nothing felt {waited * 1e3:.0f} ms after touchdown")
+                )
             elif collapsibility is not None and supporting[i]:
                 c = float(collapsibility[i])
                 if c >= cfg.lost_collapsibility:
-                    lost.append((i, f"its ground gives way (C_hat {c:.2f})"))
-        return lost
+                    out.append(
+                        SupportReport(i, "giving_way", f"its ground gives way (C_hat {c:.2f})")
+                    )
+        return out
 
     def felt(self) -> list[bool]:
         """Per leg, whether the foot has been felt since its planned touchdown (a foot in
         the air is "felt" from its last stance)."""
         return list(self._felt)
 
+    def touchdown_s(self, leg: int) -> float:
+        """When ``leg`` was last planned down, s."""
+        return self._touchdown_s[leg]
+
 
 @dataclass
 class FootMove:
-    """A foot moved by the reflex: from ``start`` to ``end`` (world, m) in ``duration_s``
-    from ``t0_s``, rising to ``apex_z_m`` on the way when ``lift`` (the lost foot)."""
+    """A foot moved by the reflex, from ``start`` (world, m) at ``t0_s``.
 
+    ``kind``: ``return`` (a foot in the air put back down at ``end`` in ``duration_s``),
+    ``lift`` (a lost foot lifted to ``apex_z_m``, carried to ``end`` and set down in
+    ``duration_s``) or ``search`` (a late foot descending at ``speed_m_s`` to ``end``'s
+    height, ``end`` being its deepest point).
+    """
+
+    kind: str
     start: np.ndarray
     end: np.ndarray
     t0_s: float
-    duration_s: float
-    apex_z_m: float
-    lift: bool
+    duration_s: float = 0.0
+    apex_z_m: float = 0.0
+    speed_m_s: float = 0.0
     landed: bool = False
 
     def at(self, t_s: float) -> tuple[list[float], list[float], list[float]]:
-        """Target position, velocity and acceleration (3 floats each) at ``t_s``; past the
-        end the target keeps descending at :data:`SEARCH_SPEED_M_S` (down to
-        :data:`SEARCH_DEPTH_M`) until the foot is felt."""
+        """Target position, velocity and acceleration (3 floats each) at ``t_s``."""
+        sx, sy, sz = self.start.tolist()
+        ex, ey, ez = self.end.tolist()
+        if self.kind == "search":
+            z = sz - self.speed_m_s * max(t_s - self.t0_s, 0.0)
+            if z <= ez:
+                return [sx, sy, ez], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]
+            return [sx, sy, z], [0.0, 0.0, -self.speed_m_s], [0.0, 0.0, 0.0]
         T = self.duration_s
         late = t_s - self.t0_s - T
         if late > 0.0:
-            ex, ey, ez = self.end.tolist()
-            depth = min(SEARCH_SPEED_M_S * late, SEARCH_DEPTH_M)
-            vz = -SEARCH_SPEED_M_S if depth < SEARCH_DEPTH_M else 0.0
+            # Not felt at the end of the move: keep descending a little.
+            depth = min(LANDING_SEARCH_SPEED_M_S * late, LANDING_SEARCH_DEPTH_M)
+            vz = -LANDING_SEARCH_SPEED_M_S if depth < LANDING_SEARCH_DEPTH_M else 0.0
             return [ex, ey, ez - depth], [0.0, 0.0, vz], [0.0, 0.0, 0.0]
         s = min(max((t_s - self.t0_s) / T, 0.0), 1.0)
-        sx, sy, sz = self.start.tolist()
-        ex, ey, ez = self.end.tolist()
-        if not self.lift:
+        if self.kind == "return":
             b, db, ddb = min_jerk(s)
             return (
                 [sx + (ex - sx) * b, sy + (ey - sy) * b, sz + (ez - sz) * b],
@@ -246,18 +299,33 @@ class FootMove:
             [0.0, 0.0, (ez - apex) * ddh / d**2],
         )
 
-    def done(self, t_s: float) -> bool:
-        """True once the move and its search for the ground are over."""
-        return t_s - self.t0_s >= self.duration_s + SEARCH_S
+    def due_s(self) -> float:
+        """When the foot is due down, s (a search: when it reaches its deepest point)."""
+        if self.kind == "search":
+            return self.t0_s + float(self.start[2] - self.end[2]) / self.speed_m_s
+        return self.t0_s + self.duration_s
+
+    def over(self, t_s: float) -> bool:
+        """True once a return or a lift and its search for the ground are over (a search
+        move is never over by itself: it is resolved by the reflex)."""
+        if self.kind == "search":
+            return False
+        return t_s - self.t0_s >= self.duration_s + LANDING_SEARCH_S
 
 
 class SupportReflex:
     """The reflex's state machine (see the module docstring).
 
-    The controller calls :meth:`engage` when the monitor reports a lost foot,
-    :meth:`command` to replace the operator's command while the reflex runs, and reads
-    the feet it moves (:attr:`moves`) and :meth:`landing_time` to
-    build the contact schedule.
+    The controller calls :meth:`update_landings` before its state estimate,
+    :meth:`react` after it (with the monitor's reports), :meth:`command` to replace the
+    operator's command while the reflex runs, and reads the feet it moves
+    (:attr:`moves`) and :meth:`landing_time` to build the contact schedule.
+
+    Attributes:
+        phase: one of :data:`PHASES`.
+        braces: how many times the robot braced for a late foot.
+        losses: how many feet were found without support (catches).
+        reason: the evidence of the newest engagement.
     """
 
     def __init__(self, n_legs: int, config: SupportConfig) -> None:
@@ -271,86 +339,162 @@ class SupportReflex:
         self.moves: dict[int, FootMove] = {}
         self.lost: list[int] = []
         self.reason = ""
-        self.events = 0
+        self.braces = 0
+        self.losses = 0
         self._back_dir = (0.0, 0.0)
+        self._travel_world = (0.0, 0.0)
+        self._due_s: dict[int, float] = {}
 
     @property
     def active(self) -> bool:
         """True while the reflex (not the gait) decides where the feet go."""
-        return self.phase in ("catch", "settle")
+        return self.phase in ("brace", "catch", "settle")
 
-    def engage(
+    def react(
         self,
         t_s: float,
-        lost: list[tuple[int, str]],
+        reports: list[SupportReport],
         feet_world_m: np.ndarray,
         last_support_world_m: np.ndarray,
         supporting: np.ndarray,
-        vel_heading_m_s: tuple[float, float],
-        lost_dir_heading: tuple[float, float],
+        vel_world_m_s: tuple[float, float],
+        yaw_rad: float,
+        touchdown_s: list[float],
+        capture_world_m: np.ndarray,
     ) -> None:
-        """Start (or extend) the catch.
+        """Take the monitor's ``reports`` and the feet now into account.
 
         Args:
             t_s: now.
-            lost: (leg, evidence) pairs from the monitor.
+            reports: the monitor's reports this tick.
             feet_world_m: (n_legs, 3) feet now.
             last_support_world_m: (n_legs, 3) where each foot was last felt on the ground.
             supporting: (n_legs,) feet on the ground now.
-            vel_heading_m_s: base velocity in the heading frame (backs out against it).
-            lost_dir_heading: heading-frame direction from the base to the lost foot (the
-                back-out direction's fallback when the robot is not moving).
+            vel_world_m_s: base velocity (x, y), world axes (backs out against it).
+            yaw_rad: heading (to express the back-out direction in the heading frame).
+            touchdown_s: per leg, when it was last planned down.
+            capture_world_m: (n_legs, 3) where each foot would stop the body: under its
+                hip, ahead by the body's capture-point offset.  A foot in the air lands
+                there, but no further in the direction of travel than the ground the feet
+                have stood on (the frontmost last support, less ``edge_margin_m``).
         """
         cfg = self.config
-        first = self.phase not in ("catch", "settle")
-        new = [leg for leg, _ in lost if leg not in self.lost]
-        if not new:
-            return
-        self.events += 1
-        self.reason = "; ".join(f"leg {leg}: {why}" for leg, why in lost if leg in new)
-        self.lost.extend(new)
-        if first:
-            vx, vy = vel_heading_m_s
-            speed = math.hypot(vx, vy)
-            if speed > 0.05:
-                self._back_dir = (-vx / speed, -vy / speed)
-            else:
-                lx, ly = lost_dir_heading
-                norm = math.hypot(lx, ly) or 1.0
-                self._back_dir = (-lx / norm, -ly / norm)
-        self.phase, self.since_s = "catch", t_s
-        on_ground = np.asarray(supporting).tolist()
-        for leg in range(self._n):
-            if leg in self.moves and leg not in new:
+        if self.phase not in self.PHASES_ACTIVE:
+            self._start(t_s, vel_world_m_s, yaw_rad, feet_world_m, reports)
+        new_lost: list[int] = []
+        for r in reports:
+            if r.leg in self.moves and self.moves[r.leg].kind != "search":
                 continue
-            if leg in new:
-                end = last_support_world_m[leg].copy()
-                apex = max(float(end[2]), float(feet_world_m[leg][2])) + cfg.retreat_clearance_m
-                self.moves[leg] = FootMove(
-                    feet_world_m[leg].copy(), end, t_s, cfg.retreat_swing_s, apex, True
+            if r.kind == "giving_way" or r.leg in self.lost:
+                new_lost.append(r.leg)
+            elif r.leg not in self.moves:
+                # Late: search downwards, at most ``reach_m`` below where it was due.
+                start = feet_world_m[r.leg].copy()
+                end = start.copy()
+                end[2] = float(last_support_world_m[r.leg][2]) - cfg.reach_m
+                end[2] = min(end[2], float(start[2]))
+                self.moves[r.leg] = FootMove(
+                    "search", start, end, t_s, speed_m_s=cfg.search_speed_m_s
                 )
-            elif not on_ground[leg]:
-                self.moves[leg] = FootMove(
-                    feet_world_m[leg].copy(),
-                    last_support_world_m[leg].copy(),
-                    t_s,
-                    cfg.catch_swing_s,
-                    0.0,
-                    False,
-                )
+                self._due_s[r.leg] = touchdown_s[r.leg]
+                self.reason = f"leg {r.leg}: {r.why}"
+        # A search that reached its reach, or lasted too long, without ground: lost.
+        for leg, move in self.moves.items():
+            if move.kind != "search" or move.landed or leg in new_lost:
+                continue
+            reached = float(feet_world_m[leg][2]) <= float(move.end[2]) + 0.01
+            waited = t_s - self._due_s.get(leg, move.t0_s)
+            if reached or waited >= cfg.lost_after_s:
+                new_lost.append(leg)
+                why = f"no ground within {cfg.reach_m * 100:.0f} cm" if reached else ""
+                self.reason = f"leg {leg}: " + (why or f"nothing felt after {waited * 1e3:.0f} ms")
+        on_ground = np.asarray(supporting).tolist()
+        doubtful = set(new_lost) | {leg for leg, m in self.moves.items() if m.kind == "search"}
+        frontier = self._frontier(last_support_world_m, doubtful)
+        for leg in range(self._n):
+            if leg in self.moves or leg in new_lost or on_ground[leg]:
+                continue
+            self.moves[leg] = FootMove(
+                "return",
+                feet_world_m[leg].copy(),
+                self._within(capture_world_m[leg], frontier),
+                t_s,
+                cfg.catch_swing_s,
+            )
+        for leg in new_lost:
+            end = self._within(last_support_world_m[leg], frontier)
+            apex = max(float(end[2]), float(feet_world_m[leg][2])) + cfg.retreat_clearance_m
+            self.moves[leg] = FootMove(
+                "lift", feet_world_m[leg].copy(), end, t_s, cfg.retreat_swing_s, apex
+            )
+            if leg not in self.lost:
+                self.lost.append(leg)
+                self.losses += 1
+        if new_lost:
+            self.phase, self.since_s = "catch", t_s
+
+    PHASES_ACTIVE = ("brace", "catch", "settle")
+
+    def _start(self, t_s, vel_world_m_s, yaw_rad, feet_world_m, reports) -> None:
+        vx, vy = vel_world_m_s
+        c, s = math.cos(yaw_rad), math.sin(yaw_rad)
+        speed = math.hypot(vx, vy)
+        if speed > 0.05:
+            tx, ty = vx / speed, vy / speed
+        else:
+            # Not moving: away from the first doubtful foot (its offset from the feet's centre).
+            centre = feet_world_m.mean(axis=0)
+            d = feet_world_m[reports[0].leg] - centre if reports else np.zeros(3)
+            norm = math.hypot(float(d[0]), float(d[1])) or 1.0
+            tx, ty = float(d[0]) / norm, float(d[1]) / norm
+        self._travel_world = (tx, ty)
+        # Backing out: against the travel, in the heading frame.
+        self._back_dir = (-(c * tx + s * ty), -(-s * tx + c * ty))
+        self.phase, self.since_s = "brace", t_s
+        self.braces += 1
+        self.moves, self.lost, self._due_s = {}, [], {}
+
+    def _frontier(self, last_support_world_m: np.ndarray, doubtful: set[int]) -> float:
+        """How far along the travel the known ground reaches, less the margin, m: the
+        frontmost last support of the feet not in doubt."""
+        tx, ty = self._travel_world
+        reach = [
+            tx * float(last_support_world_m[i][0]) + ty * float(last_support_world_m[i][1])
+            for i in range(self._n)
+            if i not in doubtful
+        ]
+        return (max(reach) if reach else math.inf) - self.config.edge_margin_m
+
+    def _within(self, point: np.ndarray, frontier: float) -> np.ndarray:
+        """``point`` moved back along the travel to lie behind ``frontier``."""
+        tx, ty = self._travel_world
+        out = np.asarray(point, dtype=float).copy()
+        ahead = tx * float(out[0]) + ty * float(out[1]) - frontier
+        if ahead > 0.0:
+            out[0] -= ahead * tx
+            out[1] -= ahead * ty
+        return out
 
     def update_landings(self, t_s: float, sensed: np.ndarray) -> None:
-        """Mark moved feet as landed (felt in the last part of their move, or at its end)
-        and advance the phases."""
+        """Mark moved feet as landed (felt — a return or a lift only in the last part of
+        its move — or at the end of its move) and advance the phases."""
         touch = np.asarray(sensed).tolist()
         for leg, move in self.moves.items():
             if move.landed:
                 continue
+            if move.kind == "search":
+                move.landed = touch[leg]
+                continue
             elapsed = (t_s - move.t0_s) / move.duration_s
-            if move.done(t_s) or (elapsed >= 0.8 and touch[leg]):
+            if move.over(t_s) or (elapsed >= 0.8 and touch[leg]):
                 move.landed = True
         cfg = self.config
-        if self.phase == "catch" and all(m.landed for m in self.moves.values()):
+        down = all(m.landed for m in self.moves.values())
+        if self.phase == "brace" and down:
+            # Every late foot found the ground within reach: a step down; walk on.
+            self.phase, self.since_s = "idle", t_s
+            self.moves = {}
+        elif self.phase == "catch" and down:
             self.phase, self.since_s = "settle", t_s
         elif self.phase == "settle" and t_s - self.since_s >= cfg.settle_s:
             self.phase, self.since_s = "back_out", t_s
@@ -378,8 +522,11 @@ class SupportReflex:
         return Command(body_height_m=height)
 
     def landing_time(self, leg: int) -> float:
-        """When a moved foot is due down, s (−inf for feet the reflex does not move)."""
+        """When a moved foot is due down, s (−inf for feet the reflex does not move or
+        that are down; +inf for a lost foot still searching)."""
         move = self.moves.get(leg)
         if move is None or move.landed:
             return -math.inf
-        return move.t0_s + move.duration_s
+        if move.kind == "search":
+            return math.inf
+        return move.due_s()
