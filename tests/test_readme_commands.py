@@ -57,3 +57,17 @@ def test_every_readme_make_command_names_a_target() -> None:
         for target in shlex.split(line)[1:]:
             if "=" not in target and not target.startswith("-"):
                 assert target in targets, f"{line!r}: no make target {target!r}"
+
+
+@pytest.mark.slow
+def test_the_readme_picture_is_the_one_its_command_makes_byte_for_byte(tmp_path):
+    from ddouble.cli import main
+
+    out = tmp_path / "picture"
+    code = main(
+        ["walk", "--scenario", "demo", "--snapshots", "3.6", "--duration", "4", "--out", str(out)]
+    )
+    assert code == 0
+    made = (out / "snapshot_03.60s.png").read_bytes()
+    shipped = (REPO / "docs" / "images" / "demo_walk.png").read_bytes()
+    assert made == shipped
