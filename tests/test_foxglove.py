@@ -20,7 +20,7 @@ from ddouble.cli import main
 from ddouble.double.discrepancy import STATE_NAMES
 from ddouble.double.record import pair_row
 from ddouble.double.sides import DOUBLE_EXTRAS, REAL_EXTRAS
-from ddouble.io.table_log import TableLog
+from ddouble.io.table_log import TableLog, read_log
 from ddouble.report import foxglove_io as fx
 from ddouble.robot import a1_constants as a1
 from ddouble.sync import protocol as P
@@ -136,7 +136,7 @@ def test_export_of_a_missing_or_corrupt_log_fails_naming_the_file(
     t.append({"step": 0, "time_s": 0.0})
     t.write(other / "log.parquet")
     assert main(["export", "--mcap", str(other)]) == 2
-    assert "not a ddouble run log" in capsys.readouterr().err
+    assert "neither a ddouble run log nor a walk log" in capsys.readouterr().err
 
 
 def test_live_flag_is_refused_with_lockstep(capsys: pytest.CaptureFixture[str]) -> None:
@@ -419,3 +419,25 @@ def test_a_log_that_names_its_scenario_exports_its_terrain(run_dir: Path, tmp_pa
     cubes = _pb(_pb(scenes[0].data)[2][0])[8]  # SceneEntity.cubes
     colors = [tuple(_vec(_pb(c)[3][0], 4)) for c in cubes]  # CubePrimitive.color (r, g, b, a)
     assert tuple(pytest.approx(v) for v in stiffness_rgba(300.0)) in colors  # the soft tile
+
+
+def test_a_walk_log_exports_one_robot_its_joints_and_its_terrain(tmp_path: Path) -> None:
+    _need_live()
+    reader_mod = pytest.importorskip("mcap.reader", reason=CLIENT_REASON)
+    walk_dir = tmp_path / "walk"
+    assert main(["walk", "--scenario", "semi_fr", "--duration", "0.4", "--out", str(walk_dir)]) == 0
+    assert main(["export", "--mcap", str(walk_dir)]) == 0
+    with (walk_dir / "run.mcap").open("rb") as f:
+        reader = reader_mod.make_reader(f)
+        topics = {c.topic for c in reader.get_summary().channels.values()}
+        msgs = [(c.topic, m) for _, c, m in reader.iter_messages(log_time_order=True)]
+    # One robot: no double, no discrepancy; its state, pose, frames, body and terrain.
+    assert "/double/state" not in topics and "/discrepancy" not in topics
+    assert {"/real/state", "/real/pose", "/tf", "/robot", fx.TERRAIN_TOPIC} <= topics
+    states = [json.loads(m.data) for topic, m in msgs if topic == "/real/state"]
+    rows = read_log(walk_dir / "log.parquet").to_pylist()
+    assert len(states) == len(rows)
+    assert states[-1]["q_FR_lower_rad"] == pytest.approx(rows[-1]["q_FR_lower_rad"])
+    tf = [m for topic, m in msgs if topic == "/tf"]
+    assert len(tf) == len(rows)
+    assert b"real_FL_upper" in tf[0].data and b"double_" not in tf[0].data

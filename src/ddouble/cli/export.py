@@ -15,8 +15,8 @@ def add_parser(sub) -> argparse.ArgumentParser:
         "--mcap",
         required=True,
         metavar="RUN_DIR",
-        help="run folder with log.parquet or a killed run's log.partial.arrows (or the log "
-        "itself): write it as MCAP",
+        help="run folder with log.parquet or a killed run's log.partial.arrows, a `ddouble "
+        "walk --out` folder (one robot), or the log itself: write it as MCAP",
     )
     export.add_argument("--out", metavar="FILE", help="MCAP file (default RUN_DIR/run.mcap)")
     return export

@@ -268,6 +268,8 @@ class RunChannels:
         robot: the robot drawn on ``/robot`` (its URDF's primitives, moved by its joints'
             frames on ``/tf``; default: the A1).
         terrain: the real robot's terrain, drawn on ``/terrain`` (None: no such channel).
+        sides: the robots the rows carry (``("real",)`` for a single robot's walk log:
+            no double, no discrepancy).
     """
 
     #: How often the robot scene is re-sent (simulated s), for clients that join late.
@@ -279,11 +281,16 @@ class RunChannels:
         with_events: bool = False,
         robot: RobotSpec = A1,
         terrain: Any | None = None,
+        sides: tuple[str, ...] = ("real", "double"),
     ) -> None:
         fg = require_foxglove("Foxglove output")
+        self.sides = sides
         self._fg = fg
         self.json: dict[str, Any] = {}
+        skipped = set() if "double" in sides else {"/double/state", "/discrepancy", "/sync"}
         for topic, schema in json_schemas().items():
+            if topic in skipped:
+                continue
             self.json[topic] = fg.Channel(
                 topic,
                 schema=fg.Schema(
@@ -296,8 +303,7 @@ class RunChannels:
             )
         ch = fg.channels
         self.poses = {
-            side: ch.PoseInFrameChannel(f"/{side}/pose", context=context)
-            for side in ("real", "double")
+            side: ch.PoseInFrameChannel(f"/{side}/pose", context=context) for side in sides
         }
         self.tf = ch.FrameTransformsChannel("/tf", context=context)
         self.robot = robot
@@ -319,7 +325,8 @@ class RunChannels:
         columns, null where absent); a live stream logs it per estimate instead."""
         t_ns = log_time_ns(row["time_s"])
         for topic, msg in row_messages(row).items():
-            self._log_json(topic, msg, t_ns)
+            if topic in self.json:
+                self._log_json(topic, msg, t_ns)
         if collapsibility:
             self.publish_collapsibility(row)
         self._publish_poses(row, t_ns)
@@ -381,9 +388,7 @@ class RunChannels:
 
     def _publish_scene(self, stamp: Any, t_ns: int) -> None:
         m = self._fg.messages
-        entities = [
-            e for side in ("real", "double") for e in scene_entities(m, self.robot, side, stamp)
-        ]
+        entities = [e for side in self.sides for e in scene_entities(m, self.robot, side, stamp)]
         self.scene.log(m.SceneUpdate(entities=entities), log_time=t_ns)
         if self.terrain_scene is not None:
             from ddouble.report.terrain_scene import terrain_entity
@@ -438,12 +443,54 @@ def _terrain_of(meta: Mapping[str, str]) -> Any | None:
         return None
 
 
+def walk_row(row: Mapping[str, Any]) -> dict[str, Any]:
+    """A ``ddouble walk`` log row as the real side of a run's row (``true_pos_x_m`` →
+    ``real_true_x_m``, ``q_FL_hip_rad`` → ``real_q_FL_hip_rad``, …; the step, the time and
+    the command as they are)."""
+    out: dict[str, Any] = {}
+    for key, value in row.items():
+        if key in ("step", "time_s") or key.startswith("cmd_"):
+            out[key] = value
+        elif key.startswith("true_pos_"):
+            out[f"real_true_{key[len('true_pos_') :]}"] = value
+        else:
+            out[f"real_{key}"] = value
+    return out
+
+
+def is_walk_log(column_names: list[str], meta: Mapping[str, str]) -> bool:
+    """True for the log of ``ddouble walk`` (one robot, no double)."""
+    return (
+        "config" in meta
+        and "true_pos_x_m" in column_names
+        and "real_q_FL_hip_rad" not in column_names
+    )
+
+
+def _walk_terrain(meta: Mapping[str, str]) -> Any | None:
+    """The terrain of a walk log, from the scenario its config recorded (None: flat)."""
+    try:
+        config = json.loads(meta.get("config", "{}"))
+    except ValueError:
+        return None
+    source = config.get("scenario_source") if isinstance(config, dict) else None
+    if not isinstance(source, dict):
+        return None
+    from ddouble.sim.scenario import ScenarioError, build_scenario
+
+    try:
+        return build_scenario(source).terrain
+    except (ScenarioError, ValueError, TypeError):
+        return None
+
+
 def export_mcap(run: str | Path, out: str | Path | None = None) -> Path:
-    """Write a recorded run as an MCAP file for Foxglove; return its path.
+    """Write a recorded run (or a ``ddouble walk`` log) as an MCAP file for Foxglove;
+    return its path.
 
     Args:
         run: a run folder holding ``log.parquet`` (or ``log.partial.arrows``, what a
-            killed run kept), or the log file itself.
+            killed run kept), a walk's ``--out`` folder, or the log file itself.
         out: the MCAP file (default: ``run.mcap`` next to the log); overwritten.
 
     Raises:
@@ -456,16 +503,25 @@ def export_mcap(run: str | Path, out: str | Path | None = None) -> Path:
 
     path = _log_path(Path(run))
     table = read_log(path)
+    meta = {k.decode(): v.decode() for k, v in (table.schema.metadata or {}).items()}
+    walk = is_walk_log(table.column_names, meta)
     missing = [c for c in REQUIRED_COLUMNS if c not in table.column_names]
-    if missing:
-        raise ValueError(f"{path} is not a ddouble run log: missing columns {missing[:5]}")
+    if missing and not walk:
+        raise ValueError(
+            f"{path} is neither a ddouble run log nor a walk log: missing columns {missing[:5]}"
+        )
     fg = require_foxglove("ddouble export --mcap")
     out_path = Path(out) if out is not None else path.with_name("run.mcap")
     out_path.parent.mkdir(parents=True, exist_ok=True)
-    meta = {k.decode(): v.decode() for k, v in (table.schema.metadata or {}).items()}
     rows = table.to_pylist()
     context = fg.Context()
-    channels = RunChannels(context, with_events=True, terrain=_terrain_of(meta))
+    if walk:
+        rows = [walk_row(r) for r in rows]
+        channels = RunChannels(
+            context, with_events=True, terrain=_walk_terrain(meta), sides=("real",)
+        )
+    else:
+        channels = RunChannels(context, with_events=True, terrain=_terrain_of(meta))
     with fg.open_mcap(out_path, allow_overwrite=True, context=context) as writer:
         writer.write_metadata(
             "ddouble.run", {"log": str(path), **{k: v for k, v in meta.items() if k != "events"}}
