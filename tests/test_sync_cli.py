@@ -123,10 +123,16 @@ def test_a_child_that_fails_is_reported_in_its_own_line_without_a_traceback(
     import pyarrow as pa
     import pyarrow.parquet as pq
 
-    not_a_run = tmp_path / "other.parquet"
-    pq.write_table(pa.table({"x": [1.0, 2.0]}), not_a_run)
-    assert main(["run", "--real", f"replay:{not_a_run}", "--duration", "1"]) == 2
+    from ddouble.double.replay import NEEDED
+
+    # A log with every column a replay reads passes the check before the processes start;
+    # its steps are text, so the real side fails once it is running.
+    bad_steps = tmp_path / "bad_steps.parquet"
+    pq.write_table(
+        pa.table({c: ["a", "b"] if c == "step" else [0.0, 0.1] for c in NEEDED}), bad_steps
+    )
+    assert main(["run", "--real", f"replay:{bad_steps}", "--duration", "1"]) == 2
     err = capsys.readouterr().err
     assert "Traceback" not in err
     # The real side's own reason comes first (the double's lost link is a consequence).
-    assert "ddouble run: error: ddouble real-side: error:" in err and "is not a" in err
+    assert "ddouble run: error: ddouble real-side: error:" in err and "'a'" in err

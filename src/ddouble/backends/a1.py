@@ -39,6 +39,26 @@ class A1Hardware(Backend):
     verbose_log = True
     Options = A1Options
 
+    def check(
+        self, setup_options: Mapping[str, Any], *, lockstep: bool, argument: str = ""
+    ) -> None:
+        """Also refuse, before any process starts, a malformed address and a non-loopback A1
+        without ``confirm`` (the link refuses it too, but only once the run is up)."""
+        super().check(setup_options, lockstep=lockstep, argument=argument)
+        from ddouble.hardware.a1_link import parse_a1_address
+        from ddouble.hardware.udp_transport import is_loopback
+
+        opts = self.options(setup_options)
+        try:
+            host, _ = parse_a1_address(opts.address)
+        except ValueError as exc:
+            raise BackendError(f"--a1-address: {exc}") from None
+        if not opts.confirm and not is_loopback(host):
+            raise BackendError(
+                f"{host} is not a loopback address: commanding the real A1 needs an "
+                "explicit confirmation (--a1-confirm)"
+            )
+
     def make_robot(self, setup: RobotSetup):
         from ddouble.hardware.a1_link import A1LinkConfig, A1Robot
 

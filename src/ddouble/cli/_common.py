@@ -55,6 +55,21 @@ def port(text: str) -> int:
     return value
 
 
+def out_dir(text: str) -> str:
+    """An output folder: one, or a path where one can be made (no file in the way).
+
+    Checked when the flags are read, so that a run of minutes does not end in a failed
+    write; nothing is created here."""
+    path = Path(text)
+    for where in (path, *path.parents):
+        if where.exists():
+            if not where.is_dir():
+                what = "is a file" if where == path else f"is under {where}, a file"
+                raise argparse.ArgumentTypeError(f"{text} {what}, not a folder")
+            break
+    return text
+
+
 def parse_times(text: str) -> list[float]:
     try:
         times = [float(x) for x in text.split(",") if x.strip()]
@@ -153,22 +168,38 @@ def add_live_arg(p: argparse.ArgumentParser) -> None:
 
 def scenario_or_error(args: argparse.Namespace):
     """The scenario named by ``--scenario``/``--set`` (a :class:`CliError` if bad)."""
-    from ddouble.sim.scenario import ScenarioError, load_scenario
-
-    try:
-        return load_scenario(args.scenario, args.set)
-    except ScenarioError as exc:
-        raise CliError(exc) from None
+    return load_scenario_or_error(args.scenario, args.set)
 
 
 def load_scenario_or_error(name: str, overrides):
-    """The scenario ``name`` with ``overrides`` (a :class:`CliError` if bad)."""
+    """The scenario ``name`` with ``overrides`` (a :class:`CliError` if bad, also for a
+    scenario file that is not text)."""
     from ddouble.sim.scenario import ScenarioError, load_scenario
 
     try:
         return load_scenario(name, list(overrides))
     except ScenarioError as exc:
-        raise CliError(exc) from None
+        message = str(exc)
+        if Path(name).suffix and name not in message:  # a file's content: say which file
+            message = f"{name}: {message}"
+        raise CliError(message) from None
+    except UnicodeDecodeError as exc:
+        raise CliError(f"{name}: not a TOML scenario file (not UTF-8 text: {exc.reason})") from None
+
+
+def check_backend_flags(args: argparse.Namespace, real: str) -> None:
+    """Refuse the flags of a backend other than ``real``'s (``--a1-address`` without
+    ``--real a1``): given to another real side they would be ignored (a :class:`CliError`)."""
+    chosen = real.partition(":")[0]
+    for name in backends.names():
+        if name == chosen:
+            continue
+        own = argparse.ArgumentParser(add_help=False)
+        backends.get(name).add_arguments(own)
+        for dest, default in vars(own.parse_args([])).items():
+            if getattr(args, dest, default) != default:
+                flag = "--" + dest.replace("_", "-")
+                raise CliError(f"{flag} is an option of --real {name}, not of --real {real}")
 
 
 def snapshot_times(args: argparse.Namespace) -> tuple[float, ...]:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from ddouble.cli._common import CliError, emit, positive_float, with_progress
+from ddouble.cli._common import CliError, emit, out_dir, positive_float, with_progress
 
 NAME = "assess-anchor"
 
@@ -18,7 +18,7 @@ def add_parser(sub) -> argparse.ArgumentParser:
     )
     anc.add_argument("--every", type=positive_float, default=1.0, metavar="S")
     anc.add_argument("--seed", type=int, default=0)
-    anc.add_argument("--out", metavar="DIR")
+    anc.add_argument("--out", type=out_dir, metavar="DIR")
     anc.add_argument("--json", action="store_true")
     return anc
 

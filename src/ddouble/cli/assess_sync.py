@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from ddouble.cli._common import add_real_loop_arg, emit, positive_float
+from ddouble.cli._common import add_real_loop_arg, emit, out_dir, positive_float
 
 NAME = "assess-sync"
 
@@ -15,7 +15,7 @@ def add_parser(sub) -> argparse.ArgumentParser:
     assess.add_argument("--duration", type=positive_float, default=6.0, metavar="S")
     add_real_loop_arg(assess, 2.5)
     assess.add_argument("--seed", type=int, default=0)
-    assess.add_argument("--out", metavar="DIR")
+    assess.add_argument("--out", type=out_dir, metavar="DIR")
     assess.add_argument("--json", action="store_true")
     return assess
 

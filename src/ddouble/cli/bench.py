@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from ddouble.cli._common import emit, positive_float
+from ddouble.cli._common import CliError, emit, out_dir, positive_float
 
 NAME = "bench"
 
@@ -30,7 +30,7 @@ def add_parser(sub) -> argparse.ArgumentParser:
         metavar="S",
         help="simulated seconds for `controller` and each run of `faults` (default 8)",
     )
-    bench.add_argument("--out", metavar="DIR", help="write summary.json")
+    bench.add_argument("--out", type=out_dir, metavar="DIR", help="write summary.json")
     bench.add_argument("--json", action="store_true", help="print the summary as JSON")
     return bench
 
@@ -100,8 +100,12 @@ def run(args: argparse.Namespace) -> int:
         title = "ddouble bench a1-link (LowCmd → LowState round trip on loopback)"
     elif args.what == "perception":
         from ddouble.bench.perception_bench import PerceptionBenchConfig, run_perception_bench
+        from ddouble.perception.checkpoint import ModelLoadError
 
-        summary = run_perception_bench(PerceptionBenchConfig(models=args.model or []))
+        try:
+            summary = run_perception_bench(PerceptionBenchConfig(models=args.model or []))
+        except ModelLoadError as exc:
+            raise CliError(exc) from None
         title = "ddouble bench perception (one estimate, all four feet, one thread)"
     else:
         from ddouble.bench.qp_bench import run_qp_bench

@@ -9,7 +9,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from ddouble.cli._common import CliError, emit
+from ddouble.cli._common import CliError, emit, out_dir
 from ddouble.io.progress import count_progress
 
 NAME = "benchmark"
@@ -33,7 +33,11 @@ def add_parser(sub) -> argparse.ArgumentParser:
         help="cache of the collected suite (default data/benchmark; collected once)",
     )
     p.add_argument(
-        "--out", default="runs/benchmark/perception", metavar="DIR", help="summary.json folder"
+        "--out",
+        default="runs/benchmark/perception",
+        type=out_dir,
+        metavar="DIR",
+        help="summary.json folder",
     )
     p.add_argument(
         "--engines",

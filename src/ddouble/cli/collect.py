@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from ddouble.cli._common import CliError, emit
+from ddouble.cli._common import CliError, emit, out_dir
 from ddouble.data import TRAINING_PROTOCOLS
 from ddouble.io.progress import count_progress
 
@@ -36,7 +36,7 @@ def add_parser(sub) -> argparse.ArgumentParser:
         help="real side of the trials: sim (PyBullet) or mujoco (benchmark only: MuJoCo is "
         "never trained on)",
     )
-    col.add_argument("--out", required=True, metavar="DIR")
+    col.add_argument("--out", required=True, type=out_dir, metavar="DIR")
     col.add_argument(
         "--trials",
         type=int,

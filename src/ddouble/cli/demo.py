@@ -5,10 +5,13 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from ddouble import backends
 from ddouble.cli._common import (
+    CliError,
     add_live_arg,
     add_perception_loss_arg,
     add_real_loop_arg,
+    out_dir,
     positive_float,
     stops_on_sigterm,
 )
@@ -21,7 +24,7 @@ def add_parser(sub) -> argparse.ArgumentParser:
         NAME,
         help="the main job: a soft patch and a hidden pit, the online estimator and the reflex",
     )
-    demo.add_argument("--out", metavar="DIR", help="run folder (default runs/demo)")
+    demo.add_argument("--out", type=out_dir, metavar="DIR", help="run folder (default runs/demo)")
     demo.add_argument("--json", action="store_true", help="print the summary as JSON")
     demo.add_argument("--real", default="sim", help="sim | mujoco (default sim)")
     demo.add_argument("--model", default=None, metavar="PATH", help="default: the shipped model")
@@ -43,9 +46,20 @@ def add_parser(sub) -> argparse.ArgumentParser:
 @stops_on_sigterm
 def run(args: argparse.Namespace) -> int:
     from ddouble.cli._main_job import perceive_and_report
+    from ddouble.io.config import did_you_mean
     from ddouble.runs.perceive import DEMO_SCENARIO, PerceiveConfig
     from ddouble.runs.session import SessionConfig
 
+    # The demo is scored against the true ground: a simulated real side, checked before
+    # any process starts.
+    simulated = [n for n in backends.names() if backends.get(n).ground_truth]
+    if args.real not in simulated:
+        hint = did_you_mean(args.real, simulated)
+        raise CliError(f"--real takes {' or '.join(simulated)}, got {args.real!r}{hint}")
+    try:
+        backends.get(args.real).check({}, lockstep=False)
+    except ValueError as exc:
+        raise CliError(exc) from None
     cfg = PerceiveConfig(
         session=SessionConfig(
             scenario=DEMO_SCENARIO,

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from ddouble.cli._common import CliError
+from ddouble.cli._common import CliError, out_dir
 
 NAME = "evaluate"
 
@@ -16,7 +16,7 @@ def add_parser(sub) -> argparse.ArgumentParser:
         "--model", required=True, action="append", metavar="PATH", help="checkpoint (repeatable)"
     )
     evl.add_argument("--data", required=True, metavar="DIR", help="dataset folder")
-    evl.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    evl.add_argument("--out", required=True, type=out_dir, metavar="DIR", help="output folder")
     evl.add_argument(
         "--split",
         choices=["auto", "test", "all"],

@@ -6,14 +6,14 @@ import argparse
 from pathlib import Path
 
 from ddouble import backends
-from ddouble.cli._common import CliError
+from ddouble.cli._common import CliError, out_dir
 
 NAME = "experiments"
 
 
 def add_parser(sub) -> argparse.ArgumentParser:
     exp = sub.add_parser(NAME, help="the paper's experiment suite (section 3)")
-    exp.add_argument("--out", required=True, metavar="DIR")
+    exp.add_argument("--out", required=True, type=out_dir, metavar="DIR")
     exp.add_argument("--only", nargs="+", metavar="NAME", help="experiments to run (default all)")
     exp.add_argument("--repeats", type=int, default=2, help="seeds per condition (default 2)")
     exp.add_argument("--real", default="sim", help="sim, mujoco or sim,mujoco (default sim)")
@@ -43,6 +43,7 @@ def run(args: argparse.Namespace) -> int:
         )
     except ValueError as exc:
         raise CliError(exc) from None
+    _check_model(args.model)
     console = Console(stderr=True)
 
     def progress(label: str, i: int, n: int) -> None:
@@ -58,3 +59,17 @@ def run(args: argparse.Namespace) -> int:
         print(table_markdown(summary["table"]))
         print(f"wrote {Path(args.out) / 'report.html'}, results.md, summary.json")
     return 0
+
+
+def _check_model(model: str | None) -> None:
+    """Refuse, before the first of the suite's runs, a model that is missing or does not
+    load (``None``: the shipped one); a :class:`CliError`."""
+    from ddouble.perception.checkpoint import ModelLoadError, load_model
+    from ddouble.perception.online import default_model_path
+
+    path = model or default_model_path()
+    try:
+        load_model(path)
+    except ModelLoadError as exc:
+        hint = "" if model else " (run `make model` or pass --model PATH)"
+        raise CliError(f"{exc}{hint}") from None

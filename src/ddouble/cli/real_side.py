@@ -14,6 +14,7 @@ from ddouble.cli._common import (
     add_real_args,
     add_scenario_args,
     add_token_arg,
+    check_backend_flags,
     load_scenario_or_error,
     parse_times,
     positive_float,
@@ -84,6 +85,7 @@ def config_from_args(args: argparse.Namespace) -> RealSideChild:
         options = backend.options_from_args(args)
     except ValueError as exc:
         raise CliError(exc) from None
+    check_backend_flags(args, args.real)
     return RealSideChild(
         connect=args.connect,
         token=token_from_args(args),

@@ -16,9 +16,11 @@ from ddouble.cli._common import (
     add_real_args,
     add_real_loop_arg,
     add_scenario_args,
+    check_backend_flags,
     emit,
     live_ready,
     live_stream,
+    out_dir,
     perception_exit,
     positive_float,
     scenario_or_error,
@@ -41,7 +43,9 @@ def add_parser(sub) -> argparse.ArgumentParser:
     run.add_argument("--duration", type=positive_float, default=None, metavar="S")
     run.add_argument("--seed", type=int, default=0)
     run.add_argument("--no-imperfections", action="store_true")
-    run.add_argument("--out", metavar="DIR", help="write log.parquet, plots, summary.json")
+    run.add_argument(
+        "--out", type=out_dir, metavar="DIR", help="write log.parquet, plots, summary.json"
+    )
     run.add_argument("--json", action="store_true")
     run.add_argument(
         "--model",
@@ -67,6 +71,7 @@ def run(args: argparse.Namespace) -> int:
     scenario_or_error(args)  # validate before starting processes
     try:
         backend, _ = backends.parse_real(args.real)
+        check_backend_flags(args, args.real)
         session = SessionConfig(
             scenario=args.scenario,
             overrides=tuple(args.set),

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 
-from ddouble.cli._common import CliError
+from ddouble.cli._common import CliError, load_scenario_or_error
 
 NAME = "scenarios"
 
@@ -27,6 +27,7 @@ def run(args: argparse.Namespace) -> int:
     if args.action == "show":
         if not args.name:
             raise CliError("scenarios show needs a NAME (`ddouble scenarios` lists them)")
+        load_scenario_or_error(args.name, [])  # a file that does not load is no scenario
         try:
             path, keys = scenario_path(args.name), settable_keys(args.name)
         except ScenarioError as exc:

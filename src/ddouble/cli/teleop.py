@@ -91,11 +91,12 @@ def run(args: argparse.Namespace) -> int:
             max_vx_m_s=args.max_vx, max_vy_m_s=args.max_vy, max_yaw_rate_rad_s=args.max_yaw_rate
         )
         host, port = parse_address(args.connect)
+        token = token_from_args(args)  # before the terminal goes raw: an error leaves it as it was
         keys = TerminalKeys()
     except (ValueError, OSError) as exc:
         raise CliError(exc) from None
     try:
-        link = ObserverLink(host, port, token_from_args(args), role=P.Role.OPERATOR)
+        link = ObserverLink(host, port, token, role=P.Role.OPERATOR)
     except (ConnectionError, OSError) as exc:
         keys.close()
         raise CliError(exc) from None

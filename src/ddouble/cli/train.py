@@ -3,10 +3,19 @@
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
-from ddouble.cli._common import CliError, emit, positive_float
+from ddouble.cli._common import CliError, emit, out_dir, positive_float
 
 NAME = "train"
+
+
+def checkpoint_out(text: str) -> str:
+    """``--out``: a checkpoint folder, or ``STEM.safetensors`` in a folder (no file in the
+    way of either)."""
+    path = Path(text)
+    out_dir(str(path.parent if path.suffix in (".safetensors", ".json", ".md") else path))
+    return text
 
 
 def add_parser(sub) -> argparse.ArgumentParser:
@@ -28,6 +37,7 @@ def add_parser(sub) -> argparse.ArgumentParser:
     trn.add_argument(
         "--out",
         required=True,
+        type=checkpoint_out,
         metavar="PATH",
         help="checkpoint: a folder (model.safetensors/.json/.md) or STEM.safetensors",
     )

@@ -6,7 +6,15 @@ import argparse
 import json
 from pathlib import Path
 
-from ddouble.cli._common import CliError, emit, finite_float, positive_float, with_progress
+from ddouble.cli._common import (
+    CliError,
+    emit,
+    finite_float,
+    load_scenario_or_error,
+    out_dir,
+    positive_float,
+    with_progress,
+)
 
 NAME = "walk"
 
@@ -72,7 +80,9 @@ def add_parser(sub) -> argparse.ArgumentParser:
         metavar="N",
         help="seed of the start-pose perturbation (default 0)",
     )
-    walk.add_argument("--out", metavar="DIR", help="write log.parquet, plots and summary.json")
+    walk.add_argument(
+        "--out", type=out_dir, metavar="DIR", help="write log.parquet, plots and summary.json"
+    )
     walk.add_argument("--json", action="store_true", help="print the summary as JSON")
     return walk
 
@@ -80,12 +90,11 @@ def add_parser(sub) -> argparse.ArgumentParser:
 def run(args: argparse.Namespace) -> int:
     from ddouble.cli._common import parse_times
     from ddouble.runs.walk import WalkConfig, config_dict, run_walk
-    from ddouble.sim.scenario import ScenarioError, load_scenario
 
+    if args.set and not args.scenario:
+        raise CliError("--set needs --scenario NAME")
+    scenario = load_scenario_or_error(args.scenario, args.set) if args.scenario else None
     try:
-        scenario = load_scenario(args.scenario, args.set) if args.scenario else None
-        if args.set and not args.scenario:
-            raise ScenarioError("--set needs --scenario NAME")
         snapshots = tuple(parse_times(args.snapshots)) if args.snapshots else ()
         config = WalkConfig(
             vx_m_s=args.vx,

@@ -31,6 +31,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import pyarrow as pa
 import pyarrow.parquet as pq
 
 MANIFEST = "manifest.json"
@@ -126,17 +127,38 @@ class Dataset:
 
     @property
     def trials(self) -> list[dict[str, Any]]:
-        return [e for e in self.manifest["trials"] if e["status"] == "ok"]
+        return [e for e in self.manifest["trials"] if e.get("status") == "ok"]
 
     def table(self, trial_id: str):
         entry = next((e for e in self.trials if e["trial_id"] == trial_id), None)
         if entry is None:
             raise DatasetError(f"no trial {trial_id!r} in {self.root}")
-        return pq.read_table(self.root / entry["file"])
+        try:
+            return pq.read_table(self.root / entry["file"])
+        except (pa.ArrowInvalid, OSError) as exc:
+            raise DatasetError(
+                f"{self.root}: trial file {entry['file']} is not readable Parquet ({exc}); "
+                "recollect it (`ddouble collect` resumes and redoes it)"
+            ) from exc
 
     @property
     def checksum(self) -> str:
         return manifest_checksum(self.manifest)
+
+
+def check_manifest(manifest: Any, path: Path) -> None:
+    """Refuse a manifest (parsed JSON) that is not shaped like one: an object whose
+    ``config`` is an object and whose ``trials`` is a list of objects (a :class:`DatasetError`
+    naming ``path``)."""
+    if not isinstance(manifest, dict):
+        raise DatasetError(
+            f"{path} is not a dataset manifest (a JSON object, not {manifest!r:.40})"
+        )
+    if not isinstance(manifest.get("config", {}), dict):
+        raise DatasetError(f"{path}: 'config' must be an object")
+    trials = manifest.get("trials", [])
+    if not isinstance(trials, list) or not all(isinstance(e, dict) for e in trials):
+        raise DatasetError(f"{path}: 'trials' must be a list of trial entries (objects)")
 
 
 def load_dataset(root: str | Path, verify: bool = True) -> Dataset:
@@ -154,8 +176,9 @@ def load_dataset(root: str | Path, verify: bool = True) -> Dataset:
         )
     try:
         manifest = json.loads(path.read_text())
-    except json.JSONDecodeError as exc:
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
         raise DatasetError(f"{path} is corrupt (not JSON: {exc})") from exc
+    check_manifest(manifest, path)
     if manifest.get("format_version") != FORMAT_VERSION:
         raise DatasetError(
             f"{path}: format version {manifest.get('format_version')} "
@@ -164,6 +187,11 @@ def load_dataset(root: str | Path, verify: bool = True) -> Dataset:
     ok = [e for e in manifest.get("trials", []) if e.get("status") == "ok"]
     if not ok:
         raise DatasetError(f"{root} holds no successfully collected trial")
+    for i, e in enumerate(ok):
+        keys = ("trial_id", "file", "sha256") if verify else ("trial_id", "file")
+        lacking = [k for k in keys if not isinstance(e.get(k), str)]
+        if lacking:
+            raise DatasetError(f"{path}: trial entry {i} has no {lacking[0]!r} (text)")
     if verify:
         for e in ok:
             f = root / e["file"]

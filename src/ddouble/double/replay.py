@@ -15,27 +15,40 @@ import numpy as np
 
 from ddouble.double.discrepancy import STATE_NAMES
 from ddouble.double.sides import REAL_EXTRAS
-from ddouble.io.table_log import read_log
+from ddouble.io.table_log import read_log, read_log_schema
 from ddouble.robot import a1_constants as a1
 from ddouble.sync import protocol as P
 from ddouble.sync.client import RealLink
+
+#: The columns a replay reads from a recorded run's log.
+NEEDED = (
+    "step",
+    "time_s",
+    "cmd_vx_m_s",
+    "cmd_vy_m_s",
+    "cmd_yaw_rate_rad_s",
+    "cmd_body_height_m",
+    *(f"real_{n}" for n in STATE_NAMES),
+)
+
+
+def _check_columns(path: str, names: list[str]) -> None:
+    missing = [c for c in NEEDED if c not in names]
+    if missing:
+        raise ValueError(f"{path} is not a `ddouble run` log: missing columns {missing[:5]}…")
+
+
+def check_replay(path: str) -> None:
+    """Refuse, before any process starts, a log that cannot be replayed (missing, not
+    Parquet, not a run log): ``FileNotFoundError`` or ``ValueError``, reading only its
+    schema."""
+    _check_columns(path, read_log_schema(path).names)
 
 
 def load_replay(path: str) -> dict[str, np.ndarray]:
     """Columns needed to replay a run, with a clear error if the log is not one."""
     table = read_log(path)
-    needed = [
-        "step",
-        "time_s",
-        "cmd_vx_m_s",
-        "cmd_vy_m_s",
-        "cmd_yaw_rate_rad_s",
-        "cmd_body_height_m",
-        *(f"real_{n}" for n in STATE_NAMES),
-    ]
-    missing = [c for c in needed if c not in table.column_names]
-    if missing:
-        raise ValueError(f"{path} is not a `ddouble run` log: missing columns {missing[:5]}…")
+    _check_columns(path, table.column_names)
     return {c: table.column(c).to_numpy() for c in table.column_names}
 
 

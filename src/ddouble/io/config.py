@@ -112,19 +112,46 @@ def to_json(cfg: Any) -> str:
     return json.dumps(to_dict(cfg), indent=1, sort_keys=True)
 
 
+#: What a scalar field must hold, for :func:`from_dict`'s message.
+_SCALARS: dict[type, str] = {
+    bool: "true or false",
+    int: "an integer",
+    float: "a number",
+    str: "text",
+}
+
+
+class _WrongType(TypeError):
+    """A value that does not fit its field's type (``what`` the field needs)."""
+
+    def __init__(self, what: str) -> None:
+        super().__init__(what)
+        self.what = what
+
+
 def _build(tp: Any, value: Any) -> Any:
     if value is None:
         return None
     origin = typing.get_origin(tp)
+    if tp in _SCALARS:
+        ok = isinstance(value, int | float) if tp is float else isinstance(value, tp)
+        if not ok or (tp is not bool and isinstance(value, bool)):
+            raise _WrongType(_SCALARS[tp])
+    if origin is dict and not isinstance(value, dict):
+        raise _WrongType("an object")
     if origin in (typing.Union, types.UnionType):
         options = [a for a in typing.get_args(tp) if a is not type(None)]
         return _build(options[0], value) if len(options) == 1 else value
     if dataclasses.is_dataclass(tp):
         return from_dict(tp, value)
+    if (origin is tuple or tp is tuple) and not isinstance(value, list | tuple):
+        raise _WrongType("a list")
     if origin is tuple:
         args = typing.get_args(tp)
         if len(args) == 2 and args[1] is Ellipsis:
             return tuple(_build(args[0], v) for v in value)
+        if len(args) != len(value):
+            raise _WrongType(f"a list of {len(args)}")
         return tuple(_build(a, v) for a, v in zip(args, value, strict=True))
     if tp is tuple:
         return tuple(value)
@@ -136,13 +163,26 @@ def _build(tp: Any, value: Any) -> Any:
 
 
 def from_dict(cls: type[T], data: dict[str, Any]) -> T:
-    """The dataclass ``cls`` from :func:`to_dict`'s output (unknown keys refused)."""
+    """The dataclass ``cls`` from :func:`to_dict`'s output (unknown keys, missing required
+    ones and values of the wrong type refused: a :class:`ConfigError` naming the field)."""
+    if not isinstance(data, dict):
+        raise ConfigError(f"{cls.__name__} must be an object, got {data!r:.40}")
     hints = typing.get_type_hints(cls)
-    known = {f.name for f in dataclasses.fields(cls) if f.init}
-    unknown = sorted(set(data) - known)
+    fields = [f for f in dataclasses.fields(cls) if f.init]
+    unknown = sorted(set(data) - {f.name for f in fields})
     if unknown:
         raise ConfigError(f"{cls.__name__} has no field {unknown[0]!r}")
-    return cls(**{k: _build(hints[k], v) for k, v in data.items()})
+    for f in fields:
+        required = f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING
+        if required and f.name not in data:
+            raise ConfigError(f"{cls.__name__}.{f.name} is missing")
+    values = {}
+    for k, v in data.items():
+        try:
+            values[k] = _build(hints[k], v)
+        except _WrongType as exc:
+            raise ConfigError(f"{cls.__name__}.{k} must be {exc.what}, got {v!r:.40}") from None
+    return cls(**values)
 
 
 def from_json(cls: type[T], text: str) -> T:

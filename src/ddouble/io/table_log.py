@@ -185,3 +185,21 @@ def read_log(path: str | Path) -> pa.Table:
         return pq.read_table(path)
     except (pa.ArrowInvalid, OSError) as exc:
         raise ValueError(f"{path} is not a readable Parquet log: {exc}") from exc
+
+
+def read_log_schema(path: str | Path) -> pa.Schema:
+    """The schema of a log :func:`read_log` reads (only the file's footer or stream
+    header), with the same clear errors."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"log not found: {path}")
+    if path.suffix == ".arrows":
+        try:
+            with open(path, "rb") as f:
+                return pa.ipc.open_stream(f).schema
+        except (pa.ArrowInvalid, OSError) as exc:
+            raise ValueError(f"{path} is not a readable partial log: {exc}") from exc
+    try:
+        return pq.read_schema(path)
+    except (pa.ArrowInvalid, OSError) as exc:
+        raise ValueError(f"{path} is not a readable Parquet log: {exc}") from exc

@@ -113,6 +113,8 @@ class WindowSpec:
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> WindowSpec:
+        if not isinstance(d, dict):  # `k in d` of a string would pass for a default spec
+            raise WindowError(f"a window spec must be an object, got {d!r:.40}")
         keys = ("length", "stride", "layout", "extras", "first_index", "rate_hz")
         return cls(**{k: (tuple(d[k]) if k == "extras" else d[k]) for k in keys if k in d})
 

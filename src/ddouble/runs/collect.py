@@ -38,6 +38,7 @@ from ddouble.data.datasets import (
     FORMAT_VERSION,
     MANIFEST,
     DatasetError,
+    check_manifest,
     content_checksum_file,
     entry_trial_hash,
     sha256_file,
@@ -221,10 +222,11 @@ def collect(
     if manifest_path.exists():
         try:
             previous = json.loads(manifest_path.read_text())
-        except json.JSONDecodeError as exc:
+        except (json.JSONDecodeError, UnicodeDecodeError) as exc:
             raise DatasetError(
                 f"{manifest_path} is not valid JSON ({exc}); remove it to recollect"
             ) from exc
+        check_manifest(previous, manifest_path)
         before = previous.get("config", {})
         backend = real_backend_of(specs[0].protocol) if specs else cfg.real_backend
         if (
@@ -240,13 +242,13 @@ def collect(
     done = {}
     wanted = {s.trial_id: trial_hash(s.to_dict()) for s in specs}
     for entry in previous.get("trials", []):
-        path = out / entry.get("file", "")
+        path = out / str(entry.get("file", ""))
         if (
             entry.get("status") == "ok"
             and path.is_file()
-            and sha256_file(path) == entry["sha256"]
+            and sha256_file(path) == entry.get("sha256")
             and "content_sha256" in entry
-            and entry_trial_hash(entry) == wanted.get(entry["trial_id"])
+            and entry_trial_hash(entry) == wanted.get(entry.get("trial_id"))
         ):
             done[entry["trial_id"]] = entry
     todo = [s for s in specs if s.trial_id not in done]

@@ -316,6 +316,7 @@ def run_benchmark(
 
     Raises:
         ValueError: an unknown engine, or a model that saw benchmark trials.
+        ModelLoadError: a missing or corrupt model (before anything is collected).
         DatasetError: a corrupt cache, or (``collect=False``) missing trials.
     """
     from ddouble.perception.checkpoint import load_model
@@ -323,6 +324,7 @@ def run_benchmark(
     unknown = [e for e in config.engines if e not in ENGINES]
     if unknown or not config.engines:
         raise ValueError(f"unknown benchmark engines {unknown} (choose from {', '.join(ENGINES)})")
+    load_model(config.model)  # a missing or corrupt model: refused before collecting
     collected = {e: _collect_engine(config, e, on_progress) for e in config.engines}
     t0 = time.monotonic()
     est = load_model(config.model)

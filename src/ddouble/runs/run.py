@@ -32,6 +32,10 @@ def choose_mode(session: SessionConfig, *, lockstep: bool, estimator: bool, live
     and options; raise ``ValueError`` (:class:`RunModeError`, ``BackendError``) otherwise."""
     backend, argument = backends.parse_real(session.real)
     backend.check(session.real_options, lockstep=lockstep, argument=argument)
+    if backend.recorded:  # a log that does not replay: refused before any process starts
+        from ddouble.double.replay import check_replay
+
+        check_replay(argument)
     if estimator:
         if lockstep or not session.sync:
             raise RunModeError("--model runs over the synchronizer (no --lockstep, --no-sync)")
