@@ -18,7 +18,7 @@ import pyarrow as pa
 import pytest
 
 from ddouble.io.table_log import PARTIAL_LOG_NAME, PartialLogWriter, TableLog, read_log
-from ddouble.report.foxglove_io import _log_path
+from ddouble.report.foxglove_io import log_path
 from ddouble.runs.session import SessionConfig, run_session
 
 ENV = {**os.environ, "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"}
@@ -111,9 +111,9 @@ def test_a_partial_log_casts_later_batches_to_the_first_batchs_types(tmp_path: P
 
 def test_export_falls_back_to_the_partial_log_of_a_killed_run(tmp_path: Path) -> None:
     (tmp_path / PARTIAL_LOG_NAME).write_bytes(b"")
-    assert _log_path(tmp_path) == tmp_path / PARTIAL_LOG_NAME
+    assert log_path(tmp_path) == tmp_path / PARTIAL_LOG_NAME
     (tmp_path / "log.parquet").write_bytes(b"")
-    assert _log_path(tmp_path) == tmp_path / "log.parquet"
+    assert log_path(tmp_path) == tmp_path / "log.parquet"
 
 
 # -- sessions ---------------------------------------------------------------------------------

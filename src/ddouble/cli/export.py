@@ -10,19 +10,34 @@ NAME = "export"
 
 
 def add_parser(sub) -> argparse.ArgumentParser:
-    export = sub.add_parser(NAME, help="write a recorded run for other tools (Foxglove MCAP)")
-    export.add_argument(
+    export = sub.add_parser(
+        NAME, help="write a recorded run for other tools (Foxglove MCAP) or as a video (GIF)"
+    )
+    what = export.add_mutually_exclusive_group(required=True)
+    what.add_argument(
         "--mcap",
-        required=True,
         metavar="RUN_DIR",
         help="run folder with log.parquet or a killed run's log.partial.arrows, a `ddouble "
         "walk --out` folder (one robot), or the log itself: write it as MCAP",
     )
-    export.add_argument("--out", metavar="FILE", help="MCAP file (default RUN_DIR/run.mcap)")
+    what.add_argument(
+        "--video",
+        metavar="RUN_DIR",
+        help="the same, rendered as an animated GIF: the real robot and its double side by "
+        "side (a walk: its one robot), with the time, the command source and C per foot",
+    )
+    export.add_argument(
+        "--out", metavar="FILE", help="output file (default RUN_DIR/run.mcap or RUN_DIR/run.gif)"
+    )
+    export.add_argument(
+        "--fps", type=float, default=10.0, metavar="HZ", help="video frames per second (default 10)"
+    )
     return export
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.video is not None:
+        return _video(args)
     from ddouble.report.foxglove_io import FoxgloveUnavailable, export_mcap
 
     try:
@@ -30,4 +45,23 @@ def run(args: argparse.Namespace) -> int:
     except (FileNotFoundError, ValueError, FoxgloveUnavailable) as exc:
         raise CliError(exc) from None
     print(f"wrote {path}  (open it in Foxglove: Open local file)")
+    return 0
+
+
+def _video(args: argparse.Namespace) -> int:
+    from ddouble.io.progress import count_progress
+    from ddouble.report.video import VideoConfig, export_video
+
+    try:
+        config = VideoConfig(fps=args.fps)
+    except ValueError as exc:
+        raise CliError(f"--fps: {exc}") from None
+    with count_progress("rendering", False) as update:
+        try:
+            path = export_video(
+                args.video, args.out, config, on_frame=lambda k, n: update(k + 1, n, "frames")
+            )
+        except (FileNotFoundError, ValueError) as exc:
+            raise CliError(exc) from None
+    print(f"wrote {path}")
     return 0

@@ -414,7 +414,7 @@ class RunChannels:
 
 
 # -- MCAP export -------------------------------------------------------------------------
-def _log_path(run: Path) -> Path:
+def log_path(run: Path) -> Path:
     """The run folder's ``log.parquet``, or its partial log when the run was killed."""
     from ddouble.io.table_log import PARTIAL_LOG_NAME
 
@@ -425,7 +425,7 @@ def _log_path(run: Path) -> Path:
     return run / "log.parquet"
 
 
-def _terrain_of(meta: Mapping[str, str]) -> Any | None:
+def run_terrain(meta: Mapping[str, str]) -> Any | None:
     """The real robot's terrain of a log, from its summary's scenario and overrides (None
     when the log does not say, or the scenario cannot be loaded any more)."""
     try:
@@ -467,7 +467,7 @@ def is_walk_log(column_names: list[str], meta: Mapping[str, str]) -> bool:
     )
 
 
-def _walk_terrain(meta: Mapping[str, str]) -> Any | None:
+def walk_terrain(meta: Mapping[str, str]) -> Any | None:
     """The terrain of a walk log, from the scenario its config recorded (None: flat)."""
     try:
         config = json.loads(meta.get("config", "{}"))
@@ -501,7 +501,7 @@ def export_mcap(run: str | Path, out: str | Path | None = None) -> Path:
     """
     from ddouble.io.table_log import read_log
 
-    path = _log_path(Path(run))
+    path = log_path(Path(run))
     table = read_log(path)
     meta = {k.decode(): v.decode() for k, v in (table.schema.metadata or {}).items()}
     walk = is_walk_log(table.column_names, meta)
@@ -518,10 +518,10 @@ def export_mcap(run: str | Path, out: str | Path | None = None) -> Path:
     if walk:
         rows = [walk_row(r) for r in rows]
         channels = RunChannels(
-            context, with_events=True, terrain=_walk_terrain(meta), sides=("real",)
+            context, with_events=True, terrain=walk_terrain(meta), sides=("real",)
         )
     else:
-        channels = RunChannels(context, with_events=True, terrain=_terrain_of(meta))
+        channels = RunChannels(context, with_events=True, terrain=run_terrain(meta))
     with fg.open_mcap(out_path, allow_overwrite=True, context=context) as writer:
         writer.write_metadata(
             "ddouble.run", {"log": str(path), **{k: v for k, v in meta.items() if k != "events"}}

@@ -163,6 +163,11 @@ class PyBulletA1(SimulatedA1):
         )
         pb.resetBaseVelocity(self.robot_id, [0, 0, 0], [0, 0, 0], physicsClientId=self.client)
 
+    def set_joint_angles(self, q_rad: np.ndarray) -> None:
+        """Put the joints at ``q_rad`` (n_joints,), at rest (posing the robot for a picture)."""
+        for joint_id, q in zip(self.joint_ids, np.asarray(q_rad, dtype=float), strict=True):
+            pb.resetJointState(self.robot_id, joint_id, float(q), 0.0, physicsClientId=self.client)
+
     def shift_world(self, offset_world_m: np.ndarray) -> None:
         """Move the robot rigidly by ``offset_world_m`` (3,), m, world axes, keeping its
         orientation, base velocity and joint states (re-anchoring the double)."""

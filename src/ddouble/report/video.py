@@ -1,0 +1,228 @@
+"""Videos of a run, rendered after it from its log (PyBullet's CPU renderer, headless).
+
+Nothing is recorded while the robot runs: the log already holds, at 50 Hz, each robot's
+trunk pose (ground truth) and joint angles.  :func:`render_video` rebuilds each side's
+world (the real robot's terrain; the double's ideal, rigid one), poses the robot as the
+log says, frame by frame, and writes an animated GIF.  A run's video shows the real robot
+and its double side by side; a ``ddouble walk`` log shows its one robot.  Over each
+picture: the simulated time, the command's source (``REFLEX`` in red when the reflex
+drives), and per foot Ĉ (when the run had an estimator) and C_gt.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ddouble.io.config import check, positive
+from ddouble.robot import a1_constants as a1
+from ddouble.robot.robots.a1 import A1
+from ddouble.robot.spec import RobotSpec
+
+#: Command sources of the log's ``cmd_source`` column (see ``ddouble.sync.protocol``).
+_REFLEX_NAME = "reflex"
+
+
+@dataclass(frozen=True, kw_only=True)
+class VideoConfig:
+    """How the video looks.
+
+    Attributes:
+        fps: frames per simulated second (the video plays in real time).
+        width_px, height_px: size of each side's picture.
+        max_frames: refuse to render more than this many frames (a long run: lower fps).
+    """
+
+    fps: float = 10.0
+    width_px: int = 480
+    height_px: int = 300
+    max_frames: int = 600
+
+    def __post_init__(self) -> None:
+        positive(self, "fps")
+        for name in ("width_px", "height_px", "max_frames"):
+            value = getattr(self, name)
+            ok = isinstance(value, int) and not isinstance(value, bool) and value > 0
+            check(ok, self, name, "a positive integer", value)
+
+
+def frame_rows(rows: Sequence[Mapping[str, Any]], fps: float) -> list[Mapping[str, Any]]:
+    """The log rows nearest to each frame time (0, 1/fps, …, up to the last row)."""
+    if not rows:
+        return []
+    times = np.array([float(r["time_s"]) for r in rows])
+    n = int(np.floor((times[-1] - times[0]) * fps + 1e-9)) + 1
+    frame_t = times[0] + np.arange(n) / fps
+    idx = np.clip(np.searchsorted(times, frame_t - 1e-9), 0, len(rows) - 1)
+    return [rows[int(i)] for i in idx]
+
+
+class _PosedWorld:
+    """One side's world (terrain and robot), posed from log rows and photographed."""
+
+    def __init__(self, terrain: Any, robot: RobotSpec) -> None:
+        from ddouble.sim.imperfections import Imperfections
+        from ddouble.sim.pybullet_world import PyBulletA1, SimConfig
+
+        self.robot = robot
+        self.sim = PyBulletA1(SimConfig(), terrain, Imperfections.none())
+        self.sim.reset()
+
+    def photograph(self, row: Mapping[str, Any], side: str, cfg: VideoConfig) -> np.ndarray:
+        from ddouble.report.robot_scene import quat_from_rpy
+        from ddouble.sim.snapshot import render
+
+        sim = self.sim
+        pos = np.array([float(row[f"{side}_true_{a}_m"]) for a in "xyz"])
+        rpy = [float(row.get(f"{side}_{n}", 0.0)) for n in ("roll_rad", "pitch_rad", "yaw_rad")]
+        sim.set_base_pose(pos, np.array(quat_from_rpy(*rpy)))
+        columns = self.robot.joint_columns(f"{side}_q_{{joint}}_rad")
+        sim.set_joint_angles(np.array([float(row.get(c, 0.0)) for c in columns]))
+        return render(sim.client, pos, width_px=cfg.width_px, height_px=cfg.height_px)
+
+    def close(self) -> None:
+        self.sim.close()
+
+
+def _caption(row: Mapping[str, Any], side: str) -> tuple[str, list[str], bool]:
+    """(title line, per-foot lines, reflex on) of one side's picture."""
+    from ddouble.report.foxglove_io import SOURCE_NAMES
+
+    source = SOURCE_NAMES.get(int(row.get("cmd_source", -1)), "")
+    title = f"{side}  t = {float(row['time_s']):.2f} s" + (f"  {source}" if source else "")
+    lines = []
+    for leg in a1.LEGS:
+        parts = []
+        c_hat = row.get(f"c_hat_{leg}")
+        if side == "real" and c_hat is not None and np.isfinite(c_hat):
+            parts.append(f"C^ {float(c_hat):.2f}")
+        c_gt = row.get(f"{side}_c_gt_{leg}")
+        if c_gt is not None and np.isfinite(c_gt):
+            parts.append(f"C_gt {float(c_gt):.2f}")
+        if parts:
+            lines.append(f"{leg}  " + "  ".join(parts))
+    return title, lines, source == _REFLEX_NAME
+
+
+def _annotate(image: np.ndarray, title: str, lines: list[str], reflex: bool) -> Any:
+    from PIL import Image, ImageDraw
+
+    picture = Image.fromarray(image)
+    draw = ImageDraw.Draw(picture)
+    draw.rectangle((0, 0, picture.width, 16 + 13 * len(lines)), fill=(255, 255, 255))
+    draw.text((6, 3), title, fill=(200, 0, 0) if reflex else (0, 0, 0))
+    for i, line in enumerate(lines):
+        draw.text((6, 17 + 13 * i), line, fill=(30, 30, 30))
+    if reflex:
+        draw.rectangle((0, 0, picture.width - 1, picture.height - 1), outline=(220, 0, 0), width=4)
+    return picture
+
+
+def render_video(
+    rows: Sequence[Mapping[str, Any]],
+    out: str | Path,
+    terrains: Mapping[str, Any],
+    config: VideoConfig | None = None,
+    *,
+    robot: RobotSpec = A1,
+    on_frame: Callable[[int, int], None] | None = None,
+) -> Path:
+    """Write the GIF of ``rows`` (run-log rows: ``real_*`` / ``double_*`` columns) to ``out``.
+
+    Args:
+        rows: the log's rows.
+        out: the ``.gif`` file (its folder is created).
+        terrains: side (``real``, ``double``) → its terrain; the sides drawn, left to right.
+        config: frame rate and size.
+        robot: the robot drawn.
+        on_frame: called with (frame index, frame count) before each frame (progress).
+
+    Raises:
+        ValueError: no rows, a side without trunk poses in the log, too many frames, or an
+            output that is not a ``.gif``.
+    """
+    cfg = config or VideoConfig()
+    out = Path(out)
+    if out.suffix.lower() != ".gif":
+        raise ValueError(f"--video writes an animated GIF: name the file *.gif, not {out.name}")
+    frames = frame_rows(rows, cfg.fps)
+    if not frames:
+        raise ValueError("the log has no rows: nothing to film")
+    if len(frames) > cfg.max_frames:
+        raise ValueError(
+            f"{len(frames)} frames at {cfg.fps:g} fps is more than {cfg.max_frames}: "
+            "lower the frame rate"
+        )
+    for side in terrains:
+        if f"{side}_true_x_m" not in frames[0]:
+            raise ValueError(f"the log has no ground-truth trunk pose of the {side} robot")
+    worlds = {side: _PosedWorld(terrain, robot) for side, terrain in terrains.items()}
+    pictures = []
+    try:
+        for k, row in enumerate(frames):
+            if on_frame is not None:
+                on_frame(k, len(frames))
+            panels = [
+                _annotate(world.photograph(row, side, cfg), *_caption(row, side))
+                for side, world in worlds.items()
+            ]
+            from PIL import Image
+
+            frame = Image.new("RGB", (cfg.width_px * len(panels), cfg.height_px))
+            for i, panel in enumerate(panels):
+                frame.paste(panel, (i * cfg.width_px, 0))
+            pictures.append(frame)
+    finally:
+        for world in worlds.values():
+            world.close()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    duration_ms = round(1000.0 / cfg.fps)
+    pictures[0].save(
+        out, save_all=True, append_images=pictures[1:], duration=duration_ms, loop=0, optimize=False
+    )
+    return out
+
+
+def export_video(
+    run: str | Path,
+    out: str | Path | None = None,
+    config: VideoConfig | None = None,
+    on_frame: Callable[[int, int], None] | None = None,
+) -> Path:
+    """Render a recorded run (the real robot and its double side by side) or a ``ddouble
+    walk`` log (its one robot) as an animated GIF; return its path.
+
+    Args:
+        run: a run folder, a walk's ``--out`` folder, or the log file itself.
+        out: the GIF (default: ``run.gif`` next to the log).
+        config: frame rate and size.
+        on_frame: progress callback, see :func:`render_video`.
+
+    Raises:
+        FileNotFoundError: no log.
+        ValueError: the log is unreadable, or not a run's or a walk's.
+    """
+    from ddouble.io.table_log import read_log
+    from ddouble.report import foxglove_io as fx
+    from ddouble.sim.terrain.model import ideal_terrain
+
+    path = fx.log_path(Path(run))
+    table = read_log(path)
+    meta = {k.decode(): v.decode() for k, v in (table.schema.metadata or {}).items()}
+    rows = table.to_pylist()
+    if fx.is_walk_log(table.column_names, meta):
+        rows = [fx.walk_row(r) for r in rows]
+        terrains: dict[str, Any] = {"real": fx.walk_terrain(meta)}
+    elif "real_true_x_m" in table.column_names:
+        real = fx.run_terrain(meta)
+        terrains = {"real": real}
+        if "double_true_x_m" in table.column_names:
+            terrains["double"] = ideal_terrain(real) if real is not None else None
+    else:
+        raise ValueError(f"{path} is neither a ddouble run log nor a walk log (no trunk poses)")
+    target = Path(out) if out is not None else path.with_name("run.gif")
+    return render_video(rows, target, terrains, config, on_frame=on_frame)

@@ -1,0 +1,48 @@
+"""Videos rendered after a run from its log (ddouble.report.video, `ddouble export --video`)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from ddouble.cli import main
+from ddouble.report.video import VideoConfig, frame_rows
+
+
+def test_frames_take_the_log_row_nearest_each_frame_time():
+    rows = [{"time_s": 0.02 * i, "step": 10 * i} for i in range(51)]  # 1 s at 50 Hz
+    frames = frame_rows(rows, fps=10.0)
+    assert [f["step"] for f in frames] == [50 * k for k in range(11)]
+    assert frame_rows([], fps=10.0) == []
+
+
+def test_video_config_names_the_bad_field():
+    with pytest.raises(ValueError, match="fps"):
+        VideoConfig(fps=0.0)
+    with pytest.raises(ValueError, match="width_px"):
+        VideoConfig(width_px=0)
+
+
+def test_a_walk_log_becomes_an_animated_gif_of_its_robot(tmp_path: Path, capsys):
+    from PIL import Image
+
+    walk = tmp_path / "walk"
+    assert main(["walk", "--scenario", "semi_fr", "--duration", "0.4", "--out", str(walk)]) == 0
+    assert main(["export", "--video", str(walk), "--fps", "10"]) == 0
+    assert str(walk / "run.gif") in capsys.readouterr().out
+    with Image.open(walk / "run.gif") as gif:
+        # 0.38 s of log rows at 10 frames a second: frames at 0, 0.1, 0.2, 0.3 s.
+        assert gif.n_frames == 4
+        assert gif.size == (VideoConfig().width_px, VideoConfig().height_px)  # one robot
+
+
+def test_a_video_of_a_missing_log_or_to_a_non_gif_file_fails_in_one_line(tmp_path: Path, capsys):
+    assert main(["export", "--video", str(tmp_path / "nowhere")]) == 2
+    assert "nowhere" in capsys.readouterr().err
+    walk = tmp_path / "walk"
+    assert main(["walk", "--duration", "0.1", "--out", str(walk)]) == 0
+    capsys.readouterr()
+    assert main(["export", "--video", str(walk), "--out", str(tmp_path / "x.mp4")]) == 2
+    err = capsys.readouterr().err
+    assert "GIF" in err and "Traceback" not in err
