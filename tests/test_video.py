@@ -46,3 +46,30 @@ def test_a_video_of_a_missing_log_or_to_a_non_gif_file_fails_in_one_line(tmp_pat
     assert main(["export", "--video", str(walk), "--out", str(tmp_path / "x.mp4")]) == 2
     err = capsys.readouterr().err
     assert "GIF" in err and "Traceback" not in err
+
+
+def test_walk_video_renders_the_walk_just_run_without_an_out_folder(tmp_path: Path, capsys):
+    from PIL import Image
+
+    gif = tmp_path / "walk.gif"
+    assert main(["walk", "--duration", "0.3", "--video", str(gif)]) == 0
+    assert f"wrote {gif}" in capsys.readouterr().out
+    with Image.open(gif) as image:
+        assert image.n_frames == 3  # rows to 0.28 s: frames at 0, 0.1, 0.2 s
+
+
+@pytest.mark.slow
+def test_run_video_shows_the_real_robot_and_its_double_side_by_side(tmp_path: Path):
+    from PIL import Image
+
+    out = tmp_path / "run"
+    gif = tmp_path / "run.gif"
+    args = ["run", "--scenario", "semi_fr", "--lockstep", "--duration", "0.5"]
+    assert main([*args, "--out", str(out), "--video", str(gif)]) == 0
+    with Image.open(gif) as image:
+        assert image.size == (2 * VideoConfig().width_px, VideoConfig().height_px)
+
+
+def test_run_video_without_an_out_folder_is_refused_before_anything_starts(capsys):
+    assert main(["run", "--scenario", "flat", "--video", "x.gif"]) == 2
+    assert "--video needs --out" in capsys.readouterr().err

@@ -434,3 +434,43 @@ def token_from_args(args: argparse.Namespace) -> str:
         return read_token_file(args.token_file)
     except TokenError as exc:
         raise CliError(exc) from None
+
+
+def gif_file(text: str) -> str:
+    """argparse type of ``--video``: a ``.gif`` path."""
+    if not text.lower().endswith(".gif"):
+        raise argparse.ArgumentTypeError(f"{text}: it writes an animated GIF, name it *.gif")
+    return text
+
+
+def add_video_arg(parser: argparse.ArgumentParser) -> None:
+    """``--video FILE.gif``: render the run after it ends (see ``ddouble export --video``)."""
+    parser.add_argument(
+        "--video",
+        type=gif_file,
+        metavar="FILE.gif",
+        help="after the run, render it as an animated GIF (10 frames per simulated second; "
+        "a run: the real robot and its double side by side, with C per foot)",
+    )
+
+
+def write_video(source, path: str, as_json: bool, title: str) -> None:
+    """Render ``source`` (a run folder, or a log table in memory) to the GIF ``path``, with
+    a progress bar (none with ``--json``); a failure is one line."""
+    from ddouble.io.progress import count_progress
+    from ddouble.report.video import export_video, video_of_log
+
+    with count_progress("rendering", as_json) as update:
+
+        def progress(k: int, n: int) -> None:
+            update(k + 1, n, "frames")
+
+        try:
+            if isinstance(source, (str, Path)):
+                written = export_video(source, path, on_frame=progress)
+            else:
+                written = video_of_log(source, path, on_frame=progress, name="the run's log")
+        except (FileNotFoundError, ValueError) as exc:
+            raise CliError(exc, title) from None
+    if not as_json:
+        print(f"wrote {written}")

@@ -16,6 +16,7 @@ from ddouble.cli._common import (
     add_real_args,
     add_real_loop_arg,
     add_scenario_args,
+    add_video_arg,
     check_backend_flags,
     emit,
     live_ready,
@@ -26,6 +27,7 @@ from ddouble.cli._common import (
     scenario_or_error,
     stops_on_sigterm,
     with_progress,
+    write_video,
 )
 
 NAME = "run"
@@ -47,6 +49,7 @@ def add_parser(sub) -> argparse.ArgumentParser:
         "--out", type=out_dir, metavar="DIR", help="write log.parquet, plots, summary.json"
     )
     run.add_argument("--json", action="store_true")
+    add_video_arg(run)
     run.add_argument(
         "--model",
         default=None,
@@ -69,6 +72,8 @@ def run(args: argparse.Namespace) -> int:
     from ddouble.runs.session import SessionConfig
 
     scenario_or_error(args)  # validate before starting processes
+    if args.video and not args.out:
+        raise CliError("--video needs --out DIR (the video is rendered from the run folder's log)")
     try:
         backend, _ = backends.parse_real(args.real)
         check_backend_flags(args, args.real)
@@ -103,9 +108,12 @@ def run(args: argparse.Namespace) -> int:
 
         model = None if args.model == "default" else args.model
         cfg = PerceiveConfig(session=replace(session, model=model, reflex=not args.no_reflex))
-        return perceive_and_report(
+        code = perceive_and_report(
             cfg, out, args.json, title, args.live, args.allow_perception_loss
         )
+        if args.video:
+            write_video(out, args.video, args.json, title)
+        return code
     if mode == "lockstep":
         from ddouble.runs.run import lockstep_config, run_in_lockstep
 
@@ -131,6 +139,8 @@ def run(args: argparse.Namespace) -> int:
 
         write_run_folder(result, out)
     emit(result.summary, out, args.json, title)
+    if args.video:
+        write_video(out, args.video, args.json, title)
     if result.summary.get("interrupted"):
         return 130  # Ctrl-C: what was recorded is written, marked interrupted
     if result.summary.get("robot_fault"):

@@ -8,12 +8,14 @@ from pathlib import Path
 
 from ddouble.cli._common import (
     CliError,
+    add_video_arg,
     emit,
     finite_float,
     load_scenario_or_error,
     out_dir,
     positive_float,
     with_progress,
+    write_video,
 )
 
 NAME = "walk"
@@ -84,6 +86,7 @@ def add_parser(sub) -> argparse.ArgumentParser:
         "--out", type=out_dir, metavar="DIR", help="write log.parquet, plots and summary.json"
     )
     walk.add_argument("--json", action="store_true", help="print the summary as JSON")
+    add_video_arg(walk)
     return walk
 
 
@@ -121,4 +124,11 @@ def run(args: argparse.Namespace) -> int:
         for t, image in sorted(result.snapshots.items()):
             save_png(image, out / f"snapshot_{t:05.2f}s.png")
     emit(result.summary, out, args.json, "ddouble walk")
+    if args.video:
+        table = result.log.to_arrow()
+        meta = {
+            **(table.schema.metadata or {}),
+            b"config": json.dumps(config_dict(config)).encode(),
+        }
+        write_video(table.replace_schema_metadata(meta), args.video, args.json, "ddouble walk")
     return 0 if not result.summary["fell"] else 1

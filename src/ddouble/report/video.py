@@ -208,10 +208,26 @@ def export_video(
     """
     from ddouble.io.table_log import read_log
     from ddouble.report import foxglove_io as fx
-    from ddouble.sim.terrain.model import ideal_terrain
 
     path = fx.log_path(Path(run))
     table = read_log(path)
+    target = Path(out) if out is not None else path.with_name("run.gif")
+    return video_of_log(table, target, config, on_frame, name=str(path))
+
+
+def video_of_log(
+    table: Any,
+    out: str | Path,
+    config: VideoConfig | None = None,
+    on_frame: Callable[[int, int], None] | None = None,
+    *,
+    name: str = "the log",
+) -> Path:
+    """:func:`export_video` of a log already read (a ``pyarrow.Table`` with its metadata);
+    ``name`` names it in errors."""
+    from ddouble.report import foxglove_io as fx
+    from ddouble.sim.terrain.model import ideal_terrain
+
     meta = {k.decode(): v.decode() for k, v in (table.schema.metadata or {}).items()}
     rows = table.to_pylist()
     if fx.is_walk_log(table.column_names, meta):
@@ -223,6 +239,5 @@ def export_video(
         if "double_true_x_m" in table.column_names:
             terrains["double"] = ideal_terrain(real) if real is not None else None
     else:
-        raise ValueError(f"{path} is neither a ddouble run log nor a walk log (no trunk poses)")
-    target = Path(out) if out is not None else path.with_name("run.gif")
-    return render_video(rows, target, terrains, config, on_frame=on_frame)
+        raise ValueError(f"{name} is neither a ddouble run log nor a walk log (no trunk poses)")
+    return render_video(rows, out, terrains, config, on_frame=on_frame)
