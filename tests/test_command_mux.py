@@ -227,3 +227,34 @@ def test_a_stop_request_ends_the_wait_for_start_at_once() -> None:
     with pytest.raises(KeyboardInterrupt):
         wait_for_start(Link([]), stop, timeout_s=5.0)
     assert wait_for_start(Link([False] * 3), _Stop(), timeout_s=0.0) is None
+
+
+def test_the_safe_stop_stands_then_damps_once_the_operators_link_is_gone_too() -> None:
+    mux = _watched(safe_damping_after_s=1.0)
+    mux.observe_estimate_time(0.1)
+    mux.perception_lost("synchronizer link lost")
+    out = mux.select(0.2)
+    assert out.source == "safe" and not out.damping  # the operator could still steer
+    mux.operator_link_lost("the operator's link is gone with it")
+    assert not mux.select(1.1).damping  # standing first, for safe_damping_after_s
+    out = mux.select(1.2)
+    assert out.source == "safe" and out.damping
+    assert mux.safe.damping_since_s == pytest.approx(1.2)
+    assert "operator" in mux.safe.damping_reason
+    assert mux.select(5.0).damping  # and it stays so
+
+
+def test_a_local_operator_keeps_the_safe_stop_standing_and_none_never_damps() -> None:
+    mux = _watched(safe_damping_after_s=0.5)
+    mux.perception_lost("synchronizer link lost")
+    mux.operator_link_lost("gone")
+    for k in range(10):  # e.g. the robot's own remote, every 0.2 s
+        t = 0.2 * k
+        mux.submit("operator", Command(), t)
+        assert not mux.select(t + 0.1).damping
+    never = _watched(safe_damping_after_s=None)
+    never.perception_lost("lost")
+    never.operator_link_lost("gone")
+    assert not never.select(10.0).damping
+    with pytest.raises(ValueError, match="safe_damping_after_s"):
+        MuxConfig(safe_damping_after_s=-1.0)

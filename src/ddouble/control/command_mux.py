@@ -16,7 +16,11 @@ estimator's first window fills), or when told the perception is gone
 (:meth:`CommandMux.perception_lost`), the ``safe`` source takes over: zero velocity at
 the nominal body height (stop and stand).  It stays latched to the end of the run
 (``safe_latched``, the default; False: it lets go once a fresh estimate arrives).  There is
-no "walk on" setting.  The executed command (what :meth:`CommandMux.select` returns) is the
+no "walk on" setting.  When, in addition, the link to the operator is gone
+(:meth:`CommandMux.operator_link_lost`: nobody can steer the robot any more) and no
+operator command is fresh, the stand turns into damping after ``safe_damping_after_s``
+(:attr:`MuxOutput.damping`): the robot is let down gently rather than left standing with
+no one in charge.  The executed command (what :meth:`CommandMux.select` returns) is the
 one the real robot runs and forwards to its double.
 Time is passed in.
 """
@@ -71,6 +75,8 @@ class MuxConfig:
             estimate arrives).
         nominal_body_height_m: the body height of the safe stop (:meth:`for_robot`: the
             robot's).
+        safe_damping_after_s: how long the safe stop stands before it damps, once the
+            operator's link is gone too (s; None: it stands to the end of the run).
     """
 
     timeouts_s: dict[str, float] = field(
@@ -91,6 +97,7 @@ class MuxConfig:
     perception_grace_s: float = 0.6
     safe_latched: bool = True
     nominal_body_height_m: float = 0.28
+    safe_damping_after_s: float | None = 1.0
 
     def __post_init__(self) -> None:
         if not 0 < self.min_body_height_m <= self.max_body_height_m:
@@ -119,6 +126,9 @@ class MuxConfig:
             isinstance(self.safe_latched, bool), self, "safe_latched", "a bool", self.safe_latched
         )
         positive(self, "nominal_body_height_m")
+        v = self.safe_damping_after_s
+        ok = v is None or (isinstance(v, int | float) and math.isfinite(v) and v >= 0)
+        check(ok, self, "safe_damping_after_s", "None or a duration ≥ 0", v)
 
     @staticmethod
     def for_robot(robot: RobotSpec, **kwargs) -> MuxConfig:
@@ -176,6 +186,7 @@ class MuxOutput:
     command: Command
     source: str
     reflex_active: bool
+    damping: bool = False
 
 
 @dataclass
@@ -187,6 +198,9 @@ class SafeState:
     reason: str = ""
     safe_s: float = 0.0
     active_since_s: float | None = None
+    #: When the stand turned into damping (None: it did not), and why.
+    damping_since_s: float | None = None
+    damping_reason: str = ""
 
 
 class CommandMux:
@@ -198,6 +212,7 @@ class CommandMux:
         self._watching = False
         self._newest_estimate_t: float | None = None
         self._lost_reason = ""  # told from outside (the link): lasts
+        self._operator_lost = ""  # the same, for the operator's link
         self.safe = SafeState()
         self._last_select_t: float | None = None
         self._latest: dict[str, tuple[float, Command]] = {}
@@ -232,6 +247,31 @@ class CommandMux:
         is lost): the next :meth:`select` stops safely, and stays so (if watching)."""
         if not self._lost_reason:
             self._lost_reason = reason
+
+    def operator_link_lost(self, reason: str) -> None:
+        """Nobody can reach the robot any more to steer it (the operator's link is gone):
+        a safe stop in force then turns into damping (``safe_damping_after_s``)."""
+        if not self._operator_lost:
+            self._operator_lost = reason
+
+    def _damping(self, t_s: float) -> bool:
+        """Whether the safe stop in force at ``t_s`` should damp."""
+        cfg, st = self.config, self.safe
+        if cfg.safe_damping_after_s is None or not self._operator_lost:
+            return False
+        if st.damping_since_s is not None:
+            return True
+        entry = self._latest.get("operator")
+        timeout = cfg.timeouts_s.get("operator", math.inf)
+        if entry is not None and t_s - entry[0] <= timeout:
+            return False  # a local operator (e.g. the robot's own remote) is still there
+        assert st.active_since_s is not None
+        if t_s - st.active_since_s < cfg.safe_damping_after_s:
+            return False
+        st.damping_since_s = t_s
+        st.damping_reason = f"{st.reason}; {self._operator_lost}"
+        log.warning("safe stop at %.3f s turns to damping: %s", t_s, st.damping_reason)
+        return True
 
     def estimate_age_s(self, t_s: float) -> float | None:
         """How old the newest estimate is at ``t_s`` (None: none yet)."""
@@ -317,9 +357,11 @@ class CommandMux:
         """The executed command at ``t_s`` (highest-priority fresh source, clamped)."""
         cfg = self.config
         chosen, source = Command(), "none"
+        damping = False
         if self._update_safe(t_s):
             chosen = Command(0.0, 0.0, 0.0, cfg.nominal_body_height_m)
             source = SAFE
+            damping = self._damping(t_s)
         for name in PRIORITY if source != SAFE else ():
             if name == "reflex" and t_s >= self._reflex_until:
                 continue
@@ -342,5 +384,5 @@ class CommandMux:
         )
         if not all(math.isfinite(v) for v in clamped.as_array()):
             clamped, source = Command(), "safety"
-        self.last_output = MuxOutput(clamped, source, source == "reflex")
+        self.last_output = MuxOutput(clamped, source, source == "reflex", damping)
         return self.last_output

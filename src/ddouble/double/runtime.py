@@ -194,7 +194,10 @@ def _run_real_side(cfg: RealSideConfig, stop: _Stop) -> dict[str, Any]:
                         {"step": n, "estimate_step": est.step, "c_hat": est.c_hat.tolist()}
                     )
             if not link.alive:
-                mux.perception_lost(f"synchronizer link lost: {link.error or 'closed'}")
+                why = f"synchronizer link lost: {link.error or 'closed'}"
+                mux.perception_lost(why)
+                # Operator commands come through the synchronizer: nobody can steer now.
+                mux.operator_link_lost(f"the operator's link is gone with it ({why})")
             if isinstance(side.robot, OperatorInput):
                 held = side.robot.operator_command()
                 if held is not None:
@@ -205,7 +208,7 @@ def _run_real_side(cfg: RealSideConfig, stop: _Stop) -> dict[str, Any]:
                 link.publish(command_message(n, out.command, source), n)
                 last = (out.command, source)
             cfg.camera.maybe_take(side.robot, t, 1.0 / rate)
-            frame = side.step(n, out.command)
+            frame = side.step(n, out.command, mux.safe.damping_reason if out.damping else "")
             link.publish(frame, n)
     finally:
         link.close()
@@ -226,6 +229,8 @@ def _run_real_side(cfg: RealSideConfig, stop: _Stop) -> dict[str, Any]:
         "perception_lost_s": mux.safe.lost_at_s,
         "safe_stop_reason": mux.safe.reason,
         "safe_s": mux.safe.safe_s,
+        # When the safe stop turned into damping (s of run time; None: it did not).
+        "safe_damping_s": mux.safe.damping_since_s,
         # A damping fault of a hardware link ("" for a simulated robot or a healthy link).
         "robot_fault": side.robot.fault if isinstance(side.robot, FaultSource) else "",
     }

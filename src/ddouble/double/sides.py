@@ -28,7 +28,7 @@ from ddouble.robot.interface import (
 )
 from ddouble.robot.robots.a1 import A1
 from ddouble.robot.spec import RobotSpec
-from ddouble.robot.types import Command, RobotState
+from ddouble.robot.types import Command, JointCommand, RobotState
 from ddouble.sim.scenario import Scenario
 from ddouble.sync import protocol as P
 
@@ -199,12 +199,18 @@ class Side:
         self.robot.shift_world(offset_world_m)
         self.controller.shift_world(offset_world_m)
 
-    def step(self, n: int, command: Command) -> P.State:
-        """Run control step n with ``command``; return the frame of step n (state X_n)."""
+    def step(self, n: int, command: Command, damping: str = "") -> P.State:
+        """Run control step n with ``command``; return the frame of step n (state X_n).
+
+        ``damping``: a reason to send the robot the damping command instead of the
+        controller's (the safe stop with nobody left in charge)."""
         assert self.state is not None, "reset() first"
         wall = time.monotonic()
         measured = self.state
-        joint_cmd = self.controller.step(measured, command, n * self.dt_s)
+        if damping:
+            joint_cmd = JointCommand.damping_command(measured.q_rad, reason=damping)
+        else:
+            joint_cmd = self.controller.step(measured, command, n * self.dt_s)
         true = self._true_base() if self._true_base is not None else None
         extras = self._extras(measured, true)
         self.state = self.robot.step(joint_cmd)

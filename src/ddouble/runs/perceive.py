@@ -284,6 +284,7 @@ def perception_summary(
     out["perception_lost_s"] = real_figs.get("perception_lost_s")
     out["safe_stop_reason"] = real_figs.get("safe_stop_reason", "")
     out["safe_s"] = real_figs.get("safe_s", 0.0)
+    out["safe_damping_s"] = real_figs.get("safe_damping_s")
     reflexes = real_figs.get("reflexes", [])
     out["reflex_count"] = len(reflexes)
     steps = log.column("step")

@@ -97,6 +97,7 @@ def run_networked(session: SessionConfig, listeners: tuple[Any, ...] = ()) -> Ru
     # The perception watchdog's safe stop (None: never): the exit code follows it too.
     summary["perception_lost_s"] = real.get("perception_lost_s")
     summary["safe_stop_reason"] = real.get("safe_stop_reason", "")
+    summary["safe_damping_s"] = real.get("safe_damping_s")
     summary["exit_codes"] = dict(res.exit_codes)
     summary.update(loop_overrun(summary, session.real_loop_target_ms))
     summary["errors"] = dict(res.errors)
