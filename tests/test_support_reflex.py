@@ -258,3 +258,15 @@ def test_the_reflex_never_engages_on_flat_ground_at_speed_and_is_off_by_default(
     assert ControllerConfig().support.enabled is False
     off, ticks = _walk(_pit_scenario(0.3), ControllerConfig(), 2.9)
     assert off.support_reflex.braces == 0 and {p for _, p, _, _ in ticks} == {"idle"}
+
+
+@pytest.mark.slow
+def test_walk_support_reflex_turns_it_on_and_reports_braces_and_losses(tmp_path):
+    from ddouble.runs.walk import WalkConfig, run_walk
+    from ddouble.sim.scenario import load_scenario
+
+    config = WalkConfig(scenario=load_scenario("pitfall_grass"), support_reflex=True)
+    summary = run_walk(config).summary
+    assert summary["support_braces"] >= 1 and summary["support_losses"] >= 1
+    off = run_walk(WalkConfig(duration_s=0.5)).summary
+    assert "support_braces" not in off

@@ -86,6 +86,12 @@ def add_parser(sub) -> argparse.ArgumentParser:
         "--out", type=out_dir, metavar="DIR", help="write log.parquet, plots and summary.json"
     )
     walk.add_argument("--json", action="store_true", help="print the summary as JSON")
+    walk.add_argument(
+        "--support-reflex",
+        action="store_true",
+        help="turn on the controller's support-loss reflex (experimental, off by default: "
+        "it does not yet keep the robot out of a pit; docs/withstand.md)",
+    )
     add_video_arg(walk)
     return walk
 
@@ -109,6 +115,7 @@ def run(args: argparse.Namespace) -> int:
             scenario=scenario,
             use_scenario_duration=args.duration is None,
             snapshots_s=snapshots,
+            support_reflex=args.support_reflex,
         )
         config.validate()
     except ValueError as exc:

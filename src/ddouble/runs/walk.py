@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from ddouble.control.controller import Controller, ControllerConfig
+from ddouble.control.support import SupportConfig
 from ddouble.io.table_log import TableLog
 from ddouble.robot import a1_constants as a1
 from ddouble.robot.types import Command, quat_to_rpy
@@ -50,6 +51,8 @@ class WalkConfig:
         snapshots_s: simulated times at which to render a picture.
         log_rate_hz: rate of the log rows.
         imperfect: give the robot the real robot's imperfections (noise, bias, delay).
+        support_reflex: turn on the controller's support-loss reflex
+            (:mod:`ddouble.control.support`; off by default, see docs/withstand.md).
         start_delay_s: standing time before a constant command starts.
         settle_s: time after the cruise command starts that tracking figures skip.
         physics_rate_hz, control_rate_hz: rates.
@@ -66,6 +69,7 @@ class WalkConfig:
     snapshots_s: tuple[float, ...] = ()
     log_rate_hz: float = 50.0
     imperfect: bool = False
+    support_reflex: bool = False
     start_delay_s: float = 0.3
     settle_s: float = 1.0
     physics_rate_hz: float = 1000.0
@@ -148,6 +152,8 @@ def config_dict(config: WalkConfig) -> dict[str, Any]:
         "log_rate_hz": config.log_rate_hz,
         "physics_rate_hz": config.physics_rate_hz,
         "control_rate_hz": config.control_rate_hz,
+        # (Only when on: a walk without it keeps the metadata it always had.)
+        **({"support_reflex": True} if config.support_reflex else {}),
     }
 
 
@@ -185,7 +191,11 @@ def run_walk(config: WalkConfig, on_progress: Callable[[float], None] | None = N
     imp = Imperfections(seed=config.seed) if config.imperfect else Imperfections.none()
     sim = PyBulletA1(sim_cfg, sc.terrain if sc is not None else None, imp)
     ctl = Controller(
-        ControllerConfig(control_rate_hz=config.control_rate_hz), timer=time.perf_counter
+        ControllerConfig(
+            control_rate_hz=config.control_rate_hz,
+            support=SupportConfig(enabled=config.support_reflex),
+        ),
+        timer=time.perf_counter,
     )
     rate = config.control_rate_hz
     n_steps = round(config.duration_s * rate)
@@ -225,6 +235,9 @@ def run_walk(config: WalkConfig, on_progress: Callable[[float], None] | None = N
     wall = time.perf_counter() - wall0
     simulated = (k + 1) / rate
     summary = _summary(config, log, step_s[: k + 1], simulated, wall, fell, fall_time)
+    if config.support_reflex:
+        summary["support_braces"] = ctl.support_reflex.braces
+        summary["support_losses"] = ctl.support_reflex.losses
     return WalkResult(log, summary, snapshots)
 
 
