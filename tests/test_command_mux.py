@@ -258,3 +258,13 @@ def test_a_local_operator_keeps_the_safe_stop_standing_and_none_never_damps() ->
     assert not never.select(10.0).damping
     with pytest.raises(ValueError, match="safe_damping_after_s"):
         MuxConfig(safe_damping_after_s=-1.0)
+
+
+def test_a_lost_piece_stops_even_a_run_without_an_estimator() -> None:
+    mux = CommandMux(MuxConfig(perception_timeout_s=None))
+    mux.submit("script", Command(0.5, 0.0, 0.0, 0.28), 0.0)
+    assert mux.select(0.1).source == "script"
+    mux.piece_lost("the double left the session")
+    out = mux.select(0.2)
+    assert out.source == "safe" and out.command.vx_m_s == 0.0
+    assert mux.safe.reason == "the double left the session"

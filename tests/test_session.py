@@ -96,7 +96,7 @@ def test_a_re_anchored_double_stays_closer_to_the_real_robot(session: SessionRes
 
 
 @pytest.mark.slow
-def test_killing_the_double_leaves_the_real_side_running() -> None:
+def test_killing_the_double_stops_the_real_side_safely_and_it_says_why() -> None:
     box: dict = {}
     ready = threading.Event()
 
@@ -143,10 +143,13 @@ def test_killing_the_double_leaves_the_real_side_running() -> None:
     server.join(15)
     rec.join(5)
     rec.stop()
-    assert real.returncode == 0, err
+    # It stopped and stood (it kept its loop: every step still went out), and says why.
+    assert real.returncode == 3, err
     figures = last_json(out)
     assert figures["steps"] == 1500, figures
     assert figures["sync_lost_at_step"] is None and figures["sync_error"] == ""
+    assert "double left" in figures["safe_stop_reason"]
+    assert 1.0 <= figures["perception_lost_s"] < 2.5
     assert not server.is_alive(), "the server should exit once both sides are gone"
     stats = box["stats"]
     assert stats.real_states == 1500, "the server kept receiving the real side's frames"

@@ -551,6 +551,22 @@ def test_operator_commands_reach_the_real_link() -> None:
         s.stop()
 
 
+def test_the_real_side_is_told_when_its_double_leaves() -> None:
+    s = ServerThread()
+    try:
+        link = RealLink("127.0.0.1", s.port, ())
+        double = DoubleLink("127.0.0.1", s.port, ())
+        assert link.wait_start(5) and double.wait_start(5) == 0
+        link.publish(state(0, 1.0), 0)
+        assert link.double_left_step is None
+        double.close()
+        wait_until(lambda: link.double_left_step is not None)
+        assert link.alive  # the synchronizer is still there
+        link.close()
+    finally:
+        s.stop()
+
+
 def test_double_link_request_returns_none_when_the_server_closes() -> None:
     s = ServerThread()
     real = RawPeer(s.port, P.Role.REAL)

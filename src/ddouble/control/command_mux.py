@@ -213,6 +213,7 @@ class CommandMux:
         self._newest_estimate_t: float | None = None
         self._lost_reason = ""  # told from outside (the link): lasts
         self._operator_lost = ""  # the same, for the operator's link
+        self._piece_reason = ""  # a lost piece: stops even a run without an estimator
         self.safe = SafeState()
         self._last_select_t: float | None = None
         self._latest: dict[str, tuple[float, Command]] = {}
@@ -248,6 +249,12 @@ class CommandMux:
         if not self._lost_reason:
             self._lost_reason = reason
 
+    def piece_lost(self, reason: str) -> None:
+        """A piece the run needs is gone (e.g. the double): the next :meth:`select` stops
+        safely and stays so, whether or not the run has an estimator to watch."""
+        if not self._piece_reason:
+            self._piece_reason = reason
+
     def operator_link_lost(self, reason: str) -> None:
         """Nobody can reach the robot any more to steer it (the operator's link is gone):
         a safe stop in force then turns into damping (``safe_damping_after_s``)."""
@@ -282,6 +289,8 @@ class CommandMux:
     def _perception_fault(self, t_s: float) -> str:
         """Why the perception counts as lost at ``t_s`` ("" when alive or not watched)."""
         cfg = self.config
+        if self._piece_reason:
+            return self._piece_reason
         if not self._watching or cfg.perception_timeout_s is None:
             return ""
         if self._lost_reason:

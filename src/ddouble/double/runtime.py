@@ -193,6 +193,8 @@ def _run_real_side(cfg: RealSideConfig, stop: _Stop) -> dict[str, Any]:
                     reflexes.append(
                         {"step": n, "estimate_step": est.step, "c_hat": est.c_hat.tolist()}
                     )
+            if link.double_left_step is not None:
+                mux.piece_lost(f"the double left the session (at step {link.double_left_step})")
             if not link.alive:
                 why = f"synchronizer link lost: {link.error or 'closed'}"
                 mux.perception_lost(why)

@@ -255,6 +255,8 @@ class RealLink:
         self._lock = threading.Lock()
         self._commands: list[P.CommandMsg] = []
         self._estimates: list[P.Estimate] = []
+        #: The synchronizer said the double left (at its step ``double_left_step``).
+        self.double_left_step: int | None = None
         self.error: str = ""
         self._step = 0
         self._sender = threading.Thread(target=self._send_loop, daemon=True)
@@ -358,6 +360,8 @@ class RealLink:
             elif isinstance(msg, P.Estimate):
                 with self._lock:
                     self._estimates.append(msg)
+            elif isinstance(msg, P.Event) and msg.text == P.DOUBLE_LEFT:
+                self.double_left_step = msg.step
             elif isinstance(msg, P.Bye):
                 self._lost("synchronizer said BYE")
                 return

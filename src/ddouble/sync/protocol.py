@@ -23,7 +23,8 @@ Messages:
 * COMMAND: velocity command in force from step n (real → server → double, observers; an
   observer such as the reflex sends one to the real side, whose multiplexer decides).
 * PAIR (server → observers): the real and double STATE of the same step.
-* EVENT (server → observers): a sync event (a side joined or left, frames dropped).
+* EVENT (server → observers): a sync event (a side joined or left, frames dropped); the
+  real side gets one too when its double leaves (:data:`DOUBLE_LEFT`).
 * ESTIMATE (observer → server → real side and observers): per-foot collapsibility computed
   from a pair, for the real side's command multiplexer (the reflex) and the logs.
 * ERROR (reason) and BYE.
@@ -45,6 +46,8 @@ MAX_PAYLOAD = 1 << 16
 MAX_EXTRAS = 256
 MAX_TEXT = 1024
 STATE_DIM = 31  # rpy 3 + q 12 + dq 12 + foot force 4
+#: The EVENT text the real side gets when its double leaves the session.
+DOUBLE_LEFT = "double left"
 
 
 class ProtocolError(ValueError):

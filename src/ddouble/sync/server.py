@@ -470,7 +470,10 @@ class SyncServer:
         elif peer is self.double:
             self.double = None
             self._granted = -1
-            self._event("double left")
+            self._event(P.DOUBLE_LEFT)
+            if self.real is not None:
+                # The real side must know: it has lost what it runs with.
+                self.real.send(P.Event(max(self.real_step, 0), P.DOUBLE_LEFT))
         elif peer in self.observers:
             self.observers.remove(peer)
         if self.config.exit_when_done and self.started and self.real is None:
