@@ -148,8 +148,12 @@ def run_fault(fault: str, work: Path, duration_s: float = 8.0, timeout_s: float 
                 if lost is None
                 else "stopped before the fault (perception late: machine overloaded)"
                 if killed_at is not None and lost < killed_at
+                else f"stopped, stood {summary['safe_damping_s'] - lost:.1f} s, then damped "
+                "(the operator's link was gone too)"
+                if summary.get("safe_damping_s") is not None
                 else "stopped and standing"
             ),
+            safe_damping_at_s=summary.get("safe_damping_s"),
             stopped_before_fault=lost is not None and killed_at is not None and lost < killed_at,
             fell=summary.get("fell"),
             exit_code=proc.returncode,
