@@ -29,6 +29,7 @@ from ddouble.cli import (
     experiments,
     export,
     real_side,
+    ros2_bridge,
     run,
     scenarios,
     sync_server,
@@ -61,6 +62,7 @@ COMMANDS = (
     experiments,
     demo,
     export,
+    ros2_bridge,
 )
 
 

@@ -163,6 +163,49 @@ def add_live_arg(p: argparse.ArgumentParser) -> None:
     )
 
 
+def dds_domain(text: str) -> int:
+    """argparse type of a DDS domain id (ROS 2's ``ROS_DOMAIN_ID``: 0–232)."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a DDS domain id (0–232)") from None
+    if not 0 <= value <= 232:
+        raise argparse.ArgumentTypeError(f"{value} is not a DDS domain id (0–232)")
+    return value
+
+
+def add_ros2_arg(p: argparse.ArgumentParser) -> None:
+    """``--ros2 [DOMAIN]``: publish the run on ROS 2 topics (:mod:`ddouble.report.ros2`)."""
+    p.add_argument(
+        "--ros2",
+        nargs="?",
+        type=dds_domain,
+        const=0,
+        default=None,
+        metavar="DOMAIN",
+        help="publish both robots on ROS 2 topics over DDS (joint states, odometry, /tf, "
+        "Ĉ, the reflex; DDS domain = ROS_DOMAIN_ID, default 0); needs the ros2 extra",
+    )
+
+
+@contextlib.contextmanager
+def ros2_bridge(domain: int | None):
+    """The ROS 2 bridge of a networked run (None without ``--ros2``), closed after."""
+    if domain is None:
+        yield None
+        return
+    from ddouble.report.ros2 import Ros2Bridge, Ros2Unavailable
+
+    try:
+        bridge = Ros2Bridge(domain)
+    except Ros2Unavailable as exc:
+        raise CliError(exc) from None
+    try:
+        yield bridge
+    finally:
+        bridge.close()
+
+
 # --- building from flags ---
 
 

@@ -12,6 +12,7 @@ from ddouble.cli._common import (
     live_stream,
     live_view,
     perception_exit,
+    ros2_bridge,
 )
 
 
@@ -22,6 +23,7 @@ def perceive_and_report(
     title: str,
     live: int | None,
     allow_perception_loss: bool = False,
+    ros2: int | None = None,
 ) -> int:
     """Run the main job (estimator + reflex over the synchronizer), show it live, report;
     the exit code is non-zero when the real side lost its perception (unless allowed)."""
@@ -39,8 +41,11 @@ def perceive_and_report(
         raise CliError(exc, title) from None
     try:
         session = cfg.session
-        with live_stream(live, True, session.scenario, session.overrides) as stream:
-            listeners = (stream,) if stream is not None else ()
+        with (
+            live_stream(live, True, session.scenario, session.overrides) as stream,
+            ros2_bridge(ros2) as bridge,
+        ):
+            listeners = tuple(x for x in (stream, bridge) if x is not None)
             if as_json:
                 result = perceive.run_perceive(cfg, None, listeners)
             else:

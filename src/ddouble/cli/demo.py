@@ -11,6 +11,7 @@ from ddouble.cli._common import (
     add_live_arg,
     add_perception_loss_arg,
     add_real_loop_arg,
+    add_ros2_arg,
     add_video_arg,
     out_dir,
     positive_float,
@@ -29,6 +30,7 @@ def add_parser(sub) -> argparse.ArgumentParser:
     demo.add_argument("--out", type=out_dir, metavar="DIR", help="run folder (default runs/demo)")
     demo.add_argument("--json", action="store_true", help="print the summary as JSON")
     add_video_arg(demo)
+    add_ros2_arg(demo)
     demo.add_argument("--real", default="sim", help="sim | mujoco (default sim)")
     demo.add_argument("--model", default=None, metavar="PATH", help="default: the shipped model")
     demo.add_argument("--no-reflex", action="store_true", help="estimate but never react")
@@ -77,7 +79,7 @@ def run(args: argparse.Namespace) -> int:
     )
     out = Path(args.out or "runs/demo")
     code = perceive_and_report(
-        cfg, out, args.json, "ddouble demo", args.live, args.allow_perception_loss
+        cfg, out, args.json, "ddouble demo", args.live, args.allow_perception_loss, args.ros2
     )
     if args.video:
         write_video(out, args.video, args.json, "ddouble demo")

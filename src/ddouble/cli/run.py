@@ -15,6 +15,7 @@ from ddouble.cli._common import (
     add_perception_loss_arg,
     add_real_args,
     add_real_loop_arg,
+    add_ros2_arg,
     add_scenario_args,
     add_video_arg,
     check_backend_flags,
@@ -24,6 +25,7 @@ from ddouble.cli._common import (
     out_dir,
     perception_exit,
     positive_float,
+    ros2_bridge,
     scenario_or_error,
     stops_on_sigterm,
     with_progress,
@@ -50,6 +52,7 @@ def add_parser(sub) -> argparse.ArgumentParser:
     )
     run.add_argument("--json", action="store_true")
     add_video_arg(run)
+    add_ros2_arg(run)
     run.add_argument(
         "--model",
         default=None,
@@ -72,6 +75,8 @@ def run(args: argparse.Namespace) -> int:
     from ddouble.runs.session import SessionConfig
 
     scenario_or_error(args)  # validate before starting processes
+    if args.ros2 is not None and args.lockstep:
+        raise CliError("--ros2 publishes a networked run: drop --lockstep")
     if args.video and not args.out:
         raise CliError("--video needs --out DIR (the video is rendered from the run folder's log)")
     try:
@@ -109,7 +114,7 @@ def run(args: argparse.Namespace) -> int:
         model = None if args.model == "default" else args.model
         cfg = PerceiveConfig(session=replace(session, model=model, reflex=not args.no_reflex))
         code = perceive_and_report(
-            cfg, out, args.json, title, args.live, args.allow_perception_loss
+            cfg, out, args.json, title, args.live, args.allow_perception_loss, args.ros2
         )
         if args.video:
             write_video(out, args.video, args.json, title)
@@ -130,8 +135,12 @@ def run(args: argparse.Namespace) -> int:
 
         live_ready(args.live, "ddouble run")
         try:
-            with live_stream(args.live, False, args.scenario, args.set) as stream:
-                result = run_networked(session, (stream,) if stream is not None else ())
+            with (
+                live_stream(args.live, False, args.scenario, args.set) as stream,
+                ros2_bridge(args.ros2) as bridge,
+            ):
+                listeners = tuple(x for x in (stream, bridge) if x is not None)
+                result = run_networked(session, listeners)
         except (LiveError, SessionError) as exc:
             raise CliError(exc) from None
     if out is not None:
