@@ -357,3 +357,16 @@ def test_a_bad_input_gets_one_clear_line_naming_it_and_no_traceback(
     prefix = "ddouble" if command == "nosuch" else f"ddouble {command}"
     assert lines[0].startswith(prefix) and ": error: " in lines[0], err
     assert expected.format(d=bad) in lines[0], err
+
+
+def test_a_sync_server_on_a_port_in_use_says_so_in_one_line(capsys) -> None:
+    import socket
+
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        port = taken.getsockname()[1]
+        assert main(["sync-server", "--port", str(port)]) == 2
+    err = capsys.readouterr().err
+    assert f"127.0.0.1:{port} is in use" in err and "--port 0" in err
+    assert "Traceback" not in err and len(err.strip().splitlines()) == 1

@@ -87,6 +87,18 @@ def run_config(child: SyncServerChild) -> int:
         if child.port_file:
             Path(child.port_file).write_text(str(port))
 
-    stats = run_server(cfg, ready)
+    try:
+        stats = run_server(cfg, ready)
+    except OSError as exc:  # the port (usually: in use) or the host cannot be bound
+        import errno
+
+        if exc.errno == errno.EADDRINUSE:
+            raise CliError(
+                f"{child.host}:{child.port} is in use (another sync-server?): choose another "
+                "--port, or --port 0 for any free one"
+            ) from None
+        raise CliError(
+            f"cannot listen on {child.host}:{child.port}: {exc.strerror or exc}"
+        ) from None
     print(json.dumps({k: v for k, v in vars(stats).items() if k != "lags"}), flush=True)
     return 0
