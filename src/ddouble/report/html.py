@@ -18,13 +18,22 @@ def _fmt(v: Any) -> str:
     return html.escape(str(v))
 
 
-def summary_table(summary: dict[str, Any], keys: list[str] | None = None) -> str:
-    """An HTML table of figures (name → value)."""
-    rows = "".join(
-        f"<tr><td>{html.escape(k)}</td><td>{_fmt(summary[k])}</td></tr>"
-        for k in (keys or list(summary))
-        if k in summary
-    )
+def summary_table(
+    summary: dict[str, Any],
+    keys: list[str] | None = None,
+    notes: dict[str, str] | None = None,
+) -> str:
+    """An HTML table of figures (name → value), with a third column saying what each is
+    when ``notes`` (name → one line) are given."""
+    notes = notes or {}
+
+    def row(k: str) -> str:
+        note = f"<td class='meaning'>{html.escape(notes[k])}</td>" if notes else ""
+        if notes and k not in notes:
+            note = "<td></td>"
+        return f"<tr><td>{html.escape(k)}</td><td>{_fmt(summary[k])}</td>{note}</tr>"
+
+    rows = "".join(row(k) for k in (keys or list(summary)) if k in summary)
     return f"<table class='kv'>{rows}</table>"
 
 

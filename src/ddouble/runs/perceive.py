@@ -345,6 +345,42 @@ HEADLINE_KEYS = [
 ]
 
 
+#: What each headline figure is, in one line (the third column of the report's table).
+HEADLINE_NOTES = {
+    "scenario": "the scenario the run walked",
+    "real": "what played the real robot (sim: PyBullet, mujoco, a1, replay:…)",
+    "reflex_enabled": "whether the reflex could take over",
+    "simulated_s": "simulated time the run lasted, s",
+    "fell": "the trunk came within 0.15 m of the ground or tilted past 1 rad",
+    "went_down": "fell, or the trunk dropped below 0.20 m",
+    "trunk_height_min_m": "lowest trunk height above the nominal ground, m",
+    "entered_collapse": "a foot sank its full 10 cm (C_gt = 1), or the robot fell",
+    "reflex_count": "how many times the reflex fired",
+    "first_reflex_s": "when it first fired, s of run time",
+    "reflex_kept_out": "the reflex fired and the robot did not go down",
+    "perception_lost_s": "when the real side stopped safely for lack of fresh estimates, s",
+    "safe_stop_reason": "why it stopped",
+    "collapse_onset_s": "when a foot's ground first started to give way (C_gt ≥ 0.2), s",
+    "detection_latency_s": "from that onset to Ĉ's first upward crossing of 0.2, s",
+    "early_alarm": "Ĉ was already ≥ 0.2 at the onset (counted apart, not as 0 s)",
+    "touchdown_to_detection_s": "from the foot's touchdown on that ground to the detection, s",
+    "alarms": "upward crossings of 0.2 by any foot's Ĉ",
+    "false_alarms": "of those, on rigid ground (C_gt 0)",
+    "mae_percent_mean": "mean |Ĉ − C_gt| over the four feet, % of the 0–1 range",
+    "stiffness_mae_percent_mean": "the same for the stiffness baseline k̂ = F/Δx, %",
+    "estimator_latency_median_ms": "from a pair's step to its estimate at the real side, ms",
+    "estimator_latency_p99_ms": "its 99th percentile, ms",
+    "estimator_compute_median_ms": "model time per estimate, ms",
+    "double_behind_real_median_ms": "how far the double trails the real robot, ms",
+    "step_lag_p99": "the double's lag in control steps, 99th percentile",
+    "double_ahead_pairs": "pairs where the double was ahead of the real robot (must be 0)",
+    "real_loop_mean_ms": "the real side's control loop period, ms (target 2)",
+    "double_loop_mean_ms": "the double's loop period, ms",
+    "fr_hip_q_pearson_run": "correlation of the front-right hip angle, real vs double",
+    "fr_hip_dq_pearson_run": "the same for its velocity",
+    **{f"mae_percent_{p}": f"mean |Ĉ − C_gt| of the {p} foot, %" for p in a1.PAPER_LEG_NAMES},
+}
+
 #: Captions of the run's plots, by file name.
 CAPTIONS = {
     "collapsibility.png": "Estimated collapsibility Ĉ (line) against the true C_gt (shaded) per "
@@ -506,7 +542,7 @@ def write_run_folder(result: PerceiveResult, cfg: PerceiveConfig, out) -> list:
     others = [k for k in s if k not in HEADLINE_KEYS]
     sections = [
         ("At a glance", check_card(run_checks(s))),
-        ("Headline figures", summary_table(s, HEADLINE_KEYS)),
+        ("Headline figures", summary_table(s, HEADLINE_KEYS, HEADLINE_NOTES)),
         ("Collapsibility and reflex", "".join(image_tag(p, _caption(p)) for p in percep)),
         ("Real robot and double at the same instants", _snapshot_html(pictures)),
         ("Synchronisation and discrepancy", "".join(image_tag(p, _caption(p)) for p in sync)),
