@@ -91,9 +91,12 @@ def test_cli_demo_summary_json_is_machine_readable(tmp_path, monkeypatch, flat_r
 
 
 def test_every_headline_figure_of_the_report_says_what_it_is() -> None:
+    import html
+
     from ddouble.report.html import summary_table
     from ddouble.runs.perceive import HEADLINE_KEYS, HEADLINE_NOTES
 
     assert set(HEADLINE_KEYS) <= set(HEADLINE_NOTES)
     table = summary_table({"fell": False, "alarms": 3}, HEADLINE_KEYS, HEADLINE_NOTES)
-    assert HEADLINE_NOTES["fell"] in table and HEADLINE_NOTES["alarms"] in table
+    assert html.escape(HEADLINE_NOTES["fell"]) in table
+    assert html.escape(HEADLINE_NOTES["alarms"]) in table
