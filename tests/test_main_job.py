@@ -100,3 +100,15 @@ def test_every_headline_figure_of_the_report_says_what_it_is() -> None:
     table = summary_table({"fell": False, "alarms": 3}, HEADLINE_KEYS, HEADLINE_NOTES)
     assert html.escape(HEADLINE_NOTES["fell"]) in table
     assert html.escape(HEADLINE_NOTES["alarms"]) in table
+
+
+def test_the_live_view_shows_an_eta_from_the_runs_length(capsys) -> None:
+    from ddouble.cli._common import live_view
+
+    def work(update):
+        update({"sim_time_s": 1.0, "c_hat": [0.0, 0.3, 0.0, 0.0], "source": "script"})
+        return 7
+
+    assert live_view(work, "run", total_s=4.0) == 7
+    out = capsys.readouterr().out
+    assert "ETA" in out and "0.30" in out

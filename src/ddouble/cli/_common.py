@@ -310,16 +310,27 @@ def with_progress(fn, total_s: float, quiet: bool):
         return fn(lambda t: progress.update(task, completed=t))
 
 
-def live_view(fn, title: str):
-    """Run ``fn(on_progress)`` with a live terminal view (per-foot Ĉ, source, sync lag)."""
+def live_view(fn, title: str, total_s: float | None = None):
+    """Run ``fn(on_progress)`` with a live terminal view (per-foot Ĉ, source, sync lag, and
+    with ``total_s``, the run's simulated length, how long is left: the ETA)."""
+    import time
+
     from rich.live import Live
     from rich.table import Table
 
     from ddouble.robot import a1_constants as a1
 
+    start = time.monotonic()
+
+    def eta(sim_s: float) -> str:
+        if not total_s or sim_s <= 0:
+            return "-"
+        left = (time.monotonic() - start) / sim_s * max(total_s - sim_s, 0.0)
+        return f"{left:.0f} s"
+
     def view(p: dict | None) -> Table:
         table = Table(title=title, show_header=True)
-        for name in ("sim time", *a1.PAPER_LEG_NAMES, "command", "lag", "est. latency"):
+        for name in ("sim time", *a1.PAPER_LEG_NAMES, "command", "lag", "est. latency", "ETA"):
             table.add_column(name, justify="right")
         if p:
             c = p.get("c_hat") or [float("nan")] * 4
@@ -331,6 +342,7 @@ def live_view(fn, title: str):
                 p.get("source", ""),
                 f"{p.get('step_lag', 0)} steps",
                 f"{lat:.1f} ms" if lat is not None else "-",
+                eta(float(p["sim_time_s"])),
             )
         return table
 

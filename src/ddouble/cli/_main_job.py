@@ -49,7 +49,11 @@ def perceive_and_report(
             if as_json:
                 result = perceive.run_perceive(cfg, None, listeners)
             else:
-                result = live_view(lambda cb: perceive.run_perceive(cfg, cb, listeners), title)
+                result = live_view(
+                    lambda cb: perceive.run_perceive(cfg, cb, listeners),
+                    title,
+                    _run_length_s(session),
+                )
     except (LiveError, SessionError) as exc:
         raise CliError(exc, title) from None
     if out is not None:
@@ -60,3 +64,15 @@ def perceive_and_report(
     if result.summary.get("interrupted"):
         return 130  # Ctrl-C: what was recorded is written, marked interrupted
     return perception_exit(result.summary, allow_perception_loss)
+
+
+def _run_length_s(session) -> float | None:
+    """The simulated length of a session's run, s (None when it cannot be told)."""
+    if session.duration_s:
+        return float(session.duration_s)
+    from ddouble.sim.scenario import ScenarioError, load_scenario
+
+    try:
+        return float(load_scenario(session.scenario, list(session.overrides)).duration_s)
+    except (ScenarioError, FileNotFoundError, ValueError):
+        return None
