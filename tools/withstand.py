@@ -26,6 +26,7 @@ from pathlib import Path
 
 from ddouble.control.controller import Controller, ControllerConfig
 from ddouble.control.support import SupportConfig
+from ddouble.runs.walk import FALL_HEIGHT_M, FALL_TILT_RAD
 from ddouble.sim.imperfections import Imperfections
 from ddouble.sim.scenario import build_scenario
 from ddouble.sim.simulated_a1 import SimConfig
@@ -67,28 +68,38 @@ def _sim(engine: str):
     return PyBulletA1
 
 
-def run_one(engine: str, depth_m: float, speed_m_s: float, reflex: bool) -> dict:
-    sc = build_scenario(pit_scenario(depth_m, speed_m_s))
-    sim = _sim(engine)(SimConfig(), sc.terrain, Imperfections.none())
+def _walk(sim, sc, reflex: bool, on_tick=None) -> tuple[Controller, float | None, float]:
+    """Walk ``sim`` through scenario ``sc`` with the support reflex on or off; return the
+    controller, the fall time (None: no fall, by ``ddouble walk``'s criterion) and the
+    trunk's final x, m.  ``on_tick(t, ctl, state)`` is called after each controller step."""
     ctl = Controller(ControllerConfig(support=SupportConfig(enabled=reflex)))
-    fell_s = None
-    first = None
     try:
         state = sim.reset()
         for k in range(round(sc.duration_s * RATE_HZ)):
             t = k / RATE_HZ
-            state_cmd = ctl.step(state, sc.command_at(t), t)
-            if first is None and ctl.support_reflex.phase != "idle":
-                first = t
-            state = sim.step(state_cmd)
+            joint_cmd = ctl.step(state, sc.command_at(t), t)
+            if on_tick is not None:
+                on_tick(t, ctl, state)
+            state = sim.step(joint_cmd)
             pos = sim.true_base_state().position_world_m
             tilt = max(abs(state.base_rpy_rad[0]), abs(state.base_rpy_rad[1]))
-            if pos[2] - sc.terrain.nominal_height(*pos[:2]) < 0.15 or tilt > 1.0:
-                fell_s = (k + 1) / RATE_HZ
-                break
-        x = float(sim.true_base_state().position_world_m[0])
+            if pos[2] - sc.terrain.nominal_height(*pos[:2]) < FALL_HEIGHT_M or tilt > FALL_TILT_RAD:
+                return ctl, (k + 1) / RATE_HZ, float(pos[0])
+        return ctl, None, float(sim.true_base_state().position_world_m[0])
     finally:
         sim.close()
+
+
+def run_one(engine: str, depth_m: float, speed_m_s: float, reflex: bool) -> dict:
+    sc = build_scenario(pit_scenario(depth_m, speed_m_s))
+    sim = _sim(engine)(SimConfig(), sc.terrain, Imperfections.none())
+    first: list[float] = []
+
+    def note_reflex(t, ctl, _state) -> None:
+        if not first and ctl.support_reflex.phase != "idle":
+            first.append(t)
+
+    ctl, fell_s, x = _walk(sim, sc, reflex, note_reflex)
     return {
         "engine": engine,
         "depth_m": depth_m,
@@ -98,7 +109,7 @@ def run_one(engine: str, depth_m: float, speed_m_s: float, reflex: bool) -> dict
         "fall_time_s": fell_s,
         "braces": ctl.support_reflex.braces,
         "losses": ctl.support_reflex.losses,
-        "first_reflex_s": first,
+        "first_reflex_s": first[0] if first else None,
         "final_x_m": x,
         "ended_before_pit": fell_s is None and x < PIT_CENTER_X_M - PIT_LENGTH_M / 2,
     }
@@ -112,34 +123,23 @@ def rigid_one(spec, reflex: bool) -> dict:
         sc.terrain,
         Imperfections(seed=spec.seed),
     )
-    ctl = Controller(ControllerConfig(support=SupportConfig(enabled=reflex)))
     touchdown, prev, felt, waits = [0.0] * 4, [True] * 4, [True] * 4, []
-    fell = False
-    try:
-        state = sim.reset()
-        for k in range(round(sc.duration_s * RATE_HZ)):
-            t = k / RATE_HZ
-            joint_cmd = ctl.step(state, sc.command_at(t), t)
-            planned, sensed = ctl.telemetry.phase.stance.tolist(), state.foot_contact.tolist()
-            for i in range(4):
-                if planned[i] and not prev[i]:
-                    touchdown[i], felt[i] = t, False
-                if sensed[i] and not felt[i]:
-                    felt[i] = True
-                    waits.append(t - touchdown[i])
-                prev[i] = planned[i]
-            state = sim.step(joint_cmd)
-            pos = sim.true_base_state().position_world_m
-            tilt = max(abs(state.base_rpy_rad[0]), abs(state.base_rpy_rad[1]))
-            if pos[2] - sc.terrain.nominal_height(*pos[:2]) < 0.15 or tilt > 1.0:
-                fell = True
-                break
-    finally:
-        sim.close()
+
+    def note_touchdowns(t, ctl, state) -> None:
+        planned, sensed = ctl.telemetry.phase.stance.tolist(), state.foot_contact.tolist()
+        for i in range(4):
+            if planned[i] and not prev[i]:
+                touchdown[i], felt[i] = t, False
+            if sensed[i] and not felt[i]:
+                felt[i] = True
+                waits.append(t - touchdown[i])
+            prev[i] = planned[i]
+
+    ctl, fell_s, _ = _walk(sim, sc, reflex, note_touchdowns)
     return {
         "trial": spec.trial_id,
         "support_reflex": reflex,
-        "fell": fell,
+        "fell": fell_s is not None,
         "braces": ctl.support_reflex.braces,
         "losses": ctl.support_reflex.losses,
         "max_touchdown_wait_ms": max(waits) * 1e3 if waits else None,
