@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from ddouble.io.config import check, positive
+from ddouble.io.config import positive, positive_int
 from ddouble.robot import a1_constants as a1
 from ddouble.robot.robots.a1 import A1
 from ddouble.robot.spec import RobotSpec
@@ -45,9 +45,7 @@ class VideoConfig:
     def __post_init__(self) -> None:
         positive(self, "fps")
         for name in ("width_px", "height_px", "max_frames"):
-            value = getattr(self, name)
-            ok = isinstance(value, int) and not isinstance(value, bool) and value > 0
-            check(ok, self, name, "a positive integer", value)
+            positive_int(self, name)
 
 
 def frame_rows(rows: Sequence[Mapping[str, Any]], fps: float) -> list[Mapping[str, Any]]:
