@@ -240,7 +240,11 @@ class Controller:
         self.estimator = StateEstimator(self.dt_s, cfg.estimator, foot_radius_m=robot.foot_radius_m)
         self.mpc = ConvexMPC(cfg.mpc)
         #: The MPC while the support-loss reflex holds the body (its own weights).
-        self.hold_mpc = ConvexMPC(replace(cfg.mpc, weights=cfg.support.hold_mpc_weights))
+        self.hold_mpc = (
+            ConvexMPC(replace(cfg.mpc, weights=cfg.support.hold_mpc_weights))
+            if cfg.support.enabled
+            else self.mpc
+        )
         self.contact = ContactLogic(cfg.contact)
         self.wbc = WholeBodyController(cfg.wbc)
         self.support_monitor = SupportMonitor(robot.n_legs, cfg.support)
@@ -497,7 +501,7 @@ class Controller:
         self._p_des = p_des
 
         # Lift-off bookkeeping for swing trajectories (not of the feet the reflex moves:
-        # it sends them back to their last lift-off points).
+        # it has its own trajectories for them).
         for i in range(self._n_legs):
             if prev_l[i] and not stance_l[i] and i not in moves:
                 self._liftoff[i] = feet[i]

@@ -18,9 +18,11 @@ simulator):
 **Reflex** (:class:`SupportReflex`), in phases:
 
 1. ``brace`` (a late foot) — the robot stops and stands on the feet it has: the feet in the
-   air are brought straight back down to where they were last felt on the ground (a little
-   behind it, away from an edge), the body is held over that support, and the late foot
-   keeps searching downwards, out of the contact schedule and out of the state estimate.
+   air land at once where they would stop the body (under their hips, ahead by the
+   capture-point offset), but no further in the direction of travel than the ground the
+   feet have stood on, less ``edge_margin_m``; the body is held over that support, and the
+   late foot keeps searching downwards, out of the contact schedule and out of the state
+   estimate.
    If it finds the ground within ``reach_m`` below where it was due, it was a step down:
    the robot walks on (back to ``idle``).
 2. ``catch`` — a foot lost (not found within reach, or its ground giving way): it is lifted
@@ -78,7 +80,7 @@ class SupportConfig:
             its support, whatever its depth, s.
         lost_collapsibility: Ĉ of a stance foot at or above which its ground is giving way
             (collapsible, not merely soft: the velocity reflex handles that at 0.2).
-        catch_swing_s: time for a foot in the air to get back down to its last support, s.
+        catch_swing_s: time for a foot in the air to land when the robot braces, s.
         retreat_swing_s: time for a lost foot to lift, move back to its last support and
             set down, s.
         retreat_clearance_m: height above its last support the lost foot is lifted to.
@@ -345,10 +347,13 @@ class SupportReflex:
         self._travel_world = (0.0, 0.0)
         self._due_s: dict[int, float] = {}
 
+    #: The phases in which the reflex, not the gait, decides where the feet go.
+    PHASES_ACTIVE = ("brace", "catch", "settle")
+
     @property
     def active(self) -> bool:
         """True while the reflex (not the gait) decides where the feet go."""
-        return self.phase in ("brace", "catch", "settle")
+        return self.phase in self.PHASES_ACTIVE
 
     def react(
         self,
@@ -432,8 +437,6 @@ class SupportReflex:
                 self.losses += 1
         if new_lost:
             self.phase, self.since_s = "catch", t_s
-
-    PHASES_ACTIVE = ("brace", "catch", "settle")
 
     def _start(self, t_s, vel_world_m_s, yaw_rad, feet_world_m, reports) -> None:
         vx, vy = vel_world_m_s
