@@ -509,9 +509,10 @@ def add_video_arg(parser: argparse.ArgumentParser) -> None:
     )
 
 
-def write_video(source, path: str, as_json: bool, title: str) -> None:
-    """Render ``source`` (a run folder, or a log table in memory) to the GIF ``path``, with
-    a progress bar (none with ``--json``); a failure is one line."""
+def write_video(source, path: str | None, as_json: bool, title: str, config=None) -> None:
+    """Render ``source`` (a run folder, or a log table in memory) to the GIF ``path``
+    (None: the run folder's ``run.gif``), with a progress bar (none with ``--json``) and a
+    :class:`~ddouble.report.video.VideoConfig`; a failure is one line."""
     from ddouble.io.progress import count_progress
     from ddouble.report.video import export_video, video_of_log
 
@@ -522,9 +523,11 @@ def write_video(source, path: str, as_json: bool, title: str) -> None:
 
         try:
             if isinstance(source, (str, Path)):
-                written = export_video(source, path, on_frame=progress)
+                written = export_video(source, path, config, on_frame=progress)
             else:
-                written = video_of_log(source, path, on_frame=progress, name="the run's log")
+                written = video_of_log(
+                    source, path, config, on_frame=progress, name="the run's log"
+                )
         except (FileNotFoundError, ValueError) as exc:
             raise CliError(exc, title) from None
     if not as_json:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from ddouble.cli._common import CliError
+from ddouble.cli._common import CliError, write_video
 
 NAME = "export"
 
@@ -49,19 +49,11 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _video(args: argparse.Namespace) -> int:
-    from ddouble.io.progress import count_progress
-    from ddouble.report.video import VideoConfig, export_video
+    from ddouble.report.video import VideoConfig
 
     try:
         config = VideoConfig(fps=args.fps)
     except ValueError as exc:
         raise CliError(f"--fps: {exc}") from None
-    with count_progress("rendering", False) as update:
-        try:
-            path = export_video(
-                args.video, args.out, config, on_frame=lambda k, n: update(k + 1, n, "frames")
-            )
-        except (FileNotFoundError, ValueError) as exc:
-            raise CliError(exc) from None
-    print(f"wrote {path}")
+    write_video(args.video, args.out, False, "ddouble export", config)
     return 0
