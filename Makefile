@@ -58,17 +58,20 @@ DATA_base      := data/randomized data/paper
 DATA_rigid     := data/randomized data/paper data/rigid
 DATA_dyn       := data/randomized data/paper data/randomized_dyn
 DATA_rigid_dyn := data/randomized data/paper data/rigid data/randomized_dyn
-GAP_RECIPES    := base rigid dyn rigid_dyn
+DATA_rigid_wide := data/randomized data/paper data/rigid data/rigid_wide
+GAP_RECIPES    := base rigid dyn rigid_dyn rigid_wide
 SHIPPED_RECIPE ?= rigid
 TRAIN_RECIPE := --epochs 24 --lr 1e-4 --seed 0 --patience 6 --threads 1 --loss l1 --json
 TRAIN_MIXED  := --data data/randomized data/paper --epochs 12 --lr 1e-4 --seed 0 --patience 3 --threads 1 --json
 TRAIN_SHIPPED := --data $(DATA_$(SHIPPED_RECIPE)) $(TRAIN_RECIPE)
 TRAIN_PAPER  := --data data/paper --epochs 20 --lr 1e-4 --seed 0 --threads 1 --json
 # Validation-only sets that choose between the recipes (seeds no training set uses).
-SELECT := data/select/randomized data/select/randomized_dyn data/select/rigid data/select/rigid_dyn
+SELECT := data/select/randomized data/select/randomized_dyn data/select/rigid data/select/rigid_dyn \
+          data/select/rigid_wide
 
 datasets: data/paper/manifest.json data/randomized/manifest.json \
-          data/rigid/manifest.json data/randomized_dyn/manifest.json
+          data/rigid/manifest.json data/randomized_dyn/manifest.json \
+          data/rigid_wide/manifest.json
 selection-sets: $(addsuffix /manifest.json,$(SELECT))
 
 # (re-run `ddouble collect` by hand to resume an interrupted collection)
@@ -81,6 +84,9 @@ data/randomized/manifest.json: | $(STAMP)
 data/rigid/manifest.json: | $(STAMP)
 	$(BIN)/ddouble collect --protocol rigid --trials $(RIGID_TRIALS) --seed 0 --out data/rigid --json
 
+data/rigid_wide/manifest.json: | $(STAMP)
+	$(BIN)/ddouble collect --protocol rigid_wide --trials $(RIGID_TRIALS) --seed 0 --out data/rigid_wide --json
+
 data/randomized_dyn/manifest.json: | $(STAMP)
 	$(BIN)/ddouble collect --protocol randomized --randomize-dynamics --trials $(DYN_TRIALS) --seed 1 --out data/randomized_dyn --json
 
@@ -92,8 +98,10 @@ data/select/rigid/manifest.json: | $(STAMP)
 	$(BIN)/ddouble collect --protocol rigid --trials 12 --seed 101 --out data/select/rigid --json
 data/select/rigid_dyn/manifest.json: | $(STAMP)
 	$(BIN)/ddouble collect --protocol rigid --randomize-dynamics --trials 8 --seed 102 --out data/select/rigid_dyn --json
+data/select/rigid_wide/manifest.json: | $(STAMP)
+	$(BIN)/ddouble collect --protocol rigid_wide --trials 12 --seed 103 --out data/select/rigid_wide --json
 
-model: datasets
+model: $(addsuffix /manifest.json,$(DATA_$(SHIPPED_RECIPE)))
 	$(BIN)/ddouble train --model $(SHIPPED) $(TRAIN_SHIPPED) --out models/default.safetensors
 	$(BIN)/ddouble evaluate --model models/default.safetensors --data data/paper --out models/eval/paper
 	$(BIN)/ddouble evaluate --model models/default.safetensors --data data/randomized --out models/eval/randomized

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import glob
 import json
+import math
 import os
 import signal
 import subprocess
@@ -17,7 +18,13 @@ from pathlib import Path
 import pyarrow as pa
 import pytest
 
-from ddouble.io.table_log import PARTIAL_LOG_NAME, PartialLogWriter, TableLog, read_log
+from ddouble.io.table_log import (
+    PARTIAL_LOG_NAME,
+    PartialLogWriter,
+    TableLog,
+    read_log,
+    remove_partial_log,
+)
 from ddouble.report.foxglove_io import log_path
 from ddouble.runs.session import SessionConfig, run_session
 
@@ -98,6 +105,29 @@ def test_a_truncated_partial_log_reads_up_to_its_last_complete_batch(tmp_path: P
     assert whole.num_rows == 9
     path.write_bytes(path.read_bytes()[: size - 10])  # the second batch half written
     assert read_log(path).column("step").to_pylist() == list(range(5))
+
+
+def test_a_partial_log_keeps_the_estimates_and_events_that_arrived_apart_from_its_rows(
+    tmp_path: Path,
+) -> None:
+    path = tmp_path / PARTIAL_LOG_NAME
+    writer = PartialLogWriter(path, every_s=3600.0)
+    for row in rows(4):
+        writer.append(row)
+    writer.add_columns(1, {"c_hat_FR": 0.25, "estimate_latency_ms": 12.0})
+    writer.add_columns(3, {"c_hat_FR": float("nan"), "estimate_latency_ms": 9.0})
+    writer.add_event((2, 123.5, "double left"))
+    writer.flush()  # never closed, as SIGKILL leaves it
+    side = path.with_suffix(".jsonl")
+    side.write_text(side.read_text() + '{"step": 2, "colu')  # a line cut short by the kill
+    table = read_log(path)
+    c_hat = table.column("c_hat_FR").to_pylist()
+    assert c_hat[1] == 0.25 and all(math.isnan(v) for v in (c_hat[0], c_hat[2], c_hat[3]))
+    assert table.column("estimate_latency_ms").to_pylist()[3] == 9.0
+    assert json.loads(table.schema.metadata[b"events"]) == [[2, 123.5, "double left"]]
+    # Once log.parquet is written, both files go.
+    remove_partial_log(tmp_path)
+    assert not path.exists() and not side.exists()
 
 
 def test_a_partial_log_casts_later_batches_to_the_first_batchs_types(tmp_path: Path) -> None:

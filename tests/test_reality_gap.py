@@ -16,6 +16,7 @@ from ddouble.data.datasets import trial_hash
 from ddouble.data.protocols import (
     DYNAMICS_RANGES,
     TRAIN_RIGID_RANGES,
+    TRAIN_RIGID_WIDE_RANGES,
     make_protocol,
     randomize_dynamics,
 )
@@ -29,32 +30,47 @@ from ddouble.sim.pybullet_world import PyBulletA1, SimConfig
 from ddouble.sim.terrain import ideal_terrain
 
 
-def test_the_rigid_protocol_is_reproducible_unmapped_and_within_its_own_ranges() -> None:
-    a, b = make_protocol("rigid", 40, seed=3), make_protocol("rigid", 40, seed=3)
+@pytest.mark.parametrize(
+    ("name", "ranges"), [("rigid", TRAIN_RIGID_RANGES), ("rigid_wide", TRAIN_RIGID_WIDE_RANGES)]
+)
+def test_each_rigid_protocol_is_reproducible_unmapped_and_within_its_own_ranges(
+    name: str, ranges: dict[str, tuple[float, float]]
+) -> None:
+    a, b = make_protocol(name, 40, seed=3), make_protocol(name, 40, seed=3)
     assert [t.to_dict() for t in a] == [t.to_dict() for t in b]
     assert [trial_hash(t.to_dict()) for t in a] != [
-        trial_hash(t.to_dict()) for t in make_protocol("rigid", 40, seed=4)
+        trial_hash(t.to_dict()) for t in make_protocol(name, 40, seed=4)
     ]
     assert {t.family for t in a} == {"step_up", "step_down", "slope", "stairs", "rough"}
     for t in a:
-        assert t.kind == "rigid" and t.protocol == "rigid"
+        assert t.kind == "rigid" and t.protocol == name
         terrain = t.build().terrain
         # The double walks on flat ground over all of it: its contact differs.
         assert terrain.elements and not ideal_terrain(terrain).elements
         for e in t.scenario["terrain"]["elements"]:
             if t.family in ("step_up", "step_down"):
-                lo, hi = TRAIN_RIGID_RANGES["step_height_m"]
+                lo, hi = ranges["step_height_m"]
                 assert lo <= e["size_m"][2] <= hi
             elif t.family == "slope":
-                lo, hi = TRAIN_RIGID_RANGES["slope_deg"]
+                lo, hi = ranges["slope_deg"]
                 assert lo <= e["angle_deg"] <= hi
             elif t.family == "rough":
-                lo, hi = TRAIN_RIGID_RANGES["rough_height_m"]
+                lo, hi = ranges["rough_height_m"]
                 assert lo <= e["size_m"][2] <= hi
-    # Its ranges stop short of the benchmark's upper ends: the benchmark extrapolates there.
-    for key, (_, hi) in TRAIN_RIGID_RANGES.items():
-        if key in ("step_height_m", "slope_deg", "stair_riser_m", "rough_height_m"):
-            assert hi < B.RIGID_RANGES[key][1]
+    sizes = ("step_height_m", "slope_deg", "stair_riser_m", "rough_height_m")
+    if name == "rigid":
+        # Its ranges stop short of the benchmark's upper ends: the benchmark extrapolates.
+        assert all(ranges[k][1] < B.RIGID_RANGES[k][1] for k in sizes)
+    else:
+        # The wide protocol covers the specified range; no trial shares a benchmark hash.
+        assert all(ranges[k][1] >= B.RIGID_RANGES[k][1] for k in sizes)
+        bench = {h for hs in B.suite_trial_hashes().values() for h in hs}
+        assert bench.isdisjoint(trial_hash(t.to_dict()) for t in a)
+    # The two protocols never draw the same trial.
+    other = "rigid_wide" if name == "rigid" else "rigid"
+    assert {trial_hash(t.to_dict()) for t in a}.isdisjoint(
+        trial_hash(t.to_dict()) for t in make_protocol(other, 40, seed=3)
+    )
 
 
 def test_randomized_dynamics_are_reproducible_valid_and_change_the_trial_hash() -> None:

@@ -37,15 +37,45 @@ def test_a_walk_log_becomes_an_animated_gif_of_its_robot(tmp_path: Path, capsys)
         assert gif.size == (VideoConfig().width_px, VideoConfig().height_px)  # one robot
 
 
-def test_a_video_of_a_missing_log_or_to_a_non_gif_file_fails_in_one_line(tmp_path: Path, capsys):
+def test_a_video_of_a_missing_log_or_to_an_unknown_format_fails_in_one_line(tmp_path: Path, capsys):
     assert main(["export", "--video", str(tmp_path / "nowhere")]) == 2
     assert "nowhere" in capsys.readouterr().err
     walk = tmp_path / "walk"
     assert main(["walk", "--duration", "0.1", "--out", str(walk)]) == 0
     capsys.readouterr()
-    assert main(["export", "--video", str(walk), "--out", str(tmp_path / "x.mp4")]) == 2
+    assert main(["export", "--video", str(walk), "--out", str(tmp_path / "x.avi")]) == 2
     err = capsys.readouterr().err
-    assert "GIF" in err and "Traceback" not in err
+    assert "*.gif or *.mp4" in err and "Traceback" not in err
+
+
+def test_mp4_without_pyav_says_how_to_get_it(monkeypatch, tmp_path: Path):
+    import importlib.util
+
+    from ddouble.report.video import check_video_path
+
+    real = importlib.util.find_spec
+    monkeypatch.setattr(
+        importlib.util, "find_spec", lambda name, *a: None if name == "av" else real(name, *a)
+    )
+    with pytest.raises(ValueError, match=r"ddouble\[video\]"):
+        check_video_path(tmp_path / "x.mp4")
+    assert check_video_path(tmp_path / "x.gif").suffix == ".gif"
+
+
+def test_a_walk_log_becomes_an_mp4_the_same_byte_for_byte_each_time(tmp_path: Path):
+    av = pytest.importorskip("av")
+    walk = tmp_path / "walk"
+    assert main(["walk", "--scenario", "semi_fr", "--duration", "0.4", "--out", str(walk)]) == 0
+    first, second = tmp_path / "a.mp4", tmp_path / "b.mp4"
+    for out in (first, second):
+        assert main(["export", "--video", str(walk), "--out", str(out), "--fps", "10"]) == 0
+    assert first.read_bytes() == second.read_bytes()
+    with av.open(str(first)) as container:
+        stream = container.streams.video[0]
+        assert stream.codec_context.name == "h264"
+        frames = list(container.decode(stream))
+    assert len(frames) == 4  # as the GIF: frames at 0, 0.1, 0.2, 0.3 s
+    assert (frames[0].width, frames[0].height) == (VideoConfig().width_px, VideoConfig().height_px)
 
 
 def test_walk_video_renders_the_walk_just_run_without_an_out_folder(tmp_path: Path, capsys):

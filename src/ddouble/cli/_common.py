@@ -491,26 +491,32 @@ def token_from_args(args: argparse.Namespace) -> str:
         raise CliError(exc) from None
 
 
-def gif_file(text: str) -> str:
-    """argparse type of ``--video``: a ``.gif`` path."""
-    if not text.lower().endswith(".gif"):
-        raise argparse.ArgumentTypeError(f"{text}: it writes an animated GIF, name it *.gif")
+def video_file(text: str) -> str:
+    """argparse type of ``--video``: a ``.gif`` or ``.mp4`` path (MP4 only with PyAV)."""
+    from ddouble.report.video import check_video_path
+
+    try:
+        check_video_path(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
     return text
 
 
 def add_video_arg(parser: argparse.ArgumentParser) -> None:
-    """``--video FILE.gif``: render the run after it ends (see ``ddouble export --video``)."""
+    """``--video FILE.gif|FILE.mp4``: render the run after it ends (see ``ddouble export
+    --video``)."""
     parser.add_argument(
         "--video",
-        type=gif_file,
-        metavar="FILE.gif",
-        help="after the run, render it as an animated GIF (10 frames per simulated second; "
-        "a run: the real robot and its double side by side, with C per foot)",
+        type=video_file,
+        metavar="FILE.gif|FILE.mp4",
+        help="after the run, render it as an animated GIF or an H.264 MP4 (10 frames per "
+        "simulated second; a run: the real robot and its double side by side, with C per "
+        "foot; MP4 needs the video extra)",
     )
 
 
 def write_video(source, path: str | None, as_json: bool, title: str, config=None) -> None:
-    """Render ``source`` (a run folder, or a log table in memory) to the GIF ``path``
+    """Render ``source`` (a run folder, or a log table in memory) to the video ``path``
     (None: the run folder's ``run.gif``), with a progress bar (none with ``--json``) and a
     :class:`~ddouble.report.video.VideoConfig`; a failure is one line."""
     from ddouble.io.progress import count_progress

@@ -11,7 +11,7 @@ NAME = "export"
 
 def add_parser(sub) -> argparse.ArgumentParser:
     export = sub.add_parser(
-        NAME, help="write a recorded run for other tools (Foxglove MCAP) or as a video (GIF)"
+        NAME, help="write a recorded run for other tools (Foxglove MCAP) or as a video (GIF, MP4)"
     )
     what = export.add_mutually_exclusive_group(required=True)
     what.add_argument(
@@ -23,8 +23,9 @@ def add_parser(sub) -> argparse.ArgumentParser:
     what.add_argument(
         "--video",
         metavar="RUN_DIR",
-        help="the same, rendered as an animated GIF: the real robot and its double side by "
-        "side (a walk: its one robot), with the time, the command source and C per foot",
+        help="the same, rendered as a video (an animated GIF, or an H.264 MP4 with --out "
+        "FILE.mp4 and the video extra): the real robot and its double side by side (a walk: "
+        "its one robot), with the time, the command source and C per foot",
     )
     export.add_argument(
         "--out", metavar="FILE", help="output file (default RUN_DIR/run.mcap or RUN_DIR/run.gif)"

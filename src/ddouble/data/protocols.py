@@ -15,6 +15,10 @@
   and platforms (up and down), hills, stairs and rough ground
   (:func:`ddouble.data.layouts.rigid_trial`), sizes from :data:`TRAIN_RIGID_RANGES`, which
   stop short of the benchmark's upper ends (its 10 cm steps and 12° hills are beyond them).
+* ``rigid_wide`` — the same negatives over the whole rigid operating range the robot is
+  specified for (:data:`TRAIN_RIGID_WIDE_RANGES`: steps up to 11 cm, hills to 13°, risers to
+  8 cm, rough ground to 4.5 cm), forward only (the trot falls sideways onto 9 cm steps; the
+  ``rigid`` protocol keeps the sideways ones), from its own random stream.
 
 Any training protocol can also randomize the real robot's dynamics per trial
 (:func:`randomize_dynamics`, ``ddouble collect --randomize-dynamics``): payload, foot
@@ -62,6 +66,16 @@ TRAIN_RIGID_RANGES = {
     "rough_height_m": (0.005, 0.03),
     "turn_rate_rad_s": (0.2, 0.6),
 }
+#: Sizes of the ``rigid_wide`` protocol: the rigid operating range the robot is specified
+#: for (steps 3–10 cm, slopes 3–12°, stairs, rough ground), with a margin on each side.
+TRAIN_RIGID_WIDE_RANGES = {
+    "step_height_m": (0.03, 0.11),
+    "slope_deg": (3.0, 13.0),
+    "stair_riser_m": (0.03, 0.08),
+    "stair_tread_m": (0.28, 0.42),
+    "rough_height_m": (0.01, 0.045),
+    "turn_rate_rad_s": (0.2, 0.6),
+}
 #: The ``rigid`` protocol's families: (family, how, weight).
 _RIGID_MIX = (
     ("step_up", "forward", 0.2),
@@ -72,6 +86,20 @@ _RIGID_MIX = (
     ("rough", "forward", 0.1),
     ("rough", "turning", 0.05),
 )
+#: The ``rigid_wide`` protocol's families (forward and turning only).
+_RIGID_WIDE_MIX = (
+    ("step_up", "forward", 0.25),
+    ("step_down", "forward", 0.2),
+    ("slope", "forward", 0.25),
+    ("stairs", "forward", 0.15),
+    ("rough", "forward", 0.1),
+    ("rough", "turning", 0.05),
+)
+#: Each rigid protocol: (trial id prefix, sizes, family mix, random-stream salt).
+_RIGID_PROTOCOLS = {
+    "rigid": ("rigid", TRAIN_RIGID_RANGES, _RIGID_MIX, 0x71),
+    "rigid_wide": ("rigidw", TRAIN_RIGID_WIDE_RANGES, _RIGID_WIDE_MIX, 0x72),
+}
 
 #: Per-trial dynamics of the simulated real robot (:func:`randomize_dynamics`): fields of
 #: :class:`~ddouble.sim.imperfections.Imperfections` and their (low, high) ranges;
@@ -420,31 +448,33 @@ def randomized_protocol(n_trials: int, seed: int = 0) -> list[TrialSpec]:
     return trials
 
 
-def rigid_protocol(n_trials: int, seed: int = 0) -> list[TrialSpec]:
-    """``n_trials`` unmapped rigid negatives (see the module docstring), reproducible for
-    ``seed``; each family's sizes are stratified over its trials."""
-    assert set(TRAIN_RIGID_RANGES) == set(RIGID_RANGE_KEYS)
-    rng = np.random.default_rng(np.random.SeedSequence([seed, 0x71]))
-    weights = np.array([w for *_, w in _RIGID_MIX])
-    picks = rng.choice(len(_RIGID_MIX), size=n_trials, p=weights / weights.sum())
-    counts = {i: int(np.sum(picks == i)) for i in range(len(_RIGID_MIX))}
-    seen = dict.fromkeys(range(len(_RIGID_MIX)), 0)
+def rigid_protocol(n_trials: int, seed: int = 0, *, name: str = "rigid") -> list[TrialSpec]:
+    """``n_trials`` unmapped rigid negatives of protocol ``name`` (``rigid`` or
+    ``rigid_wide``, see the module docstring), reproducible for ``seed``; each family's
+    sizes are stratified over its trials."""
+    prefix, ranges, mix, salt = _RIGID_PROTOCOLS[name]
+    assert set(ranges) == set(RIGID_RANGE_KEYS)
+    rng = np.random.default_rng(np.random.SeedSequence([seed, salt]))
+    weights = np.array([w for *_, w in mix])
+    picks = rng.choice(len(mix), size=n_trials, p=weights / weights.sum())
+    counts = {i: int(np.sum(picks == i)) for i in range(len(mix))}
+    seen = dict.fromkeys(range(len(mix)), 0)
     trials = []
     for i, pick in enumerate(picks.tolist()):
-        family, how, _ = _RIGID_MIX[pick]
+        family, how, _ = mix[pick]
         stratum = seen[pick]
         seen[pick] += 1
         trials.append(
             rigid_trial(
-                f"rigid_{i:05d}_{family}",
-                "rigid",
+                f"{prefix}_{i:05d}_{family}",
+                name,
                 family,
                 how,
                 stratum=stratum,
                 strata=counts[pick],
                 seed=int(rng.integers(0, 2**31 - 1)),
                 rng=rng,
-                ranges=TRAIN_RIGID_RANGES,
+                ranges=ranges,
             )
         )
     return trials
@@ -501,7 +531,8 @@ def make_protocol(
     name: str, n_trials: int | None = None, seed: int = 0, *, dynamics: bool = False
 ) -> list[TrialSpec]:
     """Trials of a named protocol (``paper``: 40; ``randomized``: ``n_trials``, default 200;
-    ``rigid``: ``n_trials``, default 60), with randomized dynamics when ``dynamics``.
+    ``rigid`` and ``rigid_wide``: ``n_trials``, default 60), with randomized dynamics when
+    ``dynamics``.
 
     These are the training protocols: the held-out benchmark's names and seeds
     (:mod:`ddouble.data.benchmark_suite`) are refused here.
@@ -520,8 +551,8 @@ def make_protocol(
         trials = trials[:n_trials] if n_trials else trials
     elif name == "randomized":
         trials = randomized_protocol(n_trials or 200, seed)
-    elif name == "rigid":
-        trials = rigid_protocol(n_trials or 60, seed)
+    elif name in _RIGID_PROTOCOLS:
+        trials = rigid_protocol(n_trials or 60, seed, name=name)
     else:
         raise ValueError(f"unknown protocol {name!r} ({', '.join(TRAINING_PROTOCOLS)})")
     return randomize_dynamics(trials, seed) if dynamics else trials

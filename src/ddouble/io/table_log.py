@@ -3,11 +3,17 @@
 A run with a folder also streams its rows, as they come, to ``log.partial.arrows``
 (:class:`PartialLogWriter`): an Arrow IPC *stream*, one record batch a second, readable up
 to its last complete batch even when the run was killed (a Parquet file without its footer
-is not).  :func:`read_log` reads either form.
+is not).  Beside it, ``log.partial.jsonl`` holds what arrives apart from the rows — the
+estimates (columns keyed by the step they estimate) and the sync events — one JSON line
+each, flushed with every batch.  :func:`read_log` reads either form; for a partial log it
+merges the estimates into their rows and puts the events in the schema metadata, as
+``log.parquet`` has them.
 """
 
 from __future__ import annotations
 
+import json
+import math
 import time
 import warnings
 from pathlib import Path
@@ -87,6 +93,19 @@ class TableLog:
 PARTIAL_LOG_NAME = "log.partial.arrows"
 
 
+def partial_side_path(path: str | Path) -> Path:
+    """The side file of a partial log: its estimates and events (JSON lines)."""
+    return Path(path).with_suffix(".jsonl")
+
+
+def remove_partial_log(folder: str | Path) -> None:
+    """Remove a run folder's partial log and its side file (once ``log.parquet`` holds
+    everything they did)."""
+    partial = Path(folder) / PARTIAL_LOG_NAME
+    partial.unlink(missing_ok=True)
+    partial_side_path(partial).unlink(missing_ok=True)
+
+
 class PartialLogWriter:
     """Appends log rows to an Arrow IPC stream, one record batch every ``every_s`` (wall).
 
@@ -106,11 +125,24 @@ class PartialLogWriter:
         self._schema: pa.Schema | None = None
         self._last_flush = time.monotonic()
         self._broken = False
+        self._side_pending: list[str] = []
+        self._side: Any = None
 
     def append(self, row: dict[str, Any]) -> None:
         if not self._broken:
             self._pending.append(row)
             self.maybe_flush()
+
+    def add_columns(self, step: int, values: dict[str, float]) -> None:
+        """Columns for the row of ``step`` that arrive after it (an estimate): merged into
+        that row when the partial log is read.  Non-finite values are written as null."""
+        clean = {k: (float(v) if math.isfinite(float(v)) else None) for k, v in values.items()}
+        self._side_pending.append(json.dumps({"step": int(step), "columns": clean}))
+
+    def add_event(self, event: tuple[int, float, str]) -> None:
+        """A sync event ``(step, wall time s, text)``, as ``log.parquet``'s metadata keeps it."""
+        step, wall_s, text = event
+        self._side_pending.append(json.dumps({"event": [int(step), float(wall_s), str(text)]}))
 
     def maybe_flush(self) -> None:
         """Write the pending rows if ``every_s`` has passed since the last batch."""
@@ -119,6 +151,7 @@ class PartialLogWriter:
 
     def flush(self) -> None:
         self._last_flush = time.monotonic()
+        self._flush_side()
         if not self._pending or self._broken:
             return
         rows, self._pending = self._pending, []
@@ -141,10 +174,30 @@ class PartialLogWriter:
             self._broken = True
             warnings.warn(f"stopped streaming the log to {self.path}: {exc}", stacklevel=1)
 
+    def _flush_side(self) -> None:
+        if not self._side_pending:
+            return
+        lines, self._side_pending = self._side_pending, []
+        try:
+            if self._side is None:
+                self.path.parent.mkdir(parents=True, exist_ok=True)
+                self._side = open(partial_side_path(self.path), "w", encoding="utf-8")
+            self._side.write("".join(line + "\n" for line in lines))
+            self._side.flush()
+        except OSError as exc:
+            warnings.warn(f"stopped writing {partial_side_path(self.path)}: {exc}", stacklevel=1)
+            self._side_pending = []
+
     def close(self) -> None:
-        """Write the last rows and end the stream (the file stays: the caller removes it
+        """Write the last rows and end the stream (the files stay: the caller removes them
         once ``log.parquet`` is written)."""
         self.flush()
+        if self._side is not None:
+            try:
+                self._side.close()
+            except OSError:
+                pass
+            self._side = None
         if self._writer is not None:
             try:
                 self._writer.close()
@@ -154,8 +207,50 @@ class PartialLogWriter:
             self._writer = None
 
 
+def read_partial_side(path: str | Path) -> tuple[dict[int, dict[str, Any]], list[list[Any]]]:
+    """The side file of partial log ``path``: ``({step: columns}, [[step, wall_s, text]])``
+    (empty when there is none; a line cut short by a kill is skipped)."""
+    columns: dict[int, dict[str, Any]] = {}
+    events: list[list[Any]] = []
+    side = partial_side_path(path)
+    if not side.is_file():
+        return columns, events
+    with open(side, encoding="utf-8", errors="replace") as f:
+        for line in f:
+            try:
+                item = json.loads(line)
+            except ValueError:
+                continue
+            if not isinstance(item, dict):
+                continue
+            if isinstance(item.get("columns"), dict) and isinstance(item.get("step"), int):
+                columns[item["step"]] = item["columns"]
+            elif isinstance(item.get("event"), list) and len(item["event"]) == 3:
+                events.append(item["event"])
+    return columns, events
+
+
+def _merge_side(table: pa.Table, path: str | Path) -> pa.Table:
+    columns, events = read_partial_side(path)
+    if columns and "step" in table.column_names:
+        steps = table.column("step").to_pylist()
+        names = list(dict.fromkeys(k for cols in columns.values() for k in cols))
+        for name in names:
+            if name in table.column_names:
+                continue
+            values = [
+                v if (v := columns.get(int(s), {}).get(name)) is not None else np.nan for s in steps
+            ]
+            table = table.append_column(name, pa.array(values, pa.float64()))
+    if events:
+        meta = {**(table.schema.metadata or {}), b"events": json.dumps(events).encode()}
+        table = table.replace_schema_metadata(meta)
+    return table
+
+
 def read_partial_log(path: str | Path) -> pa.Table:
-    """The complete record batches of a (possibly truncated) partial log."""
+    """The complete record batches of a (possibly truncated) partial log, with the
+    estimates of its side file merged into their rows and its events in the metadata."""
     batches = []
     with open(path, "rb") as f:
         try:
@@ -170,7 +265,7 @@ def read_partial_log(path: str | Path) -> pa.Table:
                 break
             except (pa.ArrowInvalid, OSError):
                 break  # the batch the run was writing when it died
-    return pa.Table.from_batches(batches, schema=schema)
+    return _merge_side(pa.Table.from_batches(batches, schema=schema), path)
 
 
 def read_log(path: str | Path) -> pa.Table:

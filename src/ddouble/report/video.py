@@ -3,7 +3,8 @@
 Nothing is recorded while the robot runs: the log already holds, at 50 Hz, each robot's
 trunk pose (ground truth) and joint angles.  :func:`render_video` rebuilds each side's
 world (the real robot's terrain; the double's ideal, rigid one), poses the robot as the
-log says, frame by frame, and writes an animated GIF.  A run's video shows the real robot
+log says, frame by frame, and writes an animated GIF (Pillow) or an H.264 MP4 (PyAV, the
+``video`` extra: smaller, and what slides and papers take).  A run's video shows the real robot
 and its double side by side; a ``ddouble walk`` log shows its one robot.  Over each
 picture: the simulated time, the command's source (``REFLEX`` in red when the reflex
 drives), and per foot Ĉ (when the run had an estimator) and C_gt.
@@ -25,6 +26,24 @@ from ddouble.robot.spec import RobotSpec
 
 #: Command sources of the log's ``cmd_source`` column (see ``ddouble.sync.protocol``).
 _REFLEX_NAME = "reflex"
+#: The video formats, by file suffix.
+VIDEO_SUFFIXES = (".gif", ".mp4")
+MP4_HINT = "writing MP4 needs PyAV: pip install 'ddouble[video]' (or name the file *.gif)"
+
+
+def check_video_path(path: str | Path) -> Path:
+    """``path`` if it names a video this module writes (``.gif``; ``.mp4`` with PyAV
+    installed); otherwise a ``ValueError`` that says what to do."""
+    path = Path(path)
+    suffix = path.suffix.lower()
+    if suffix not in VIDEO_SUFFIXES:
+        raise ValueError(f"--video writes *.gif or *.mp4, not {path.name}")
+    if suffix == ".mp4":
+        import importlib.util
+
+        if importlib.util.find_spec("av") is None:
+            raise ValueError(MP4_HINT)
+    return path
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -129,24 +148,23 @@ def render_video(
     robot: RobotSpec = A1,
     on_frame: Callable[[int, int], None] | None = None,
 ) -> Path:
-    """Write the GIF of ``rows`` (run-log rows: ``real_*`` / ``double_*`` columns) to ``out``.
+    """Write the video of ``rows`` (run-log rows: ``real_*`` / ``double_*`` columns) to
+    ``out``: an animated GIF or an H.264 MP4, by its suffix.
 
     Args:
         rows: the log's rows.
-        out: the ``.gif`` file (its folder is created).
+        out: the ``.gif`` or ``.mp4`` file (its folder is created).
         terrains: side (``real``, ``double``) → its terrain; the sides drawn, left to right.
         config: frame rate and size.
         robot: the robot drawn.
         on_frame: called with (frame index, frame count) before each frame (progress).
 
     Raises:
-        ValueError: no rows, a side without trunk poses in the log, too many frames, or an
-            output that is not a ``.gif``.
+        ValueError: no rows, a side without trunk poses in the log, too many frames, an
+            output that is neither ``.gif`` nor ``.mp4``, or MP4 without PyAV.
     """
     cfg = config or VideoConfig()
-    out = Path(out)
-    if out.suffix.lower() != ".gif":
-        raise ValueError(f"--video writes an animated GIF: name the file *.gif, not {out.name}")
+    out = check_video_path(out)
     frames = frame_rows(rows, cfg.fps)
     if not frames:
         raise ValueError("the log has no rows: nothing to film")
@@ -178,11 +196,49 @@ def render_video(
         for world in worlds.values():
             world.close()
     out.parent.mkdir(parents=True, exist_ok=True)
-    duration_ms = round(1000.0 / cfg.fps)
-    pictures[0].save(
-        out, save_all=True, append_images=pictures[1:], duration=duration_ms, loop=0, optimize=False
-    )
+    if out.suffix.lower() == ".mp4":
+        write_mp4(pictures, out, cfg.fps)
+    else:
+        duration_ms = round(1000.0 / cfg.fps)
+        pictures[0].save(
+            out,
+            save_all=True,
+            append_images=pictures[1:],
+            duration=duration_ms,
+            loop=0,
+            optimize=False,
+        )
     return out
+
+
+def write_mp4(pictures: Sequence[Any], out: Path, fps: float) -> None:
+    """Encode PIL pictures (all one size) as H.264 in an MP4 at ``fps``, byte for byte the
+    same for the same pictures (one encoder thread, no creation time).  Odd sizes are
+    padded by one pixel (4:2:0 needs even ones)."""
+    from fractions import Fraction
+
+    import av
+    from PIL import Image
+
+    width, height = pictures[0].size
+    even = (width + width % 2, height + height % 2)
+    with av.open(str(out), mode="w", format="mp4") as container:
+        stream = container.add_stream(
+            "libx264", rate=Fraction(fps).limit_denominator(1000), options={"crf": "23"}
+        )
+        stream.width, stream.height = even
+        stream.pix_fmt = "yuv420p"
+        stream.codec_context.thread_count = 1
+        for picture in pictures:
+            if picture.size != even:
+                padded = Image.new("RGB", even)
+                padded.paste(picture, (0, 0))
+                picture = padded
+            frame = av.VideoFrame.from_image(picture)
+            for packet in stream.encode(frame):
+                container.mux(packet)
+        for packet in stream.encode():
+            container.mux(packet)
 
 
 def export_video(
@@ -192,11 +248,11 @@ def export_video(
     on_frame: Callable[[int, int], None] | None = None,
 ) -> Path:
     """Render a recorded run (the real robot and its double side by side) or a ``ddouble
-    walk`` log (its one robot) as an animated GIF; return its path.
+    walk`` log (its one robot) as an animated GIF or an MP4; return its path.
 
     Args:
         run: a run folder, a walk's ``--out`` folder, or the log file itself.
-        out: the GIF (default: ``run.gif`` next to the log).
+        out: the ``.gif`` or ``.mp4`` (default: ``run.gif`` next to the log).
         config: frame rate and size.
         on_frame: progress callback, see :func:`render_video`.
 

@@ -507,7 +507,7 @@ def write_run_folder(result: PerceiveResult, cfg: PerceiveConfig, out) -> list:
     import json
     from pathlib import Path
 
-    from ddouble.io.table_log import PARTIAL_LOG_NAME
+    from ddouble.io.table_log import remove_partial_log
     from ddouble.report.html import check_card, glossary, image_tag, summary_table, write_report
     from ddouble.report.perception_plots import plot_perception
     from ddouble.report.run_plots import plot_run
@@ -524,7 +524,7 @@ def write_run_folder(result: PerceiveResult, cfg: PerceiveConfig, out) -> list:
             },
         )
     ]
-    (out / PARTIAL_LOG_NAME).unlink(missing_ok=True)  # log.parquet holds all its rows
+    remove_partial_log(out)  # log.parquet holds all its rows
     sc = cfg.session
     vx = script_vx(log, sc.scenario, list(sc.overrides))
     percep = plot_perception(log, out, cfg.threshold, vx)

@@ -117,10 +117,10 @@ def _summary(log, events, session: SessionConfig, lockstep: bool, anchor: dict) 
 
 def write_run_folder(result: RunResult, out: Path) -> None:
     """The log (with the sync events) and the plots of a run, into ``out``."""
-    from ddouble.io.table_log import PARTIAL_LOG_NAME
+    from ddouble.io.table_log import remove_partial_log
     from ddouble.report.run_plots import plot_run
 
     meta = {"events": json.dumps(result.events), "summary": json.dumps(result.summary, default=str)}
     result.log.write(out / "log.parquet", meta)
-    (out / PARTIAL_LOG_NAME).unlink(missing_ok=True)  # log.parquet holds all its rows
+    remove_partial_log(out)  # log.parquet holds all its rows
     plot_run(result.log, out)

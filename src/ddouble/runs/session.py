@@ -208,6 +208,18 @@ def _child(config: ChildConfig, path: Path) -> list[str]:
     return [sys.executable, "-m", "ddouble.cli", "child", str(path)]
 
 
+#: The columns an estimate adds to the row of the step it estimates.
+ESTIMATE_COLUMNS = (*(f"c_hat_{leg}" for leg in a1.LEGS), "estimate_latency_ms")
+
+
+def estimate_columns(est: P.Estimate) -> dict[str, float]:
+    """An estimate as the log's columns (:data:`ESTIMATE_COLUMNS`): Ĉ per foot and the
+    estimator's latency in ms."""
+    out = {f"c_hat_{leg}": float(est.c_hat[i]) for i, leg in enumerate(a1.LEGS)}
+    out["estimate_latency_ms"] = est.latency_s * 1e3
+    return out
+
+
 class Recorder(threading.Thread):
     """Observer thread turning published pairs into log rows.
 
@@ -280,9 +292,13 @@ class Recorder(threading.Thread):
             elif isinstance(msg, P.Estimate):
                 self.estimates[msg.step] = msg
                 self.latest_estimate = msg
+                if self.partial is not None:
+                    self.partial.add_columns(msg.step, estimate_columns(msg))
                 self._notify("on_estimate", msg)
             elif isinstance(msg, P.Event):
                 self.events.append((msg.step, time.monotonic(), msg.text))
+                if self.partial is not None:
+                    self.partial.add_event(self.events[-1])
             elif isinstance(msg, P.Bye):
                 return
 
@@ -302,16 +318,12 @@ class Recorder(threading.Thread):
         estimator ran: without one the log keeps the one row format of lockstep runs)."""
         if not len(self.log) or not self.estimates:
             return
-        steps = self.log.column("step")
-        for i, leg in enumerate(a1.LEGS):
+        per_step = {step: estimate_columns(e) for step, e in self.estimates.items()}
+        steps = [int(s) for s in self.log.column("step")]
+        for name in ESTIMATE_COLUMNS:
             self.log.add_column(
-                f"c_hat_{leg}",
-                [float(e.c_hat[i]) if (e := self.estimates.get(int(s))) else np.nan for s in steps],
+                name, [c[name] if (c := per_step.get(s)) else np.nan for s in steps]
             )
-        self.log.add_column(
-            "estimate_latency_ms",
-            [e.latency_s * 1e3 if (e := self.estimates.get(int(s))) else np.nan for s in steps],
-        )
 
     def progress(self) -> dict[str, Any]:
         """What a live view shows: simulated time, pairs, latest Ĉ, command source, lag."""
