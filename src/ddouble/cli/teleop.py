@@ -1,4 +1,5 @@
-"""``ddouble teleop``: drive the real robot from the keyboard (the multiplexer's operator)."""
+"""``ddouble teleop``: drive the real robot from the keyboard or a gamepad (the
+multiplexer's operator)."""
 
 from __future__ import annotations
 
@@ -13,10 +14,13 @@ NAME = "teleop"
 def add_parser(sub) -> argparse.ArgumentParser:
     tel = sub.add_parser(
         NAME,
-        help="drive the real robot from the keyboard (operator commands to a synchronizer)",
+        help="drive the real robot from the keyboard or a gamepad (operator commands to a "
+        "synchronizer)",
         description="Keys: w/s forward/back, a/d left/right, q/e turn, r/f body up/down, "
-        "space stop, x quit. The reflex and the safe stop outrank the operator; the robot "
-        "stops 0.5 s after the last operator command.",
+        "space stop, x quit. Gamepad (--gamepad): hold LB to drive, left stick "
+        "forward/back and sideways, right stick turn, d-pad body height, A stop, Start quit. "
+        "The reflex and the safe stop outrank the operator; the robot stops 0.5 s after the "
+        "last operator command.",
     )
     tel.add_argument("--connect", required=True, metavar="HOST:PORT", help="the synchronizer")
     add_token_arg(tel, "(to join as the operator)")
@@ -41,6 +45,14 @@ def add_parser(sub) -> argparse.ArgumentParser:
         metavar="RAD_S",
         help="turn rate limit, rad/s (default 1.0)",
     )
+    tel.add_argument(
+        "--gamepad",
+        nargs="?",
+        const="auto",
+        metavar="DEVICE",
+        help="drive with a gamepad instead of the keyboard: /dev/input/eventN, or the first "
+        "one found (needs the gamepad extra; hold LB to drive)",
+    )
     tel.add_argument("--json", action="store_true", help="no live view; print the figures as JSON")
     return tel
 
@@ -48,9 +60,11 @@ def add_parser(sub) -> argparse.ArgumentParser:
 def _view(state):
     from rich.table import Table
 
+    from ddouble.runs.gamepad import PAD_HELP
     from ddouble.runs.teleop import KEY_HELP
 
-    t = Table(title="ddouble teleop — " + KEY_HELP, show_header=True)
+    help_line = PAD_HELP if state.pad else KEY_HELP
+    t = Table(title="ddouble teleop — " + help_line, show_header=True)
     for col in ("", "vx m/s", "vy m/s", "yaw rad/s", "height m", "source"):
         t.add_column(col, justify="right")
     c = state.command
@@ -92,7 +106,12 @@ def run(args: argparse.Namespace) -> int:
         )
         host, port = parse_address(args.connect)
         token = token_from_args(args)  # before the terminal goes raw: an error leaves it as it was
-        keys = TerminalKeys()
+        if args.gamepad:
+            from ddouble.runs.gamepad import EvdevGamepad
+
+            keys = EvdevGamepad(None if args.gamepad == "auto" else args.gamepad)
+        else:
+            keys = TerminalKeys()
     except (ValueError, OSError) as exc:
         raise CliError(exc) from None
     try:
@@ -108,9 +127,13 @@ def run(args: argparse.Namespace) -> int:
 
             from ddouble.runs.teleop import TeleopState
 
-            with Live(_view(TeleopState(cfg)), refresh_per_second=10) as live:
+            with Live(
+                _view(TeleopState(cfg, pad=bool(args.gamepad))), refresh_per_second=10
+            ) as live:
                 figures = run_teleop(link, keys, cfg, on_update=lambda s: live.update(_view(s)))
     except ConnectionError as exc:
         raise CliError(f"synchronizer link lost ({exc}); the robot stops within 0.5 s") from None
+    except OSError as exc:  # the gamepad unplugged: run_teleop sent a stop on the way out
+        raise CliError(f"{exc}; a stop was sent, and the robot stops within 0.5 s") from None
     print(json.dumps(figures))
     return 0

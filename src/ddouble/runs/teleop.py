@@ -14,8 +14,10 @@ left/right, ``r``/``f`` body up/down, space: stop (zero velocity), ``x`` or Ctrl
 the real robot executes (and which source won: a reflex overrides the operator), and Ĉ per
 foot from the estimator.
 
-The key source is an interface (:class:`KeySource`): :class:`TerminalKeys` reads a
-terminal in raw mode; tests feed :class:`ScriptedKeys`.
+Input comes from an :class:`InputSource`: :class:`TerminalKeys` reads a terminal in raw
+mode; :class:`ddouble.runs.gamepad.EvdevGamepad` reads a gamepad (``--gamepad``); tests feed
+:class:`ScriptedKeys` or a fake pad.  A source yields key presses (``str``) and gamepad
+readings (:class:`PadReading`), which :meth:`TeleopState.apply` turns into the command.
 """
 
 from __future__ import annotations
@@ -78,6 +80,32 @@ class TeleopConfig:
         check(ok, self, "nominal_body_height_m", "within the body height range", ok)
 
 
+@dataclass(frozen=True)
+class PadReading:
+    """Where a gamepad's controls are (see :mod:`ddouble.runs.gamepad` for the map).
+
+    Attributes:
+        vx, vy, yaw: stick deflections in [-1, 1] (forward, left, counter-clockwise
+            positive), dead zone already applied.
+        enabled: the enable (dead-man) button is held; without it the command is a stop.
+        height_steps: body height steps asked since the last reading (+ up, − down).
+        stop: the stop button was pressed.
+        quit: the quit button was pressed.
+    """
+
+    vx: float = 0.0
+    vy: float = 0.0
+    yaw: float = 0.0
+    enabled: bool = False
+    height_steps: int = 0
+    stop: bool = False
+    quit: bool = False
+
+
+#: Body height change per gamepad step (the d-pad), m.
+PAD_HEIGHT_STEP_M = 0.01
+
+
 @dataclass
 class TeleopState:
     """The operator command the keys have set, and what the session reports back."""
@@ -88,6 +116,7 @@ class TeleopState:
     executed: P.CommandMsg | None = None
     c_hat: np.ndarray | None = None
     sent: int = 0
+    pad: bool = False  # driven by a gamepad (what the live view's help line shows)
 
     def __post_init__(self) -> None:
         self.command = replace(self.command, body_height_m=self.config.nominal_body_height_m)
@@ -115,6 +144,32 @@ class TeleopState:
         value = round(min(max(getattr(self.command, name) + step, lo), hi), 4)
         self.command = replace(self.command, **{name: value})
 
+    def apply(self, item: str | PadReading) -> None:
+        """Apply one input: a key press (:meth:`press`) or a gamepad reading — the sticks
+        set the velocity as a fraction of the operator's limits while the enable button
+        is held (a stop otherwise), the d-pad steps the body height."""
+        if isinstance(item, str):
+            self.press(item)
+            return
+        cfg = self.config
+        if item.quit:
+            self.press("x")
+            return
+        height = self.command.body_height_m + item.height_steps * PAD_HEIGHT_STEP_M
+        height = round(min(max(height, cfg.min_body_height_m), cfg.max_body_height_m), 4)
+        live = item.enabled and not item.stop
+
+        def scaled(frac: float, limit: float) -> float:
+            return round(min(max(frac, -1.0), 1.0) * limit, 4) if live else 0.0
+
+        self.command = replace(
+            self.command,
+            vx_m_s=scaled(item.vx, cfg.max_vx_m_s),
+            vy_m_s=scaled(item.vy, cfg.max_vy_m_s),
+            yaw_rate_rad_s=scaled(item.yaw, cfg.max_yaw_rate_rad_s),
+            body_height_m=height,
+        )
+
     def message(self) -> P.CommandMsg:
         c = self.command
         return P.CommandMsg(
@@ -129,24 +184,25 @@ class TeleopState:
             self.c_hat = np.asarray(msg.c_hat, float)
 
 
-class KeySource(ABC):
-    """Where key presses come from."""
+class InputSource(ABC):
+    """Where the operator's input comes from (a keyboard, a gamepad, a script)."""
 
     @abstractmethod
-    def keys(self, timeout_s: float) -> list[str]:
-        """The keys pressed since the last call, waiting at most ``timeout_s`` for one."""
+    def read(self, timeout_s: float) -> list[str | PadReading]:
+        """The inputs since the last call (key presses, gamepad readings), waiting at most
+        ``timeout_s`` for one."""
 
     def close(self) -> None:  # noqa: B027 (optional)
         """Give the device back."""
 
 
-class ScriptedKeys(KeySource):
+class ScriptedKeys(InputSource):
     """Keys from a list, one batch per call (tests; ``None`` entries: nothing pressed)."""
 
     def __init__(self, batches: Iterable[str | None]) -> None:
         self._batches = list(batches)
 
-    def keys(self, timeout_s: float) -> list[str]:
+    def read(self, timeout_s: float) -> list[str | PadReading]:
         time.sleep(min(timeout_s, 0.005))
         if not self._batches:
             return ["x"]
@@ -154,7 +210,7 @@ class ScriptedKeys(KeySource):
         return list(batch) if batch else []
 
 
-class TerminalKeys(KeySource):
+class TerminalKeys(InputSource):
     """The controlling terminal in raw mode (no echo, no line buffering), read with select.
 
     Raises:
@@ -172,7 +228,7 @@ class TerminalKeys(KeySource):
         self._saved = termios.tcgetattr(self._fd)
         tty.setcbreak(self._fd)
 
-    def keys(self, timeout_s: float) -> list[str]:
+    def read(self, timeout_s: float) -> list[str | PadReading]:
         import os
         import select
 
@@ -189,12 +245,12 @@ class TerminalKeys(KeySource):
 
 def run_teleop(
     link: ObserverLink,
-    keys: KeySource,
+    keys: InputSource,
     config: TeleopConfig | None = None,
     on_update: Callable[[TeleopState], None] | None = None,
     max_s: float = math.inf,
 ) -> dict[str, Any]:
-    """Send the keys' operator command at ``config.rate_hz`` until quit (or ``max_s``);
+    """Send the inputs' operator command at ``config.rate_hz`` until quit (or ``max_s``);
     a stop is the last command sent.  Returns figures (commands sent, how it ended).
 
     Raises:
@@ -207,8 +263,8 @@ def run_teleop(
     next_send = t0
     try:
         while not state.quit and time.monotonic() - t0 < max_s:
-            for key in keys.keys(max(0.0, min(period, next_send - time.monotonic()))):
-                state.press(key)
+            for item in keys.read(max(0.0, min(period, next_send - time.monotonic()))):
+                state.apply(item)
             while (msg := link.recv(0.0)) is not None:
                 state.absorb(msg)
             now = time.monotonic()
