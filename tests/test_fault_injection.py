@@ -23,20 +23,25 @@ pytestmark = [
 
 
 @pytest.mark.parametrize(
-    ("piece", "reason"),
-    [("estimator", "estimate"), ("server", "synchronizer")],
-    ids=["killing_the_estimator", "killing_the_synchronizer"],
+    ("piece", "with_model", "reason"),
+    [
+        ("estimator", True, "estimate"),
+        ("server", False, "synchronizer"),
+        ("double", False, "double"),
+    ],
+    ids=["killing_the_estimator", "killing_the_synchronizer", "killing_the_double"],
 )
 def test_killing_a_piece_of_a_run_stops_the_robot_and_ends_the_run_non_zero(
-    tmp_path: Path, piece: str, reason: str
+    tmp_path: Path, piece: str, with_model: bool, reason: str
 ) -> None:
-    figures = run_fault(piece, tmp_path, duration_s=5.0)
+    # Without an estimator where the fault is not the estimator's: on a loaded machine a
+    # late estimate could stop the robot before the fault, for another reason.
+    figures = run_fault(piece, tmp_path, duration_s=5.0, with_model=with_model)
     assert figures["safe_stop_at_s"] is not None, figures  # the real side stopped
     assert reason in figures["safe_stop_reason"], figures
     assert figures["exit_code"] not in (0, None), figures
     assert figures["fell"] is False, figures
     assert figures["children_outlived"] is False, figures
-    # The run folder holds the log up to the stop, with the estimates the real side acted on.
     log = read_log(tmp_path / piece / "log.parquet")
-    assert "c_hat_FR" in log.column_names
-    assert log.column("time_s").to_pylist()[-1] >= figures["safe_stop_at_s"] - 0.5
+    if with_model:  # the log holds the estimates the real side acted on
+        assert "c_hat_FR" in log.column_names

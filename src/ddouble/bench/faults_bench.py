@@ -89,13 +89,25 @@ def _last_estimate_s(out: Path, before_s: float) -> float | None:
     return float(t[ok][-1]) if ok.any() else None
 
 
-def run_fault(fault: str, work: Path, duration_s: float = 8.0, timeout_s: float = 300.0):
-    """One fault (see the module docstring); its figures."""
+def run_fault(
+    fault: str,
+    work: Path,
+    duration_s: float = 8.0,
+    timeout_s: float = 300.0,
+    *,
+    with_model: bool = True,
+):
+    """One fault (see the module docstring); its figures.  ``with_model=False`` runs
+    without an estimator (not for the ``estimator`` fault): the double and the synchronizer
+    are then the only pieces the real side watches."""
     from ddouble.io.table_log import PARTIAL_LOG_NAME
 
+    if fault == "estimator" and not with_model:
+        raise ValueError("the estimator fault needs the run's model")
     out = work / fault
-    cmd = [sys.executable, "-m", "ddouble.cli", "run", "--scenario", "semi_fr", "--model",
-           "default", "--duration", str(duration_s), "--json", "--out", str(out)]  # fmt: skip
+    model = ["--model", "default"] if with_model else []
+    cmd = [sys.executable, "-m", "ddouble.cli", "run", "--scenario", "semi_fr", *model,
+           "--duration", str(duration_s), "--json", "--out", str(out)]  # fmt: skip
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     figures: dict[str, Any] = {"fault": fault}
     try:

@@ -198,6 +198,8 @@ def _run_real_side(cfg: RealSideConfig, stop: _Stop) -> dict[str, Any]:
             if not link.alive:
                 why = f"synchronizer link lost: {link.error or 'closed'}"
                 mux.perception_lost(why)
+                # The double is out of reach with it: a lost piece, estimator or not.
+                mux.piece_lost(why)
                 # Operator commands come through the synchronizer: nobody can steer now.
                 mux.operator_link_lost(f"the operator's link is gone with it ({why})")
             if isinstance(side.robot, OperatorInput):
@@ -224,6 +226,7 @@ def _run_real_side(cfg: RealSideConfig, stop: _Stop) -> dict[str, Any]:
         "sync_lost_at_step": link.stats.lost_at_step,
         "sync_error": link.error,
         "fell": bool(side.fell),
+        "sat_down_damped": bool(side.sat_down),
         "estimates_received": estimates,
         "reflexes": reflexes,
         # The perception watchdog: when the safe stop began (s of run time, None: never),

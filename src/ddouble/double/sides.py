@@ -177,7 +177,10 @@ class Side:
         self._terrain = robot.terrain if isinstance(robot, TerrainSource) else None
         self.state: RobotState | None = None
         self._prev_wall: float | None = None
+        # Fell: the trunk came within 0.15 m of the ground, or tilted past 1 rad.  Under the
+        # damping command the robot sits down by design: low, it has sat down, not fallen.
         self.fell = False
+        self.sat_down = False
 
     def reset(self) -> RobotState:
         self.state = self.robot.reset()
@@ -222,7 +225,9 @@ class Side:
             tilt = max(abs(self.state.base_rpy_rad[0]), abs(self.state.base_rpy_rad[1]))
             terrain = self._terrain
             ground = terrain.nominal_height(*pos[:2]) if terrain is not None else 0.0
-            self.fell = self.fell or pos[2] - ground < 0.15 or tilt > 1.0
+            low = pos[2] - ground < 0.15
+            self.fell = self.fell or (low and not damping) or tilt > 1.0
+            self.sat_down = self.sat_down or (low and bool(damping))
         return P.State(
             step=n,
             time_s=n * self.dt_s,

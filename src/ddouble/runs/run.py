@@ -98,6 +98,10 @@ def run_networked(session: SessionConfig, listeners: tuple[Any, ...] = ()) -> Ru
     summary["perception_lost_s"] = real.get("perception_lost_s")
     summary["safe_stop_reason"] = real.get("safe_stop_reason", "")
     summary["safe_damping_s"] = real.get("safe_damping_s")
+    # Whether the real robot fell, by its own side's fall check (None: it sent no figures).
+    summary["fell"] = real.get("fell")
+    # Lowered to the ground under the damping command (by design, not a fall).
+    summary["sat_down_damped"] = real.get("sat_down_damped")
     summary["exit_codes"] = dict(res.exit_codes)
     summary.update(loop_overrun(summary, session.real_loop_target_ms))
     summary["errors"] = dict(res.errors)
