@@ -56,8 +56,10 @@ def make_dataset(
     seed: int = 0,
     prefix: str = "syn",
     kinds: tuple[str, ...] = ("collapsible", "semi", "rigid"),
+    fell: tuple[str, ...] = (),
 ) -> Path:
-    """Write a synthetic dataset (``n_per_kind`` trials per kind) and return its folder."""
+    """Write a synthetic dataset (``n_per_kind`` trials per kind) and return its folder;
+    the trials named in ``fell`` say that the real robot fell in them."""
     root = Path(root)
     (root / "trials").mkdir(parents=True, exist_ok=True)
     rng = np.random.default_rng(seed)
@@ -86,6 +88,7 @@ def make_dataset(
                     "content_sha256": content_checksum_file(path),
                     "rows": rows,
                     "status": "ok",
+                    "real_fell": tid in fell,
                     "spec": spec,
                 }
             )

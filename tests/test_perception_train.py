@@ -260,3 +260,19 @@ def test_a_model_with_nan_weights_is_refused_at_load(cnn_checkpoint, tmp_path) -
     card_path.write_text(json.dumps(card))
     with pytest.raises(ModelLoadError, match=rf"non-finite tensors \['{re.escape(name)}'\]"):
         load_model(weights)
+
+
+def test_rigid_trials_in_which_the_robot_fell_are_left_out_of_training(tmp_path) -> None:
+    fell = tuple(f"syn_rigid_{r}" for r in range(5)) + ("syn_collapsible_0",)
+    data = make_dataset(tmp_path / "data", n_per_kind=5, rows=100, fell=fell)
+    with pytest.warns(UserWarning, match="rigid trials left out"):
+        est, _ = train(
+            TrainConfig(model="cnn", data=str(data), out=str(tmp_path / "m"), epochs=1)
+        )
+    card = est.card["datasets"][0]
+    used = set(card["train_trials"]) | set(card["val_trials"])
+    assert not used & {f"syn_rigid_{r}" for r in range(5)}
+    assert card["fell_rigid_trials_left_out"]  # the ones the split had put there, named
+    assert set(card["fell_rigid_trials_left_out"]) <= set(fell)
+    # A collapse that ends in a fall is what perception is for: it stays.
+    assert "syn_collapsible_0" not in card["fell_rigid_trials_left_out"]

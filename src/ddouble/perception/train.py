@@ -24,6 +24,7 @@ from __future__ import annotations
 import contextlib
 import math
 import time
+import warnings
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -163,6 +164,11 @@ class EpochInfo:
     elapsed_s: float
 
 
+def _fell_on_rigid(entry: dict[str, Any]) -> bool:
+    """Whether a manifest entry is a rigid trial in which the real robot fell."""
+    return bool(entry.get("real_fell")) and (entry.get("spec") or {}).get("kind") == "rigid"
+
+
 def split_dataset(
     entries: list[dict[str, Any]], test_fraction: float, val_fraction: float, seed: int
 ) -> tuple[list[str], list[str], list[str]]:
@@ -246,6 +252,18 @@ def train(
                 f"{root}: trials {clash[:3]} are also in another dataset (same trial hash)"
             )
         seen.update(entry_trial_hash(e) for e in ds.trials)
+        # A rigid trial in which the real robot fell is a locomotion failure, not a
+        # negative for perception (C = 0 on a robot rolling over): it is left out, said so.
+        fallen = {e["trial_id"] for e in ds.trials if _fell_on_rigid(e)}
+        if fallen:
+            left_out = sorted(fallen & (set(train_ids) | set(val_ids)))
+            train_ids = [i for i in train_ids if i not in fallen]
+            val_ids = [i for i in val_ids if i not in fallen]
+            warnings.warn(
+                f"{root}: {len(left_out)} rigid trials left out of training and validation "
+                "(the real robot fell in them)",
+                stacklevel=1,
+            )
         trials = {t.trial_id: t for t in load_trials(ds)}
         train_trials += [trials[i] for i in train_ids]
         val_trials += [trials[i] for i in val_ids]
@@ -262,6 +280,8 @@ def train(
                 "train_trials": train_ids,
                 "val_trials": val_ids,
                 "test_trials": test_ids,
+                # (only when there are some: the cards of older recipes stay as they were)
+                **({"fell_rigid_trials_left_out": left_out} if fallen else {}),
             }
         )
     norm = fit_normalizer(train_trials, spec)
