@@ -112,3 +112,20 @@ def test_the_live_view_shows_an_eta_from_the_runs_length(capsys) -> None:
     assert live_view(work, "run", total_s=4.0) == 7
     out = capsys.readouterr().out
     assert "ETA" in out and "0.30" in out
+
+
+def test_a_run_that_could_not_keep_its_pace_says_so_and_how_to_rerun_it() -> None:
+    from ddouble.double.summary import loop_overrun
+
+    assert "warnings" not in loop_overrun({"real_loop_mean_ms": 2.1}, 2.0)  # within 20 %
+    late = {
+        "real_loop_mean_ms": 5.47,
+        "perception_lost_s": 1.78,
+        "safe_stop_reason": "newest estimate 102 ms old (bound 100 ms)",
+    }
+    out = loop_overrun(late, 2.0)
+    assert out["real_loop_overrun_pct"] == pytest.approx(173.5)
+    assert len(out["warnings"]) == 2 and "--real-loop-ms 7" in out["warnings"][1]
+    # A stop for another reason (a dead double) gets no such hint: it is not the load.
+    dead = {**late, "safe_stop_reason": "the double left the session (at step 900)"}
+    assert len(loop_overrun(dead, 2.0)["warnings"]) == 1

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 from typing import Any
 
 import numpy as np
@@ -120,10 +122,20 @@ def loop_overrun(summary: dict[str, Any], target_ms: float) -> dict[str, Any]:
     pct = 100.0 * (mean / target_ms - 1.0)
     out["real_loop_overrun_pct"] = pct
     if pct > LOOP_OVERRUN_PCT:
-        out["warnings"] = [
-            *summary.get("warnings", []),
+        lines = [
             f"the real loop ran at {mean:.2f} ms against its {target_ms:.2f} ms target "
             f"(+{pct:.0f} %): this machine could not keep the pace, so timings and "
-            "latencies are not representative",
+            "latencies are not representative"
         ]
+        if summary.get("perception_lost_s") is not None and "estimate" in str(
+            summary.get("safe_stop_reason", "")
+        ):
+            # Measured: semi_fr on 2 shared cores stopped at 1.8 s with the 2 ms pace
+            # (loop 5.5 ms, estimates 102 ms old) and ran to the end at --real-loop-ms 6.
+            lines.append(
+                "the safe stop for a late estimate is most likely this load, not a dead "
+                f"piece: re-run on an idle machine, or slow the run to a pace it keeps "
+                f"(--real-loop-ms {math.ceil(mean * 1.1)})"
+            )
+        out["warnings"] = [*summary.get("warnings", []), *lines]
     return out
