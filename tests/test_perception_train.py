@@ -263,12 +263,10 @@ def test_a_model_with_nan_weights_is_refused_at_load(cnn_checkpoint, tmp_path) -
 
 
 def test_rigid_trials_in_which_the_robot_fell_are_left_out_of_training(tmp_path) -> None:
-    fell = tuple(f"syn_rigid_{r}" for r in range(5)) + ("syn_collapsible_0",)
+    fell = (*(f"syn_rigid_{r}" for r in range(5)), "syn_collapsible_0")
     data = make_dataset(tmp_path / "data", n_per_kind=5, rows=100, fell=fell)
     with pytest.warns(UserWarning, match="rigid trials left out"):
-        est, _ = train(
-            TrainConfig(model="cnn", data=str(data), out=str(tmp_path / "m"), epochs=1)
-        )
+        est, _ = train(TrainConfig(model="cnn", data=str(data), out=str(tmp_path / "m"), epochs=1))
     card = est.card["datasets"][0]
     used = set(card["train_trials"]) | set(card["val_trials"])
     assert not used & {f"syn_rigid_{r}" for r in range(5)}
