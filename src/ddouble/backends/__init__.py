@@ -69,6 +69,8 @@ class RobotSetup:
         imperfection_overrides: fields of the real robot's imperfections replaced (a
             training trial's randomized dynamics; see
             :meth:`~ddouble.sim.imperfections.Imperfections.with_overrides`).
+        gui: a simulated robot is shown in its engine's viewer, paced to the wall clock
+            (:mod:`ddouble.sim.viewer`); other backends ignore it.
     """
 
     scenario: Scenario
@@ -78,6 +80,7 @@ class RobotSetup:
     options: Mapping[str, Any] = field(default_factory=dict)
     robot: RobotSpec = A1
     imperfection_overrides: Mapping[str, float] = field(default_factory=dict)
+    gui: bool = False
 
     def __post_init__(self) -> None:
         if self.imperfection_overrides and not self.imperfect:

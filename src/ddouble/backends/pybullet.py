@@ -20,6 +20,7 @@ def sim_config(setup: RobotSetup) -> SimConfig:
         control_rate_hz=setup.control_rate_hz,
         start_xy_m=sc.start_xy_m,
         start_yaw_rad=sc.start_yaw_rad,
+        gui=setup.gui,
     )
 
 

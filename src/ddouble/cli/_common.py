@@ -502,6 +502,27 @@ def video_file(text: str) -> str:
     return text
 
 
+def add_gui_arg(parser: argparse.ArgumentParser, what: str) -> None:
+    """``--gui``: watch the simulated robot(s) live in the engine's viewer."""
+    parser.add_argument(
+        "--gui",
+        action="store_true",
+        help=f"show {what} live in the physics engine's viewer (PyBullet's window, MuJoCo's "
+        "viewer), paced to the wall clock; needs a display (headless: --video)",
+    )
+
+
+def check_gui(args: argparse.Namespace) -> None:
+    """With ``--gui``, a display must exist: one line saying what to do instead."""
+    if getattr(args, "gui", False):
+        from ddouble.sim.viewer import ViewerUnavailable, require_display
+
+        try:
+            require_display()
+        except ViewerUnavailable as exc:
+            raise CliError(exc) from None
+
+
 def add_video_arg(parser: argparse.ArgumentParser) -> None:
     """``--video FILE.gif|FILE.mp4``: render the run after it ends (see ``ddouble export
     --video``)."""

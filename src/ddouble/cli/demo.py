@@ -8,11 +8,13 @@ from pathlib import Path
 from ddouble import backends
 from ddouble.cli._common import (
     CliError,
+    add_gui_arg,
     add_live_arg,
     add_perception_loss_arg,
     add_real_loop_arg,
     add_ros2_arg,
     add_video_arg,
+    check_gui,
     out_dir,
     positive_float,
     stops_on_sigterm,
@@ -30,6 +32,7 @@ def add_parser(sub) -> argparse.ArgumentParser:
     demo.add_argument("--out", type=out_dir, metavar="DIR", help="run folder (default runs/demo)")
     demo.add_argument("--json", action="store_true", help="print the summary as JSON")
     add_video_arg(demo)
+    add_gui_arg(demo, "the real robot and its double (one window each)")
     add_ros2_arg(demo)
     demo.add_argument("--real", default="sim", help="sim | mujoco (default sim)")
     demo.add_argument("--model", default=None, metavar="PATH", help="default: the shipped model")
@@ -65,6 +68,7 @@ def run(args: argparse.Namespace) -> int:
         backends.get(args.real).check({}, lockstep=False)
     except ValueError as exc:
         raise CliError(exc) from None
+    check_gui(args)
     cfg = PerceiveConfig(
         session=SessionConfig(
             scenario=DEMO_SCENARIO,
@@ -75,6 +79,7 @@ def run(args: argparse.Namespace) -> int:
             duration_s=args.duration,
             snapshots_s=(2.5, 3.5, 6.5),
             real_loop_period_ms=args.real_loop_ms,
+            gui=args.gui,
         )
     )
     out = Path(args.out or "runs/demo")

@@ -12,8 +12,10 @@ from ddouble.cli._common import (
     add_anchor_arg,
     add_camera_args,
     add_grant_wait_arg,
+    add_gui_arg,
     add_scenario_args,
     add_token_arg,
+    check_gui,
     load_scenario_or_error,
     scenario_or_error,
     snapshot_times,
@@ -35,6 +37,7 @@ def add_parser(sub) -> argparse.ArgumentParser:
     add_anchor_arg(dbl)
     add_camera_args(dbl)
     add_scenario_args(dbl)
+    add_gui_arg(dbl, "the double")
     return dbl
 
 
@@ -43,6 +46,7 @@ def config_from_args(args: argparse.Namespace) -> DoubleChild:
     from ddouble.runs.children import DoubleChild
 
     scenario_or_error(args)  # a bad scenario first, as it always was
+    check_gui(args)
     try:
         return DoubleChild(
             connect=args.connect,
@@ -54,6 +58,7 @@ def config_from_args(args: argparse.Namespace) -> DoubleChild:
             snapshot_dir=args.snapshot_dir,
             grant_wait=args.grant_wait,
             anchor_every_s=args.anchor_every,
+            gui=args.gui,
         )
     except ValueError as exc:
         raise CliError(exc) from None
@@ -77,7 +82,7 @@ def run_config(cfg: DoubleChild) -> int:
         every = cfg.anchor_every_s
         out = run_double_side(
             DoubleSideConfig(
-                spec=SideSpec(scenario=scenario, backend="double", imperfect=False),
+                spec=SideSpec(scenario=scenario, backend="double", imperfect=False, gui=cfg.gui),
                 host=host,
                 port=port,
                 token=cfg.token,

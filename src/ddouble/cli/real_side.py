@@ -11,10 +11,12 @@ from ddouble.cli._common import (
     PERCEPTION_LOST_EXIT,
     CliError,
     add_camera_args,
+    add_gui_arg,
     add_real_args,
     add_scenario_args,
     add_token_arg,
     check_backend_flags,
+    check_gui,
     load_scenario_or_error,
     parse_times,
     positive_float,
@@ -70,6 +72,7 @@ def add_parser(sub) -> argparse.ArgumentParser:
     )
     add_camera_args(real)
     add_scenario_args(real)
+    add_gui_arg(real, "the real robot (simulated backends)")
     return real
 
 
@@ -86,6 +89,7 @@ def config_from_args(args: argparse.Namespace) -> RealSideChild:
     except ValueError as exc:
         raise CliError(exc) from None
     check_backend_flags(args, args.real)
+    check_gui(args)
     return RealSideChild(
         connect=args.connect,
         token=token_from_args(args),
@@ -102,6 +106,7 @@ def config_from_args(args: argparse.Namespace) -> RealSideChild:
         expect_estimates=True if args.expect_estimates else None,
         perception_timeout_ms=args.perception_timeout_ms,
         allow_perception_loss=args.allow_perception_loss,
+        gui=args.gui,
     )
 
 
@@ -145,6 +150,7 @@ def run_config(cfg: RealSideChild, snapshots: str | None = None) -> int:
         imperfect=cfg.imperfect,
         seed=cfg.seed,
         options=options,
+        gui=cfg.gui,
     )
     period = cfg.loop_period_ms / 1e3 if cfg.loop_period_ms else None
     try:

@@ -11,6 +11,7 @@ from ddouble.cli._common import (
     CliError,
     add_anchor_arg,
     add_grant_wait_arg,
+    add_gui_arg,
     add_live_arg,
     add_perception_loss_arg,
     add_real_args,
@@ -19,6 +20,7 @@ from ddouble.cli._common import (
     add_scenario_args,
     add_video_arg,
     check_backend_flags,
+    check_gui,
     emit,
     live_ready,
     live_stream,
@@ -52,6 +54,7 @@ def add_parser(sub) -> argparse.ArgumentParser:
     )
     run.add_argument("--json", action="store_true")
     add_video_arg(run)
+    add_gui_arg(run, "the real robot and its double (one window each)")
     add_ros2_arg(run)
     run.add_argument(
         "--model",
@@ -77,6 +80,7 @@ def run(args: argparse.Namespace) -> int:
     scenario_or_error(args)  # validate before starting processes
     if args.ros2 is not None and args.lockstep:
         raise CliError("--ros2 publishes a networked run: drop --lockstep")
+    check_gui(args)
     if args.video and not args.out:
         raise CliError("--video needs --out DIR (the video is rendered from the run folder's log)")
     try:
@@ -94,6 +98,7 @@ def run(args: argparse.Namespace) -> int:
             real_options=backend.options_from_args(args),
             grant_wait=args.grant_wait,
             anchor_every_s=args.anchor_every,
+            gui=args.gui,
         )
         mode = choose_mode(
             session,

@@ -8,7 +8,9 @@ from pathlib import Path
 
 from ddouble.cli._common import (
     CliError,
+    add_gui_arg,
     add_video_arg,
+    check_gui,
     emit,
     finite_float,
     load_scenario_or_error,
@@ -93,6 +95,7 @@ def add_parser(sub) -> argparse.ArgumentParser:
         "it does not yet keep the robot out of a pit; docs/withstand.md)",
     )
     add_video_arg(walk)
+    add_gui_arg(walk, "the robot")
     return walk
 
 
@@ -102,6 +105,7 @@ def run(args: argparse.Namespace) -> int:
 
     if args.set and not args.scenario:
         raise CliError("--set needs --scenario NAME")
+    check_gui(args)
     scenario = load_scenario_or_error(args.scenario, args.set) if args.scenario else None
     try:
         snapshots = tuple(parse_times(args.snapshots)) if args.snapshots else ()
@@ -116,6 +120,7 @@ def run(args: argparse.Namespace) -> int:
             use_scenario_duration=args.duration is None,
             snapshots_s=snapshots,
             support_reflex=args.support_reflex,
+            gui=args.gui,
         )
         config.validate()
     except ValueError as exc:

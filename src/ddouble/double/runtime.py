@@ -304,6 +304,7 @@ def _run_double_side(cfg: DoubleSideConfig, stop: _Stop) -> dict[str, Any]:
                 imperfect=False,
                 control_rate_hz=rate,
                 robot=cfg.spec.robot,
+                gui=cfg.spec.gui,
             )
         ),
         DOUBLE_EXTRAS,

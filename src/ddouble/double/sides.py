@@ -103,6 +103,7 @@ class SideSpec:
         options: the backend's own options (e.g. the A1's ``address`` and ``confirm``).
         robot: the robot (default: the A1).
         imperfection_overrides: fields of the real robot's imperfections replaced.
+        gui: show a simulated robot in its engine's viewer (paced to the wall clock).
     """
 
     scenario: Scenario
@@ -114,6 +115,7 @@ class SideSpec:
     options: Mapping[str, Any] = field(default_factory=dict)
     robot: RobotSpec = A1
     imperfection_overrides: Mapping[str, float] = field(default_factory=dict)
+    gui: bool = False
 
 
 def make_robot(spec: SideSpec) -> RobotInterface:
@@ -131,6 +133,7 @@ def make_robot(spec: SideSpec) -> RobotInterface:
             options=spec.options,
             robot=spec.robot,
             imperfection_overrides=spec.imperfection_overrides,
+            gui=spec.gui,
         )
     )
 

@@ -57,6 +57,7 @@ class DoubleChild:
     snapshot_dir: str | None = None
     grant_wait: str = "poll"
     anchor_every_s: float | None = None
+    gui: bool = False
 
     def __post_init__(self) -> None:
         _times(self)
@@ -88,6 +89,7 @@ class RealSideChild:
     expect_estimates: bool | None = None
     perception_timeout_ms: float = 100.0
     allow_perception_loss: bool = False
+    gui: bool = False
 
     def __post_init__(self) -> None:
         _times(self)

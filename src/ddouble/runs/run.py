@@ -42,6 +42,8 @@ def choose_mode(session: SessionConfig, *, lockstep: bool, estimator: bool, live
         return "perceive"
     if lockstep and live:
         raise RunModeError("--live streams a networked run (no --lockstep)")
+    if lockstep and session.gui:
+        raise RunModeError("--gui shows a networked run, one window per side (no --lockstep)")
     return "lockstep" if lockstep else "session"
 
 

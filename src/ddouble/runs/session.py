@@ -76,6 +76,8 @@ class SessionConfig:
         partial_log_dir: the run folder: the recorder appends its rows to
             ``DIR/log.partial.arrows`` (an Arrow IPC stream, flushed every second) so that
             a killed run keeps all but its last second (None: the log stays in memory).
+        gui: each simulated side (the real robot, the double) opens its engine's viewer,
+            paced to the wall clock (needs a display).
 
     Raises:
         ConfigError: a field with a value it cannot have (the message names it).
@@ -97,6 +99,7 @@ class SessionConfig:
     grant_wait: str = "block"
     anchor_every_s: float | None = None
     partial_log_dir: str | None = None
+    gui: bool = False
 
     def __post_init__(self) -> None:
         freeze_tuple(self, "overrides", "snapshots_s")
@@ -449,6 +452,7 @@ def _run_session(
             snapshot_dir=snapshot_dir,
             grant_wait=cfg.grant_wait,
             anchor_every_s=cfg.anchor_every_s,
+            gui=cfg.gui,
         )
         procs["double"] = start("double", double)
         real = RealSideChild(
@@ -467,6 +471,7 @@ def _run_session(
             expect_estimates=True if cfg.model else False,
             snapshots_s=cfg.snapshots_s,
             snapshot_dir=snapshot_dir,
+            gui=cfg.gui,
         )
         procs["real"] = start("real", real)
         while procs["real"].poll() is None:

@@ -53,6 +53,8 @@ class WalkConfig:
         imperfect: give the robot the real robot's imperfections (noise, bias, delay).
         support_reflex: turn on the controller's support-loss reflex
             (:mod:`ddouble.control.support`; off by default, see docs/withstand.md).
+        gui: watch it live in PyBullet's window, paced to the wall clock (needs a display;
+            the wall-time figures then measure the pacing).
         start_delay_s: standing time before a constant command starts.
         settle_s: time after the cruise command starts that tracking figures skip.
         physics_rate_hz, control_rate_hz: rates.
@@ -70,6 +72,7 @@ class WalkConfig:
     log_rate_hz: float = 50.0
     imperfect: bool = False
     support_reflex: bool = False
+    gui: bool = False
     start_delay_s: float = 0.3
     settle_s: float = 1.0
     physics_rate_hz: float = 1000.0
@@ -187,6 +190,7 @@ def run_walk(config: WalkConfig, on_progress: Callable[[float], None] | None = N
         control_rate_hz=config.control_rate_hz,
         start_xy_m=sc.start_xy_m if sc is not None else (0.0, 0.0),
         start_yaw_rad=sc.start_yaw_rad if sc is not None else 0.0,
+        gui=config.gui,
     )
     imp = Imperfections(seed=config.seed) if config.imperfect else Imperfections.none()
     sim = PyBulletA1(sim_cfg, sc.terrain if sc is not None else None, imp)

@@ -9,6 +9,9 @@ from the URDF trunk origin, which is the base frame of the rest of the code base
 
 from __future__ import annotations
 
+import os
+import sys
+
 import numpy as np
 import pybullet as pb
 
@@ -42,6 +45,7 @@ class PyBulletA1(SimulatedA1):
     def _init_engine(self) -> None:
         self.built_terrain: BuiltTerrain | None = None
         self._client: int | None = None
+        self._mirror: _GuiMirror | None = None  # config.gui: the window
 
     # -- setup ---------------------------------------------------------------------------
     @property
@@ -219,6 +223,11 @@ class PyBulletA1(SimulatedA1):
     def _after_physics_steps(self) -> None:
         pass  # PyBullet's readings are of the integrated state already
 
+    def _show(self) -> None:
+        if self._mirror is None:
+            self._mirror = _GuiMirror(self)
+        self._mirror.update(self)
+
     def _physics_step_once(self) -> list[float]:
         c = self.client
         tau = self._torques_from_rows(self._active_rows, self.imperfections.torque_limit_nm)
@@ -293,7 +302,65 @@ class PyBulletA1(SimulatedA1):
         return np.array([s[4] for s in states])
 
     def close(self) -> None:
-        """Disconnect from the physics server."""
+        """Disconnect from the physics server (and close the window, if any)."""
         if self._client is not None:
             pb.disconnect(self._client)
             self._client = None
+        if self._mirror is not None:
+            self._mirror.close()
+            self._mirror = None
+
+
+class _GuiMirror:
+    """PyBullet's GUI window showing a copy of a headless world (``SimConfig.gui``).
+
+    The physics stays in its own DIRECT client, exactly as headless: stepping a GUI client
+    costs about ten times more (every call goes through the window's thread).  The window
+    holds the same robot and terrain; :meth:`update` copies the trunk pose, the joint angles
+    and the soft tiles' sinking into it and points the camera at the trunk.
+    """
+
+    def __init__(self, sim: PyBulletA1) -> None:
+        from ddouble.sim.viewer import require_display
+
+        require_display()
+        # The GUI chatters on standard output (OpenGL details, its threads) while it is
+        # open: that goes to standard error, so that --json stays JSON.
+        sys.stdout.flush()
+        self._saved_stdout_fd = os.dup(1)
+        os.dup2(2, 1)
+        self.client = pb.connect(pb.GUI)
+        c = self.client
+        for flag in (pb.COV_ENABLE_GUI, pb.COV_ENABLE_SHADOWS):  # shadows: slow in software GL
+            pb.configureDebugVisualizer(flag, 0, physicsClientId=c)
+        built = build_terrain(sim.terrain, c)
+        physics_tiles = list(sim.built_terrain.tiles) if sim.built_terrain else []
+        self._tiles = list(zip(physics_tiles, built.tiles, strict=False))
+        self.robot_id = pb.loadURDF(
+            str(sim.robot.urdf_path()), flags=pb.URDF_USE_INERTIA_FROM_FILE, physicsClientId=c
+        )
+        names = {
+            pb.getJointInfo(self.robot_id, j, physicsClientId=c)[1].decode(): j
+            for j in range(pb.getNumJoints(self.robot_id, physicsClientId=c))
+        }
+        self._joints = [names[n] for n in sim.robot.joint_names]
+
+    def update(self, sim: PyBulletA1) -> None:
+        src, c = sim.client, self.client
+        pos, orn = pb.getBasePositionAndOrientation(sim.robot_id, physicsClientId=src)
+        pb.resetBasePositionAndOrientation(self.robot_id, pos, orn, physicsClientId=c)
+        states = pb.getJointStates(sim.robot_id, sim.joint_ids, physicsClientId=src)
+        for j, state in zip(self._joints, states, strict=True):
+            pb.resetJointState(self.robot_id, j, state[0], physicsClientId=c)
+        for body, shown in self._tiles:
+            sink = pb.getJointState(body, 0, physicsClientId=src)[0]
+            pb.resetJointState(shown, 0, sink, physicsClientId=c)
+        pb.resetDebugVisualizerCamera(1.2, 50.0, -25.0, list(pos), physicsClientId=c)
+
+    def close(self) -> None:
+        try:
+            pb.disconnect(self.client)
+        finally:
+            sys.stdout.flush()
+            os.dup2(self._saved_stdout_fd, 1)
+            os.close(self._saved_stdout_fd)

@@ -35,6 +35,8 @@ class SimConfig:
             the base is placed so feet touch down.
         contact_threshold_n: foot force above which the contact flag is set (15 N: above
             the foot sensors' noise and offsets, below a landing foot's load).
+        gui: show the world in the engine's viewer, paced to the wall clock (needs a
+            display; see :mod:`ddouble.sim.viewer`).
     """
 
     physics_rate_hz: float = 1000.0
@@ -44,6 +46,7 @@ class SimConfig:
     start_yaw_rad: float = 0.0
     start_joint_angles_rad: np.ndarray | None = None
     contact_threshold_n: float = 15.0
+    gui: bool = False
 
     def __post_init__(self) -> None:
         if self.physics_rate_hz <= 0 or self.control_rate_hz <= 0:
@@ -61,6 +64,7 @@ class SimConfig:
         check(ok, self, "start_xy_m", "two finite numbers", xy)
         finite(self, "start_yaw_rad")
         non_negative(self, "contact_threshold_n")
+        check(isinstance(self.gui, bool), self, "gui", "True or False", self.gui)
         q = self.start_joint_angles_rad
         ok = q is None or (np.ndim(q) == 1 and bool(np.all(np.isfinite(q))))
         check(ok, self, "start_joint_angles_rad", "None or a vector of finite angles", q)
@@ -118,6 +122,7 @@ class SimulatedA1(ABC):
         self._timing_rng = np.random.default_rng(imp.seed + 1)
         self._late_draws: list[float] = []
         self._late_row = 0
+        self._pacer = None  # (config.gui: holds the run to the wall clock, from its start)
 
     def _late_command(self) -> bool:
         """Does this tick's command arrive one physics step late (a 5 % jitter draw)?
@@ -186,7 +191,21 @@ class SimulatedA1(ABC):
         self._last_tau = np.array(tau, dtype=float)
         self._step += 1
         self.time_s = self._step / self.config.control_rate_hz
+        if self.config.gui:
+            self._show_and_pace()
         return self.read_state()
+
+    def _show_and_pace(self) -> None:
+        from ddouble.sim.viewer import VIEWER_RATE_HZ, ClockPacer
+
+        if self._pacer is None:
+            self._pacer = ClockPacer()
+        if self._step % max(1, round(self.config.control_rate_hz / VIEWER_RATE_HZ)) == 0:
+            self._show()
+            self._pacer.wait(self.time_s)
+
+    def _show(self) -> None:  # noqa: B027 (an engine without a viewer draws nothing)
+        """Redraw the viewer (``config.gui``), the camera on the trunk."""
 
     # -- sensing -------------------------------------------------------------------------
     def read_state(self) -> RobotState:

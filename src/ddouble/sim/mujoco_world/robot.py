@@ -23,6 +23,7 @@ class MuJoCoA1(SimulatedA1):
         self.built_terrain: MuJoCoTerrain | None = None
         self.model = None
         self.data = None
+        self._viewer = None
 
     # -- setup ---------------------------------------------------------------------------
     def _build(self) -> None:
@@ -210,8 +211,26 @@ class MuJoCoA1(SimulatedA1):
         self._require()
         return np.array(self.data.geom_xpos[self.foot_geom_ids])
 
+    def _show(self) -> None:
+        if self._viewer is None:
+            from ddouble.sim.viewer import require_display
+
+            require_display()
+            import mujoco.viewer
+
+            self._viewer = mujoco.viewer.launch_passive(
+                self.model, self.data, show_left_ui=False, show_right_ui=False
+            )
+            self._viewer.cam.distance, self._viewer.cam.elevation = 1.4, -20.0
+        if self._viewer.is_running():  # (closed by the user: the run goes on unseen)
+            self._viewer.cam.lookat[:] = self.true_base_state().position_world_m
+            self._viewer.sync()
+
     def close(self) -> None:
-        """Release the model and data."""
+        """Release the model and data (and close the viewer)."""
+        if self._viewer is not None:
+            self._viewer.close()
+            self._viewer = None
         self.model = None
         self.data = None
         self.built_terrain = None
