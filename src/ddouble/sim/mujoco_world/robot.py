@@ -24,6 +24,7 @@ class MuJoCoA1(SimulatedA1):
         self.model = None
         self.data = None
         self._viewer = None
+        self._viewer_threads: list = []
 
     # -- setup ---------------------------------------------------------------------------
     def _build(self) -> None:
@@ -216,11 +217,16 @@ class MuJoCoA1(SimulatedA1):
             from ddouble.sim.viewer import require_display
 
             require_display()
+            import threading
+
             import mujoco.viewer
 
+            before = set(threading.enumerate())
             self._viewer = mujoco.viewer.launch_passive(
                 self.model, self.data, show_left_ui=False, show_right_ui=False
             )
+            # Its render thread, joined at close (exiting with it alive crashes in GLFW).
+            self._viewer_threads = [t for t in threading.enumerate() if t not in before]
             self._viewer.cam.distance, self._viewer.cam.elevation = 1.4, -20.0
         if self._viewer.is_running():  # (closed by the user: the run goes on unseen)
             self._viewer.cam.lookat[:] = self.true_base_state().position_world_m
@@ -230,6 +236,10 @@ class MuJoCoA1(SimulatedA1):
         """Release the model and data (and close the viewer)."""
         if self._viewer is not None:
             self._viewer.close()
+            # The viewer's render thread ends after close(): join it, or the process can
+            # crash on the way out (GLFW terminated under a live render loop).
+            for thread in self._viewer_threads:
+                thread.join(timeout=5.0)
             self._viewer = None
         self.model = None
         self.data = None
