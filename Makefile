@@ -115,7 +115,7 @@ perception-gap: datasets selection-sets
 	$(BIN)/python tools/perception_gap.py --select $(SELECT) --out runs/perception_gap \
 	  $(foreach r,$(GAP_RECIPES),--model $(r)=runs/perception_gap/$(r).safetensors)
 
-perception-table: datasets
+perception-table: data/paper/manifest.json data/randomized/manifest.json
 	for m in cnn gru rnn tcn; do \
 	  $(BIN)/ddouble train --model $$m $(TRAIN_MIXED) --out runs/perception/mixed/$$m.safetensors || exit 1; \
 	  $(BIN)/ddouble train --model $$m $(TRAIN_PAPER) --out runs/perception/paper/$$m.safetensors || exit 1; \

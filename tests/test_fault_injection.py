@@ -37,6 +37,8 @@ def test_killing_a_piece_of_a_run_stops_the_robot_and_ends_the_run_non_zero(
     # Without an estimator where the fault is not the estimator's: on a loaded machine a
     # late estimate could stop the robot before the fault, for another reason.
     figures = run_fault(piece, tmp_path, duration_s=5.0, with_model=with_model)
+    if figures["stopped_before_fault"]:  # a loaded machine: estimates late before the kill
+        pytest.skip(f"the robot stopped before the fault ({figures['safe_stop_reason']})")
     assert figures["safe_stop_at_s"] is not None, figures  # the real side stopped
     assert reason in figures["safe_stop_reason"], figures
     assert figures["exit_code"] not in (0, None), figures

@@ -28,9 +28,24 @@ def test_without_a_display_gui_is_one_line_before_anything_starts(monkeypatch, c
 
 
 def test_gui_with_lockstep_is_refused_in_one_line(monkeypatch, capsys):
+    from ddouble.sim import viewer
+
     monkeypatch.setenv("DISPLAY", ":0")  # (refused before any window would open)
+    monkeypatch.setattr(viewer, "_x_display_opens", lambda: True)
     assert main(["run", "--gui", "--lockstep", "--duration", "0.1"]) == 2
     assert "--gui shows a networked run" in capsys.readouterr().err
+
+
+def test_a_display_that_does_not_open_is_one_line(monkeypatch, capsys):
+    import ctypes.util
+
+    if not sys.platform.startswith("linux") or ctypes.util.find_library("X11") is None:
+        pytest.skip("needs Linux with Xlib")
+    monkeypatch.setenv("DISPLAY", ":4321")  # no X server there
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    assert main(["walk", "--gui", "--duration", "0.1"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "cannot open the display ':4321'" in err[0]
 
 
 def test_the_pacer_never_lets_simulated_time_run_ahead_of_the_clock():

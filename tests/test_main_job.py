@@ -117,7 +117,7 @@ def test_the_live_view_shows_an_eta_from_the_runs_length(capsys) -> None:
 def test_a_run_that_could_not_keep_its_pace_says_so_and_how_to_rerun_it() -> None:
     from ddouble.double.summary import loop_overrun
 
-    assert "warnings" not in loop_overrun({"real_loop_mean_ms": 2.1}, 2.0)  # within 20 %
+    assert "warnings" not in loop_overrun({"real_loop_mean_ms": 2.1}, 2.0)  # +5 %: in pace
     late = {
         "real_loop_mean_ms": 5.47,
         "perception_lost_s": 1.78,
@@ -127,5 +127,6 @@ def test_a_run_that_could_not_keep_its_pace_says_so_and_how_to_rerun_it() -> Non
     assert out["real_loop_overrun_pct"] == pytest.approx(173.5)
     assert len(out["warnings"]) == 2 and "--real-loop-ms 7" in out["warnings"][1]
     # A stop for another reason (a dead double) gets no such hint: it is not the load.
-    dead = {**late, "safe_stop_reason": "the double left the session (at step 900)"}
-    assert len(loop_overrun(dead, 2.0)["warnings"]) == 1
+    for reason in ("the double left the session (at step 900)", "no estimate by 0.6 s"):
+        # A dead double, an estimator that never spoke: not the load, no such hint.
+        assert len(loop_overrun({**late, "safe_stop_reason": reason}, 2.0)["warnings"]) == 1

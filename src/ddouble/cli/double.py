@@ -73,6 +73,7 @@ def run_config(cfg: DoubleChild) -> int:
     from ddouble.double.runtime import DoubleSideConfig, run_double_side
     from ddouble.double.sides import SideSpec
     from ddouble.sim.snapshot import Camera
+    from ddouble.sim.viewer import ViewerUnavailable
     from ddouble.sync.client import parse_address
     from ddouble.sync.grant_wait import grant_wait_named
 
@@ -92,7 +93,7 @@ def run_config(cfg: DoubleChild) -> int:
                 anchor=None if every is None else AnchorConfig(every_s=every),
             )
         )
-    except (ValueError, ConnectionError, TimeoutError) as exc:
+    except (ValueError, ConnectionError, TimeoutError, ViewerUnavailable) as exc:
         raise CliError(exc) from None
     print(json.dumps(out), flush=True)
     if out.get("link_lost"):

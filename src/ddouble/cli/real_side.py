@@ -120,6 +120,7 @@ def run_config(cfg: RealSideChild, snapshots: str | None = None) -> int:
     from ddouble.double.runtime import RealSideConfig, run_real_side
     from ddouble.double.sides import SideSpec
     from ddouble.sim.snapshot import Camera
+    from ddouble.sim.viewer import ViewerUnavailable
     from ddouble.sync.client import parse_address
 
     try:
@@ -169,7 +170,7 @@ def run_config(cfg: RealSideChild, snapshots: str | None = None) -> int:
                 camera=Camera(times, cfg.snapshot_dir or ".", "real"),
             )
         )
-    except (ValueError, ImportError, ConnectionError, TimeoutError) as exc:
+    except (ValueError, ImportError, ConnectionError, TimeoutError, ViewerUnavailable) as exc:
         raise CliError(exc) from None
     print(json.dumps(out), flush=True)
     if out.get("robot_fault"):

@@ -96,6 +96,7 @@ def _view(state):
 
 
 def run(args: argparse.Namespace) -> int:
+    from ddouble.runs.gamepad import GamepadLost
     from ddouble.runs.teleop import TeleopConfig, TerminalKeys, run_teleop
     from ddouble.sync import protocol as P
     from ddouble.sync.client import ObserverLink, parse_address
@@ -133,7 +134,7 @@ def run(args: argparse.Namespace) -> int:
                 figures = run_teleop(link, keys, cfg, on_update=lambda s: live.update(_view(s)))
     except ConnectionError as exc:
         raise CliError(f"synchronizer link lost ({exc}); the robot stops within 0.5 s") from None
-    except OSError as exc:  # the gamepad unplugged: run_teleop sent a stop on the way out
+    except GamepadLost as exc:  # run_teleop sent a stop on the way out
         raise CliError(f"{exc}; a stop was sent, and the robot stops within 0.5 s") from None
     print(json.dumps(figures))
     return 0

@@ -125,7 +125,12 @@ def run(args: argparse.Namespace) -> int:
         config.validate()
     except ValueError as exc:
         raise CliError(exc) from None
-    result = with_progress(lambda cb: run_walk(config, cb), config.duration_s, args.json)
+    from ddouble.sim.viewer import ViewerUnavailable
+
+    try:
+        result = with_progress(lambda cb: run_walk(config, cb), config.duration_s, args.json)
+    except ViewerUnavailable as exc:
+        raise CliError(exc) from None
     out = Path(args.out) if args.out else None
     if out is not None:
         from ddouble.report.walk_plots import plot_walk

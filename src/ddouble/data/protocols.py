@@ -17,8 +17,9 @@
   stop short of the benchmark's upper ends (its 10 cm steps and 12° hills are beyond them).
 * ``rigid_wide`` — the same negatives over the whole rigid operating range the robot is
   specified for (:data:`TRAIN_RIGID_WIDE_RANGES`: steps up to 11 cm, hills to 13°, risers to
-  8 cm, rough ground to 4.5 cm), forward only (the trot falls sideways onto 9 cm steps; the
-  ``rigid`` protocol keeps the sideways ones), from its own random stream.
+  8 cm, rough ground to 4.5 cm), walked forward (and turning on rough ground; the trot falls
+  sideways onto 9 cm steps, and the ``rigid`` protocol keeps the sideways ones), from its own
+  random stream.
 
 Any training protocol can also randomize the real robot's dynamics per trial
 (:func:`randomize_dynamics`, ``ddouble collect --randomize-dynamics``): payload, foot
@@ -67,7 +68,7 @@ TRAIN_RIGID_RANGES = {
     "turn_rate_rad_s": (0.2, 0.6),
 }
 #: Sizes of the ``rigid_wide`` protocol: the rigid operating range the robot is specified
-#: for (steps 3–10 cm, slopes 3–12°, stairs, rough ground), with a margin on each side.
+#: for (steps 3–10 cm, slopes 3–12°, stairs, rough ground), with a margin above it.
 TRAIN_RIGID_WIDE_RANGES = {
     "step_height_m": (0.03, 0.11),
     "slope_deg": (3.0, 13.0),
@@ -86,7 +87,7 @@ _RIGID_MIX = (
     ("rough", "forward", 0.1),
     ("rough", "turning", 0.05),
 )
-#: The ``rigid_wide`` protocol's families (forward and turning only).
+#: The ``rigid_wide`` protocol's families (no sideways steps).
 _RIGID_WIDE_MIX = (
     ("step_up", "forward", 0.25),
     ("step_down", "forward", 0.2),

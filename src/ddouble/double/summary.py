@@ -126,9 +126,9 @@ def loop_overrun(summary: dict[str, Any], target_ms: float) -> dict[str, Any]:
             f"(+{pct:.0f} %): this machine could not keep the pace, so timings and "
             "latencies are not representative"
         ]
-        if summary.get("perception_lost_s") is not None and "estimate" in str(
+        if summary.get("perception_lost_s") is not None and str(
             summary.get("safe_stop_reason", "")
-        ):
+        ).startswith("newest estimate"):
             # Measured: semi_fr on 2 shared cores stopped at 1.8 s with the 2 ms pace
             # (loop 5.5 ms, estimates 102 ms old) and ran to the end at --real-loop-ms 6.
             lines.append(

@@ -127,6 +127,7 @@ class PartialLogWriter:
         self._broken = False
         self._side_pending: list[str] = []
         self._side: Any = None
+        self._side_broken = False
 
     def append(self, row: dict[str, Any]) -> None:
         if not self._broken:
@@ -175,7 +176,8 @@ class PartialLogWriter:
             warnings.warn(f"stopped streaming the log to {self.path}: {exc}", stacklevel=1)
 
     def _flush_side(self) -> None:
-        if not self._side_pending:
+        if not self._side_pending or self._side_broken:
+            self._side_pending = []
             return
         lines, self._side_pending = self._side_pending, []
         try:
@@ -187,6 +189,7 @@ class PartialLogWriter:
         except OSError as exc:
             warnings.warn(f"stopped writing {partial_side_path(self.path)}: {exc}", stacklevel=1)
             self._side_pending = []
+            self._side_broken = True
 
     def close(self) -> None:
         """Write the last rows and end the stream (the files stay: the caller removes them

@@ -242,8 +242,6 @@ def train(
         train_ids, val_ids, test_ids = split_dataset(
             ds.trials, cfg.test_fraction, cfg.val_fraction if cfg.patience else 0.0, cfg.split_seed
         )
-        if not train_ids:
-            raise ValueError(f"{root}: no training trials after the split")
         # The same trial (by what defines it, not by its name: two protocols may both
         # call a trial rand_00000) must not come twice.
         clash = sorted(e["trial_id"] for e in ds.trials if entry_trial_hash(e) in seen)
@@ -259,11 +257,14 @@ def train(
             left_out = sorted(fallen & (set(train_ids) | set(val_ids)))
             train_ids = [i for i in train_ids if i not in fallen]
             val_ids = [i for i in val_ids if i not in fallen]
-            warnings.warn(
-                f"{root}: {len(left_out)} rigid trials left out of training and validation "
-                "(the real robot fell in them)",
-                stacklevel=1,
-            )
+            if left_out:  # (those in the test split stay there: they are scored as they are)
+                warnings.warn(
+                    f"{root}: {len(left_out)} rigid trials left out of training and "
+                    "validation (the real robot fell in them)",
+                    stacklevel=1,
+                )
+        if not train_ids:
+            raise ValueError(f"{root}: no training trials after the split")
         trials = {t.trial_id: t for t in load_trials(ds)}
         train_trials += [trials[i] for i in train_ids]
         val_trials += [trials[i] for i in val_ids]

@@ -39,6 +39,11 @@ PAD_HELP = (
     "d-pad up/down body height · A stop · Start quit"
 )
 GAMEPAD_HINT = "the gamepad needs evdev: pip install 'ddouble[gamepad]'"
+EV_SYN, SYN_DROPPED = 0, 3
+
+
+class GamepadLost(OSError):
+    """The gamepad stopped answering (unplugged): the teleop sends a stop and ends."""
 
 
 class PadMapper:
@@ -124,7 +129,7 @@ def find_gamepad(list_devices: Any, open_device: Any) -> Any:
         keys = set(caps.get(EV_KEY, []))
         if {ABS_X, ABS_Y, ABS_RX} <= axes and BTN_TL in keys:
             return dev
-        dev.close()
+        dev.close()  # (not a gamepad)
     raise OSError(
         "no gamepad found under /dev/input (two sticks and an LB button); plug one in, or "
         "name it: --gamepad /dev/input/eventN (you need read access to it)"
@@ -132,6 +137,8 @@ def find_gamepad(list_devices: Any, open_device: Any) -> Any:
 
 
 class EvdevGamepad(InputSource):
+    is_pad = True
+
     """A gamepad read through ``evdev``.
 
     Args:
@@ -160,21 +167,30 @@ class EvdevGamepad(InputSource):
                         f"cannot open the gamepad {path}: {exc.strerror or exc}"
                     ) from None
         self._device = device
-        ranges = {}
-        for code in PAD_AXES[:3]:
-            info = device.absinfo(code)
-            ranges[code] = (int(info.min), int(info.max))
         try:
+            ranges = {}
+            for code in PAD_AXES[:3]:
+                info = device.absinfo(code)
+                ranges[code] = (int(info.min), int(info.max))
             self.mapper = PadMapper(ranges)
-        except ValueError as exc:
+        except (ValueError, OSError) as exc:
+            self.close()
             raise OSError(f"{getattr(device, 'path', 'the device')}: {exc}") from None
         self.name = str(getattr(device, "name", "gamepad"))
+
+    def _resync(self) -> None:
+        """After the kernel dropped events (SYN_DROPPED), read the controls' state anew,
+        so that a lost LB release cannot keep the robot driving."""
+        active = set(getattr(self._device, "active_keys", list)())
+        self.mapper.feed(EV_KEY, BTN_TL, int(BTN_TL in active))
+        for code in (ABS_X, ABS_Y, ABS_RX):
+            self.mapper.feed(EV_ABS, code, int(self._device.absinfo(code).value))
 
     def read(self, timeout_s: float) -> list[str | PadReading]:
         """Readings since the last call.
 
         Raises:
-            OSError: the gamepad was unplugged (the teleop sends a stop and ends).
+            GamepadLost: the gamepad was unplugged (the teleop sends a stop and ends).
         """
         import select
 
@@ -182,11 +198,14 @@ class EvdevGamepad(InputSource):
             ready, _, _ = select.select([self._device.fileno()], [], [], timeout_s)
             if ready:
                 for ev in self._device.read():
-                    self.mapper.feed(ev.type, ev.code, ev.value)
+                    if ev.type == EV_SYN and ev.code == SYN_DROPPED:
+                        self._resync()
+                    else:
+                        self.mapper.feed(ev.type, ev.code, ev.value)
         except BlockingIOError:
             pass
         except OSError as exc:
-            raise OSError(f"gamepad lost ({exc})") from None
+            raise GamepadLost(f"gamepad lost ({exc})") from None
         reading = self.mapper.reading()
         return [reading] if reading is not None else []
 

@@ -19,7 +19,8 @@ Definitions (all on the 50 Hz log):
 * a false alarm: a rising edge of max Ĉ ≥ threshold at a sample where no foot's C_gt has
   reached half the threshold within the preceding 0.5 s.
 * ``fell``: the real robot fell (trunk under 0.15 m above the nominal ground or roll/pitch
-  over 1 rad); ``went_down``: it fell or its trunk sank under 0.20 m above the nominal
+  over 1 rad; sitting down under the damping command is not a fall, ``sat_down_damped``);
+  ``went_down``: it fell or its trunk sank under 0.20 m above the nominal
   ground (stance height 0.28 m: stuck in a pit or a collapsed area counts);
   ``entered_collapse``: a foot sank a full x_max (C_gt = 1) at some point;
   ``reflex_kept_out``: the reflex fired and the robot did not go down.
@@ -351,7 +352,7 @@ HEADLINE_NOTES = {
     "real": "what played the real robot (sim: PyBullet, mujoco, a1, replay:…)",
     "reflex_enabled": "whether the reflex could take over",
     "simulated_s": "simulated time the run lasted, s",
-    "fell": "the trunk came within 0.15 m of the ground or tilted past 1 rad",
+    "fell": "the trunk came within 0.15 m of the ground (not while damped) or tilted past 1 rad",
     "went_down": "fell, or the trunk dropped below 0.20 m",
     "trunk_height_min_m": "lowest trunk height above the nominal ground, m",
     "entered_collapse": "a foot sank its full 10 cm (C_gt = 1), or the robot fell",

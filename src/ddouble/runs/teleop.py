@@ -185,7 +185,11 @@ class TeleopState:
 
 
 class InputSource(ABC):
-    """Where the operator's input comes from (a keyboard, a gamepad, a script)."""
+    """Where the operator's input comes from (a keyboard, a gamepad, a script).
+
+    ``is_pad``: a gamepad (the live view shows the pad's map, not the keys')."""
+
+    is_pad: bool = False
 
     @abstractmethod
     def read(self, timeout_s: float) -> list[str | PadReading]:
@@ -257,7 +261,7 @@ def run_teleop(
         ConnectionError: the synchronizer link was lost (the real side stops by itself
             0.5 s after the last operator command).
     """
-    state = TeleopState(config or TeleopConfig())
+    state = TeleopState(config or TeleopConfig(), pad=keys.is_pad)
     period = 1.0 / state.config.rate_hz
     t0 = time.monotonic()
     next_send = t0

@@ -303,12 +303,14 @@ class PyBulletA1(SimulatedA1):
 
     def close(self) -> None:
         """Disconnect from the physics server (and close the window, if any)."""
-        if self._client is not None:
-            pb.disconnect(self._client)
-            self._client = None
-        if self._mirror is not None:
-            self._mirror.close()
-            self._mirror = None
+        try:
+            if self._client is not None:
+                pb.disconnect(self._client)
+                self._client = None
+        finally:
+            if self._mirror is not None:
+                self._mirror.close()
+                self._mirror = None
 
 
 class _GuiMirror:
@@ -321,21 +323,33 @@ class _GuiMirror:
     """
 
     def __init__(self, sim: PyBulletA1) -> None:
-        from ddouble.sim.viewer import require_display
+        from ddouble.sim.viewer import ViewerUnavailable, require_display
 
         require_display()
         # The GUI chatters on standard output (OpenGL details, its threads) while it is
         # open: that goes to standard error, so that --json stays JSON.
-        sys.stdout.flush()
+        _flush_stdout()
         self._saved_stdout_fd = os.dup(1)
         os.dup2(2, 1)
-        self.client = pb.connect(pb.GUI)
+        self.client = -1
+        try:
+            self.client = pb.connect(pb.GUI)
+            if self.client < 0:
+                raise ViewerUnavailable(
+                    "PyBullet could not open its window (one GUI per process, and a display)"
+                )
+            self._build(sim)
+        except (pb.error, ViewerUnavailable) as exc:
+            self.close()
+            raise ViewerUnavailable(f"--gui: {exc}") from None
+
+    def _build(self, sim: PyBulletA1) -> None:
         c = self.client
         for flag in (pb.COV_ENABLE_GUI, pb.COV_ENABLE_SHADOWS):  # shadows: slow in software GL
             pb.configureDebugVisualizer(flag, 0, physicsClientId=c)
         built = build_terrain(sim.terrain, c)
         physics_tiles = list(sim.built_terrain.tiles) if sim.built_terrain else []
-        self._tiles = list(zip(physics_tiles, built.tiles, strict=False))
+        self._tiles = list(zip(physics_tiles, built.tiles, strict=True))
         self.robot_id = pb.loadURDF(
             str(sim.robot.urdf_path()), flags=pb.URDF_USE_INERTIA_FROM_FILE, physicsClientId=c
         )
@@ -359,8 +373,20 @@ class _GuiMirror:
 
     def close(self) -> None:
         try:
-            pb.disconnect(self.client)
+            if self.client >= 0:
+                pb.disconnect(self.client)
         finally:
-            sys.stdout.flush()
+            _flush_stdout()
             os.dup2(self._saved_stdout_fd, 1)
             os.close(self._saved_stdout_fd)
+
+
+def _flush_stdout() -> None:
+    """Flush Python's and C's standard output buffers (PyBullet prints with printf)."""
+    sys.stdout.flush()
+    try:
+        import ctypes
+
+        ctypes.CDLL(None).fflush(None)
+    except (OSError, AttributeError):
+        pass

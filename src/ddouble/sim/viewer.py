@@ -3,10 +3,14 @@
 :class:`~ddouble.sim.simulated_a1.SimConfig` ``gui=True`` opens PyBullet's GUI window
 (the world is built in it) or MuJoCo's passive viewer.  The camera follows the trunk; the
 simulation is held back to the wall clock, so that a second of simulated time takes a
-second to watch.  Physics is the same as headless: only the drawing and the pacing differ.
+second to watch.  Physics is the same as headless: only the drawing and the pacing differ
+(PyBullet's window shows a copy of the headless world, see
+:class:`~ddouble.sim.pybullet_world.PyBulletA1`).
 
 A viewer needs a display: :func:`require_display` says so in one line before anything
-starts (headless, render a video after the run instead: ``--video FILE.gif``).
+starts (headless, render a video after the run instead: ``--video FILE.gif``).  In
+MuJoCo's viewer a user can also push the robot with the mouse (its own perturbation tool):
+that changes the run, as a push on a real robot would.
 """
 
 from __future__ import annotations
@@ -25,12 +29,42 @@ def require_display() -> None:
     or ``WAYLAND_DISPLAY`` set; other systems are assumed to have a desktop)."""
     if not sys.platform.startswith("linux"):
         return
-    if os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"):
+    if os.environ.get("WAYLAND_DISPLAY"):
         return
-    raise ViewerUnavailable(
-        "--gui needs a display and DISPLAY is not set: run it on a desktop or over ssh -X "
-        "(headless, render the run afterwards with --video FILE.gif)"
-    )
+    display = os.environ.get("DISPLAY")
+    if not display:
+        raise ViewerUnavailable(
+            "--gui needs a display and DISPLAY is not set: run it on a desktop or over ssh "
+            "-X (headless, render the run afterwards with --video FILE.gif)"
+        )
+    if not _x_display_opens():
+        raise ViewerUnavailable(
+            f"--gui cannot open the display {display!r} (is the X server running, and may "
+            "you use it?); headless, render the run afterwards with --video FILE.gif"
+        )
+
+
+def _x_display_opens() -> bool:
+    """Whether Xlib can open ``DISPLAY`` (True when Xlib itself is missing: the viewer then
+    says what is wrong)."""
+    import ctypes
+    import ctypes.util
+
+    name = ctypes.util.find_library("X11")
+    if name is None:
+        return True
+    try:
+        xlib = ctypes.CDLL(name)
+    except OSError:
+        return True
+    xlib.XOpenDisplay.restype = ctypes.c_void_p
+    xlib.XOpenDisplay.argtypes = [ctypes.c_char_p]
+    xlib.XCloseDisplay.argtypes = [ctypes.c_void_p]
+    handle = xlib.XOpenDisplay(None)
+    if not handle:
+        return False
+    xlib.XCloseDisplay(handle)
+    return True
 
 
 #: How often the viewer is redrawn, Hz of simulated (= wall) time.

@@ -79,6 +79,7 @@ class MuJoCoA1(SimulatedA1):
 
     def reset(self) -> RobotState:
         """(Re)build the world, place the A1 standing, return the first state."""
+        self._close_viewer()  # (it shows the model it was opened on)
         self._build()
         pos, quat = self.start_base_pose()
         q0 = self.start_joint_angles()
@@ -221,19 +222,24 @@ class MuJoCoA1(SimulatedA1):
 
             import mujoco.viewer
 
+            from ddouble.sim.viewer import ViewerUnavailable
+
             before = set(threading.enumerate())
-            self._viewer = mujoco.viewer.launch_passive(
-                self.model, self.data, show_left_ui=False, show_right_ui=False
-            )
+            try:
+                self._viewer = mujoco.viewer.launch_passive(
+                    self.model, self.data, show_left_ui=False, show_right_ui=False
+                )
+            except RuntimeError as exc:
+                raise ViewerUnavailable(f"--gui: MuJoCo's viewer did not open ({exc})") from None
             # Its render thread, joined at close (exiting with it alive crashes in GLFW).
             self._viewer_threads = [t for t in threading.enumerate() if t not in before]
             self._viewer.cam.distance, self._viewer.cam.elevation = 1.4, -20.0
         if self._viewer.is_running():  # (closed by the user: the run goes on unseen)
-            self._viewer.cam.lookat[:] = self.true_base_state().position_world_m
+            with self._viewer.lock():
+                self._viewer.cam.lookat[:] = self.true_base_state().position_world_m
             self._viewer.sync()
 
-    def close(self) -> None:
-        """Release the model and data (and close the viewer)."""
+    def _close_viewer(self) -> None:
         if self._viewer is not None:
             self._viewer.close()
             # The viewer's render thread ends after close(): join it, or the process can
@@ -241,6 +247,10 @@ class MuJoCoA1(SimulatedA1):
             for thread in self._viewer_threads:
                 thread.join(timeout=5.0)
             self._viewer = None
+
+    def close(self) -> None:
+        """Release the model and data (and close the viewer)."""
+        self._close_viewer()
         self.model = None
         self.data = None
         self.built_terrain = None
