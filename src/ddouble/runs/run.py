@@ -82,7 +82,9 @@ def run_in_lockstep(
 
     res = run_lockstep(config, on_progress)
     anchor = res.anchor.figures() if res.anchor is not None else {}
-    return RunResult(log=res.log, summary=_summary(res.log, [], session, True, anchor))
+    summary = _summary(res.log, [], session, True, anchor)
+    summary["fell"] = res.real_fell  # (the real robot's own fall check, as networked runs)
+    return RunResult(log=res.log, summary=summary)
 
 
 def run_networked(session: SessionConfig, listeners: tuple[Any, ...] = ()) -> RunResult:
