@@ -3,6 +3,8 @@ controller."""
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 
@@ -270,3 +272,17 @@ def test_walk_support_reflex_turns_it_on_and_reports_braces_and_losses(tmp_path)
     assert summary["support_braces"] >= 1 and summary["support_losses"] >= 1
     off = run_walk(WalkConfig(duration_s=0.5)).summary
     assert "support_braces" not in off
+
+
+@pytest.mark.slow
+def test_a_networked_run_turns_it_on_for_the_real_side_and_reports_it(capsys):
+    from ddouble.cli import main
+
+    args = ["run", "--scenario", "pitfall_grass", "--duration", "4", "--json"]
+    main([*args, "--support-reflex"])
+    summary = json.loads(capsys.readouterr().out)
+    # The real robot's controller braced over the pit (the double, on rigid ground, runs
+    # its usual controller).
+    assert summary["support_braces"] >= 1 and summary["support_losses"] >= 1
+    assert main(["run", "--scenario", "flat", "--lockstep", "--support-reflex"]) == 2
+    assert "--support-reflex runs on the networked real side" in capsys.readouterr().err

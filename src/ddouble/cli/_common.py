@@ -502,6 +502,16 @@ def video_file(text: str) -> str:
     return text
 
 
+def add_support_reflex_arg(parser: argparse.ArgumentParser) -> None:
+    """``--support-reflex``: the controller's experimental support-loss reflex."""
+    parser.add_argument(
+        "--support-reflex",
+        action="store_true",
+        help="turn on the controller's support-loss reflex (experimental, off by default: "
+        "it does not yet keep the robot out of a pit; docs/withstand.md)",
+    )
+
+
 def add_gui_arg(parser: argparse.ArgumentParser, what: str) -> None:
     """``--gui``: watch the simulated robot(s) live in the engine's viewer."""
     parser.add_argument(

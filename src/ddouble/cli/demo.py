@@ -13,6 +13,7 @@ from ddouble.cli._common import (
     add_perception_loss_arg,
     add_real_loop_arg,
     add_ros2_arg,
+    add_support_reflex_arg,
     add_video_arg,
     check_gui,
     out_dir,
@@ -33,6 +34,7 @@ def add_parser(sub) -> argparse.ArgumentParser:
     demo.add_argument("--json", action="store_true", help="print the summary as JSON")
     add_video_arg(demo)
     add_gui_arg(demo, "the real robot and its double (one window each)")
+    add_support_reflex_arg(demo)
     add_ros2_arg(demo)
     demo.add_argument("--real", default="sim", help="sim | mujoco (default sim)")
     demo.add_argument("--model", default=None, metavar="PATH", help="default: the shipped model")
@@ -80,6 +82,7 @@ def run(args: argparse.Namespace) -> int:
             snapshots_s=(2.5, 3.5, 6.5),
             real_loop_period_ms=args.real_loop_ms,
             gui=args.gui,
+            support_reflex=args.support_reflex,
         )
     )
     out = Path(args.out or "runs/demo")

@@ -14,6 +14,7 @@ from ddouble.cli._common import (
     add_gui_arg,
     add_real_args,
     add_scenario_args,
+    add_support_reflex_arg,
     add_token_arg,
     check_backend_flags,
     check_gui,
@@ -73,6 +74,7 @@ def add_parser(sub) -> argparse.ArgumentParser:
     add_camera_args(real)
     add_scenario_args(real)
     add_gui_arg(real, "the real robot (simulated backends)")
+    add_support_reflex_arg(real)
     return real
 
 
@@ -107,6 +109,7 @@ def config_from_args(args: argparse.Namespace) -> RealSideChild:
         perception_timeout_ms=args.perception_timeout_ms,
         allow_perception_loss=args.allow_perception_loss,
         gui=args.gui,
+        support_reflex=args.support_reflex,
     )
 
 
@@ -168,6 +171,7 @@ def run_config(cfg: RealSideChild, snapshots: str | None = None) -> int:
                 mux=MuxConfig(perception_timeout_s=cfg.perception_timeout_ms / 1e3),
                 expect_estimates=cfg.expect_estimates,
                 camera=Camera(times, cfg.snapshot_dir or ".", "real"),
+                support_reflex=cfg.support_reflex,
             )
         )
     except (ValueError, ImportError, ConnectionError, TimeoutError, ViewerUnavailable) as exc:

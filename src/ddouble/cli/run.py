@@ -18,6 +18,7 @@ from ddouble.cli._common import (
     add_real_loop_arg,
     add_ros2_arg,
     add_scenario_args,
+    add_support_reflex_arg,
     add_video_arg,
     check_backend_flags,
     check_gui,
@@ -55,6 +56,7 @@ def add_parser(sub) -> argparse.ArgumentParser:
     run.add_argument("--json", action="store_true")
     add_video_arg(run)
     add_gui_arg(run, "the real robot and its double (one window each)")
+    add_support_reflex_arg(run)
     add_ros2_arg(run)
     run.add_argument(
         "--model",
@@ -99,6 +101,7 @@ def run(args: argparse.Namespace) -> int:
             grant_wait=args.grant_wait,
             anchor_every_s=args.anchor_every,
             gui=args.gui,
+            support_reflex=args.support_reflex,
         )
         mode = choose_mode(
             session,

@@ -9,6 +9,7 @@ from pathlib import Path
 from ddouble.cli._common import (
     CliError,
     add_gui_arg,
+    add_support_reflex_arg,
     add_video_arg,
     check_gui,
     emit,
@@ -88,12 +89,7 @@ def add_parser(sub) -> argparse.ArgumentParser:
         "--out", type=out_dir, metavar="DIR", help="write log.parquet, plots and summary.json"
     )
     walk.add_argument("--json", action="store_true", help="print the summary as JSON")
-    walk.add_argument(
-        "--support-reflex",
-        action="store_true",
-        help="turn on the controller's support-loss reflex (experimental, off by default: "
-        "it does not yet keep the robot out of a pit; docs/withstand.md)",
-    )
+    add_support_reflex_arg(walk)
     add_video_arg(walk)
     add_gui_arg(walk, "the robot")
     return walk

@@ -17,10 +17,13 @@
 from __future__ import annotations
 
 import contextlib
+import math
 import signal
 import time
 from dataclasses import dataclass, field, replace
 from typing import Any
+
+import numpy as np
 
 from ddouble.control.command_mux import SAFE, CommandMux, MuxConfig
 from ddouble.double.anchor import Anchor, AnchorConfig
@@ -40,6 +43,10 @@ from ddouble.sim.snapshot import Camera
 from ddouble.sync import protocol as P
 from ddouble.sync.client import DoubleLink, ObserverLink, RealLink
 from ddouble.sync.grant_wait import BLOCK, GrantWait
+
+#: How old the newest Ĉ may be (s of run time) for the support-loss reflex to use it: the
+#: perception watchdog's default bound.
+_C_HAT_FRESH_S = 0.1
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -62,6 +69,8 @@ class RealSideConfig:
             the start (an estimator that never speaks is caught after the grace period);
             None, it starts with the first ESTIMATE (a run that does not say); False, no
             watchdog (a run without an estimator).
+        support_reflex: turn on the controller's support-loss reflex (experimental,
+            :mod:`ddouble.control.support`), fed the newest Ĉ per foot while it is fresh.
     """
 
     spec: SideSpec
@@ -74,6 +83,7 @@ class RealSideConfig:
     mux: MuxConfig = field(default_factory=MuxConfig)
     camera: Camera = field(default_factory=Camera)
     expect_estimates: bool | None = False
+    support_reflex: bool = False
 
     def __post_init__(self) -> None:
         check(0 <= self.port <= 65535, self, "port", "a TCP port (0-65535)", self.port)
@@ -147,7 +157,19 @@ def run_real_side(cfg: RealSideConfig) -> dict[str, Any]:
 def _run_real_side(cfg: RealSideConfig, stop: _Stop) -> dict[str, Any]:
     rate = cfg.spec.control_rate_hz
     period = cfg.loop_period_s or 1.0 / rate
-    side = Side(make_robot(cfg.spec), REAL_EXTRAS, control_rate_hz=rate)
+    controller = None
+    if cfg.support_reflex:
+        from ddouble.control.controller import Controller, ControllerConfig
+        from ddouble.control.support import SupportConfig
+
+        robot = cfg.spec.robot
+        controller = Controller(
+            ControllerConfig.for_robot(
+                robot, control_rate_hz=rate, support=SupportConfig(enabled=True)
+            ),
+            robot=robot,
+        )
+    side = Side(make_robot(cfg.spec), REAL_EXTRAS, controller, control_rate_hz=rate)
     side.reset()
     link = RealLink(cfg.host, cfg.port, REAL_EXTRAS, cfg.token)
     try:
@@ -172,6 +194,8 @@ def _run_real_side(cfg: RealSideConfig, stop: _Stop) -> dict[str, Any]:
     overruns = 0
     estimates = 0
     reflexes: list[dict[str, Any]] = []
+    c_hat: np.ndarray | None = None  # the newest Ĉ per foot, for the support-loss reflex
+    c_hat_t = -math.inf
     t0 = time.monotonic()
     n = 0
     try:
@@ -189,6 +213,8 @@ def _run_real_side(cfg: RealSideConfig, stop: _Stop) -> dict[str, Any]:
             for est in link.take_estimates():
                 estimates += 1
                 mux.observe_estimate_time(est.step / rate)
+                if est.step / rate >= c_hat_t:
+                    c_hat, c_hat_t = np.asarray(est.c_hat, float), est.step / rate
                 if cfg.reflex and mux.observe_collapsibility(est.c_hat, t):
                     reflexes.append(
                         {"step": n, "estimate_step": est.step, "c_hat": est.c_hat.tolist()}
@@ -212,7 +238,8 @@ def _run_real_side(cfg: RealSideConfig, stop: _Stop) -> dict[str, Any]:
                 link.publish(command_message(n, out.command, source), n)
                 last = (out.command, source)
             cfg.camera.maybe_take(side.robot, t, 1.0 / rate)
-            frame = side.step(n, out.command, mux.safe.damping_reason if out.damping else "")
+            fresh = c_hat if t - c_hat_t <= _C_HAT_FRESH_S else None
+            frame = side.step(n, out.command, mux.safe.damping_reason if out.damping else "", fresh)
             link.publish(frame, n)
     finally:
         link.close()
@@ -227,6 +254,15 @@ def _run_real_side(cfg: RealSideConfig, stop: _Stop) -> dict[str, Any]:
         "sync_error": link.error,
         "fell": bool(side.fell),
         "sat_down_damped": bool(side.sat_down),
+        # The support-loss reflex (only when on): braces and feet counted lost.
+        **(
+            {
+                "support_braces": side.controller.support_reflex.braces,
+                "support_losses": side.controller.support_reflex.losses,
+            }
+            if cfg.support_reflex
+            else {}
+        ),
         "estimates_received": estimates,
         "reflexes": reflexes,
         # The perception watchdog: when the safe stop began (s of run time, None: never),

@@ -205,18 +205,27 @@ class Side:
         self.robot.shift_world(offset_world_m)
         self.controller.shift_world(offset_world_m)
 
-    def step(self, n: int, command: Command, damping: str = "") -> P.State:
+    def step(
+        self,
+        n: int,
+        command: Command,
+        damping: str = "",
+        collapsibility: np.ndarray | None = None,
+    ) -> P.State:
         """Run control step n with ``command``; return the frame of step n (state X_n).
 
         ``damping``: a reason to send the robot the damping command instead of the
-        controller's (the safe stop with nobody left in charge)."""
+        controller's (the safe stop with nobody left in charge).  ``collapsibility``: (4,)
+        the newest Ĉ per foot, for the controller's support-loss reflex (None: none)."""
         assert self.state is not None, "reset() first"
         wall = time.monotonic()
         measured = self.state
         if damping:
             joint_cmd = JointCommand.damping_command(measured.q_rad, reason=damping)
         else:
-            joint_cmd = self.controller.step(measured, command, n * self.dt_s)
+            joint_cmd = self.controller.step(
+                measured, command, n * self.dt_s, collapsibility=collapsibility
+            )
         true = self._true_base() if self._true_base is not None else None
         extras = self._extras(measured, true)
         self.state = self.robot.step(joint_cmd)

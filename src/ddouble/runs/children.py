@@ -90,6 +90,7 @@ class RealSideChild:
     perception_timeout_ms: float = 100.0
     allow_perception_loss: bool = False
     gui: bool = False
+    support_reflex: bool = False
 
     def __post_init__(self) -> None:
         _times(self)

@@ -283,6 +283,9 @@ def perception_summary(
     out["entered_collapse"] = bool(sinking.any() or fell)
     # The perception watchdog (None: never lost): the exit code of the run follows it.
     out["perception_lost_s"] = real_figs.get("perception_lost_s")
+    for key in ("support_braces", "support_losses"):  # (with --support-reflex)
+        if key in real_figs:
+            out[key] = real_figs[key]
     out["safe_stop_reason"] = real_figs.get("safe_stop_reason", "")
     out["safe_s"] = real_figs.get("safe_s", 0.0)
     out["safe_damping_s"] = real_figs.get("safe_damping_s")

@@ -42,6 +42,8 @@ def choose_mode(session: SessionConfig, *, lockstep: bool, estimator: bool, live
         return "perceive"
     if lockstep and live:
         raise RunModeError("--live streams a networked run (no --lockstep)")
+    if lockstep and session.support_reflex:
+        raise RunModeError("--support-reflex runs on the networked real side (no --lockstep)")
     if lockstep and session.gui:
         raise RunModeError("--gui shows a networked run, one window per side (no --lockstep)")
     return "lockstep" if lockstep else "session"
@@ -106,6 +108,9 @@ def run_networked(session: SessionConfig, listeners: tuple[Any, ...] = ()) -> Ru
     summary["fell"] = real.get("fell")
     # Lowered to the ground under the damping command (by design, not a fall).
     summary["sat_down_damped"] = real.get("sat_down_damped")
+    for key in ("support_braces", "support_losses"):  # (with --support-reflex)
+        if key in real:
+            summary[key] = real[key]
     summary["exit_codes"] = dict(res.exit_codes)
     summary.update(loop_overrun(summary, session.real_loop_target_ms))
     summary["errors"] = dict(res.errors)

@@ -78,6 +78,8 @@ class SessionConfig:
             a killed run keeps all but its last second (None: the log stays in memory).
         gui: each simulated side (the real robot, the double) opens its engine's viewer,
             paced to the wall clock (needs a display).
+        support_reflex: the real robot's controller runs the support-loss reflex
+            (experimental), fed the estimator's Ĉ.
 
     Raises:
         ConfigError: a field with a value it cannot have (the message names it).
@@ -100,6 +102,7 @@ class SessionConfig:
     anchor_every_s: float | None = None
     partial_log_dir: str | None = None
     gui: bool = False
+    support_reflex: bool = False
 
     def __post_init__(self) -> None:
         freeze_tuple(self, "overrides", "snapshots_s")
@@ -472,6 +475,7 @@ def _run_session(
             snapshots_s=cfg.snapshots_s,
             snapshot_dir=snapshot_dir,
             gui=cfg.gui,
+            support_reflex=cfg.support_reflex,
         )
         procs["real"] = start("real", real)
         while procs["real"].poll() is None:
