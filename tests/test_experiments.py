@@ -30,7 +30,7 @@ def test_select_refuses_unknown_names(capsys):
     assert cli.main(["experiments", "--out", "x", "--real", "gazebo"]) == 2
 
 
-def _run(exp, seed, reflex, collapse, latency, mae_fr, error=None):
+def _run(exp, seed, reflex, collapse, latency, mae_fr, error=None, lost=None):
     return {
         "experiment": exp, "real": "sim", "seed": seed, "reflex": reflex,
         "folder": f"{exp}/sim/seed{seed}", "error": error,
@@ -40,6 +40,7 @@ def _run(exp, seed, reflex, collapse, latency, mae_fr, error=None):
         "fell": collapse, "went_down": collapse, "entered_collapse": collapse,
         "reflex_count": 1 if reflex else 0,
         "estimator_latency_median_ms": 5.0, "fr_hip_q_pearson_run": 0.99,
+        "perception_lost_s": lost,
     }  # fmt: skip
 
 
@@ -49,11 +50,14 @@ def test_results_table_counts_falls_with_and_without_reflex(tmp_path):
         _run("flat_collapsible", 0, True, False, 0.10, 4.0),
         _run("flat_collapsible", 1, True, True, 0.30, 6.0),
         _run("flat_collapsible", 0, False, True, None, 5.0),
-        _run("flat_collapsible", 1, False, True, None, 5.0),
+        _run("flat_collapsible", 1, False, True, None, 5.0, lost=1.2),
         _run("flat_collapsible", 2, True, False, None, None, error="boom"),
     ]
     (row,) = results_table(runs, exps, ("sim",))
     assert row["n"] == 2 and row["failed_runs"] == 1
+    # A run the perception watchdog stopped is counted, so that a table of stopped runs
+    # does not read as a table of safe ones.
+    assert (row["safe_stops"], row["n_runs"]) == (1, 4)
     assert row["mae_percent_FR"] == pytest.approx(5.0)
     assert row["detection_latency_s"] == pytest.approx(0.2)
     assert row["falls_with_reflex"] == 1 and row["falls_without_reflex"] == 2

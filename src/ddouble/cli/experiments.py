@@ -6,7 +6,7 @@ import argparse
 from pathlib import Path
 
 from ddouble import backends
-from ddouble.cli._common import CliError, out_dir
+from ddouble.cli._common import CliError, add_real_loop_arg, out_dir
 
 NAME = "experiments"
 
@@ -19,6 +19,7 @@ def add_parser(sub) -> argparse.ArgumentParser:
     exp.add_argument("--real", default="sim", help="sim, mujoco or sim,mujoco (default sim)")
     exp.add_argument("--model", default=None, metavar="PATH", help="default: the shipped model")
     exp.add_argument("--json", action="store_true")
+    add_real_loop_arg(exp)
     return exp
 
 
@@ -39,7 +40,12 @@ def run(args: argparse.Namespace) -> int:
         if args.repeats < 1:
             raise ValueError("--repeats must be ≥ 1")
         cfg = SuiteConfig(
-            out=args.out, only=args.only, repeats=args.repeats, reals=reals, model=args.model
+            out=args.out,
+            only=args.only,
+            repeats=args.repeats,
+            reals=reals,
+            model=args.model,
+            real_loop_ms=args.real_loop_ms,
         )
     except ValueError as exc:
         raise CliError(exc) from None

@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from ddouble.io.config import check, positive_int
+from ddouble.io.config import check, positive, positive_int
 from ddouble.io.summary import write_summary
 from ddouble.robot import a1_constants as a1
 from ddouble.runs.perceive import PerceiveConfig, run_perceive, write_run_folder
@@ -78,6 +78,11 @@ class SuiteConfig:
         model: collapsibility model (None: shipped).
         estimator_effect: also measure the real robot's loop with and without the
             estimator (flat ground, one run each).
+        real_loop_ms: wall-clock loop period of the simulated real robot (None: the
+            nominal 2 ms).  On a machine that cannot keep the 2 ms pace with five
+            processes, the estimates come late and the perception watchdog stops the robot
+            (the table's "safe stops" column): a slower pace keeps the simulated run the
+            same (the controllers step by the nominal period) and the estimates in time.
     """
 
     out: str
@@ -86,11 +91,13 @@ class SuiteConfig:
     reals: tuple[str, ...] = ("sim",)
     model: str | None = None
     estimator_effect: bool = True
+    real_loop_ms: float | None = None
 
     def __post_init__(self) -> None:
         if isinstance(self.only, list):
             object.__setattr__(self, "only", tuple(self.only))
         positive_int(self, "repeats")
+        positive(self, "real_loop_ms", optional=True)
         check(bool(self.reals), self, "reals", "at least one backend", self.reals)
 
 
@@ -116,7 +123,12 @@ def run_suite(
             on_run(label, i, len(plan))
         pc = PerceiveConfig(
             session=SessionConfig(
-                scenario=exp.scenario, real=real, model=cfg.model, reflex=reflex, seed=seed
+                scenario=exp.scenario,
+                real=real,
+                model=cfg.model,
+                reflex=reflex,
+                seed=seed,
+                real_loop_period_ms=cfg.real_loop_ms,
             )
         )
         try:
@@ -216,6 +228,9 @@ _RUN_KEYS = (
     "reflex_count",
     "estimator_latency_median_ms",
     "fr_hip_q_pearson_run",
+    "perception_lost_s",
+    "safe_stop_reason",
+    "real_loop_overrun_pct",
 )
 
 
@@ -265,6 +280,9 @@ def results_table(
             row["false_alarms"] = int(sum(r["false_alarms"] or 0 for r in on))
             row["reflex_fired"] = int(sum(1 for r in on if r["reflex_count"]))
             row["falls_with_reflex"] = int(sum(1 for r in on if r["went_down"]))
+            # Runs the perception watchdog stopped (late estimates: see real_loop_ms).
+            row["safe_stops"] = int(sum(1 for r in on + off if r.get("perception_lost_s") is not None))
+            row["n_runs"] = len(on) + len(off)
             row["n_without_reflex"] = len(off)
             row["falls_without_reflex"] = (
                 int(sum(1 for r in off if r["went_down"])) if off else None
@@ -285,9 +303,9 @@ def table_markdown(table: list[dict[str, Any]]) -> str:
     """The results table (Markdown)."""
     head = (
         "| experiment | real | N | MAE % FL | FR | BL | BR | k̂ MAE % | detection s | "
-        "false alarms | reflex fired | down with reflex | down without reflex |"
+        "false alarms | reflex fired | down with reflex | down without reflex | safe stops |"
     )
-    lines = [head, "|" + "---|" * 13]
+    lines = [head, "|" + "---|" * 14]
     for r in table:
         without = (
             f"{r['falls_without_reflex']}/{r['n_without_reflex']}" if r["n_without_reflex"] else "–"
@@ -297,7 +315,8 @@ def table_markdown(table: list[dict[str, Any]]) -> str:
             + " | ".join(_f(r[f"mae_percent_{p}"]) for p in a1.PAPER_LEG_NAMES)
             + f" | {_f(r['stiffness_mae_percent'])} | {_f(r['detection_latency_s'])} | "
             f"{r['false_alarms']} | {r['reflex_fired']}/{r['n']} | "
-            f"{r['falls_with_reflex']}/{r['n']} | {without} |"
+            f"{r['falls_with_reflex']}/{r['n']} | {without} | "
+            f"{r.get('safe_stops', 0)}/{r.get('n_runs', r['n'])} |"
         )
     return "\n".join(lines) + "\n"
 
