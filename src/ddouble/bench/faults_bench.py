@@ -96,16 +96,21 @@ def run_fault(
     timeout_s: float = 300.0,
     *,
     with_model: bool = True,
+    real_loop_ms: float | None = None,
 ):
     """One fault (see the module docstring); its figures.  ``with_model=False`` runs
     without an estimator (not for the ``estimator`` fault): the double and the synchronizer
-    are then the only pieces the real side watches."""
+    are then the only pieces the real side watches.  ``real_loop_ms``: the real robot's
+    wall-clock pace (None: the nominal 2 ms; a machine that cannot keep it has late
+    estimates, and the robot stops before the fault)."""
     from ddouble.io.table_log import PARTIAL_LOG_NAME
 
     if fault == "estimator" and not with_model:
         raise ValueError("the estimator fault needs the run's model")
     out = work / fault
     model = ["--model", "default"] if with_model else []
+    if real_loop_ms is not None:
+        model += ["--real-loop-ms", str(real_loop_ms)]
     cmd = [sys.executable, "-m", "ddouble.cli", "run", "--scenario", "semi_fr", *model,
            "--duration", str(duration_s), "--json", "--out", str(out)]  # fmt: skip
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -180,12 +185,15 @@ def run_fault(
             proc.wait()
 
 
-def run_faults_bench(faults: tuple[str, ...] = FAULTS, duration_s: float = 8.0) -> dict[str, Any]:
+def run_faults_bench(
+    faults: tuple[str, ...] = FAULTS, duration_s: float = 8.0, real_loop_ms: float | None = None
+) -> dict[str, Any]:
     """Every fault of ``faults`` in turn; the figures, one entry per fault."""
     with tempfile.TemporaryDirectory(prefix="ddouble-faults-") as tmp:
-        results = [run_fault(f, Path(tmp), duration_s) for f in faults]
+        results = [run_fault(f, Path(tmp), duration_s, real_loop_ms=real_loop_ms) for f in faults]
     return {
         "faults": results,
+        "real_loop_ms": real_loop_ms if real_loop_ms is not None else 2.0,
         "bound_ms": 100.0,
         # The bound plus one estimate period (20 ms): the watchdog looks at every step.
         "all_stopped_within_bound": all(

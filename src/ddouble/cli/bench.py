@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from ddouble.cli._common import CliError, emit, out_dir, positive_float
+from ddouble.cli._common import CliError, add_real_loop_arg, emit, out_dir, positive_float
 
 NAME = "bench"
 
@@ -31,6 +31,7 @@ def add_parser(sub) -> argparse.ArgumentParser:
         help="simulated seconds for `controller` and each run of `faults` (default 8)",
     )
     bench.add_argument("--out", type=out_dir, metavar="DIR", help="write summary.json")
+    add_real_loop_arg(bench)
     bench.add_argument("--json", action="store_true", help="print the summary as JSON")
     return bench
 
@@ -75,7 +76,7 @@ def run(args: argparse.Namespace) -> int:
         from ddouble.bench.faults_bench import run_faults_bench
         from ddouble.io.summary import summary_text, write_summary
 
-        summary = run_faults_bench(duration_s=args.duration)
+        summary = run_faults_bench(duration_s=args.duration, real_loop_ms=args.real_loop_ms)
         if args.out:
             write_summary(args.out, summary)
         if args.json:

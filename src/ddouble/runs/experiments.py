@@ -281,7 +281,9 @@ def results_table(
             row["reflex_fired"] = int(sum(1 for r in on if r["reflex_count"]))
             row["falls_with_reflex"] = int(sum(1 for r in on if r["went_down"]))
             # Runs the perception watchdog stopped (late estimates: see real_loop_ms).
-            row["safe_stops"] = int(sum(1 for r in on + off if r.get("perception_lost_s") is not None))
+            row["safe_stops"] = int(
+                sum(1 for r in on + off if r.get("perception_lost_s") is not None)
+            )
             row["n_runs"] = len(on) + len(off)
             row["n_without_reflex"] = len(off)
             row["falls_without_reflex"] = (
