@@ -76,23 +76,6 @@ def test_a_walk_log_becomes_an_h264_mp4_of_its_frames(tmp_path: Path):
     assert (frames[0].width, frames[0].height) == (VideoConfig().width_px, VideoConfig().height_px)
 
 
-def test_the_same_pictures_encode_to_the_same_mp4_bytes(tmp_path: Path):
-    # (The renderer's pictures of one log can differ in their last bits between renders;
-    # the encoder itself adds no difference: one thread, no creation time.)
-    pytest.importorskip("av")
-    import numpy as np
-    from PIL import Image
-
-    from ddouble.report.video import write_mp4
-
-    rng = np.random.default_rng(0)
-    pictures = [Image.fromarray(rng.integers(0, 255, (61, 81, 3), np.uint8)) for _ in range(5)]
-    a, b = tmp_path / "a.mp4", tmp_path / "b.mp4"
-    write_mp4(pictures, a, 10.0)
-    write_mp4(pictures, b, 10.0)  # odd sizes are padded to even ones
-    assert a.read_bytes() == b.read_bytes() and a.stat().st_size > 0
-
-
 def test_walk_video_renders_the_walk_just_run_without_an_out_folder(tmp_path: Path, capsys):
     from PIL import Image
 

@@ -212,9 +212,9 @@ def render_video(
 
 
 def write_mp4(pictures: Sequence[Any], out: Path, fps: float) -> None:
-    """Encode PIL pictures (all one size) as H.264 in an MP4 at ``fps``, byte for byte the
-    same for the same pictures (one encoder thread, no creation time).  Odd sizes are
-    padded by one pixel (4:2:0 needs even ones)."""
+    """Encode PIL pictures (all one size) as H.264 in an MP4 at ``fps``.  Odd sizes are
+    padded by one pixel (4:2:0 needs even ones).  The bytes are not reproducible: x264's
+    output varied between runs of the test suite, even for the same pictures (a GIF is)."""
     from fractions import Fraction
 
     import av
