@@ -108,10 +108,10 @@ def run_fault(
     if fault == "estimator" and not with_model:
         raise ValueError("the estimator fault needs the run's model")
     out = work / fault
-    model = ["--model", "default"] if with_model else []
+    extra = ["--model", "default"] if with_model else []
     if real_loop_ms is not None:
-        model += ["--real-loop-ms", str(real_loop_ms)]
-    cmd = [sys.executable, "-m", "ddouble.cli", "run", "--scenario", "semi_fr", *model,
+        extra += ["--real-loop-ms", str(real_loop_ms)]
+    cmd = [sys.executable, "-m", "ddouble.cli", "run", "--scenario", "semi_fr", *extra,
            "--duration", str(duration_s), "--json", "--out", str(out)]  # fmt: skip
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     figures: dict[str, Any] = {"fault": fault}

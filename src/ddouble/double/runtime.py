@@ -44,10 +44,6 @@ from ddouble.sync import protocol as P
 from ddouble.sync.client import DoubleLink, ObserverLink, RealLink
 from ddouble.sync.grant_wait import BLOCK, GrantWait
 
-#: How old the newest Ĉ may be (s of run time) for the support-loss reflex to use it: the
-#: perception watchdog's default bound.
-_C_HAT_FRESH_S = 0.1
-
 
 @dataclass(frozen=True, kw_only=True)
 class RealSideConfig:
@@ -196,6 +192,8 @@ def _run_real_side(cfg: RealSideConfig, stop: _Stop) -> dict[str, Any]:
     reflexes: list[dict[str, Any]] = []
     c_hat: np.ndarray | None = None  # the newest Ĉ per foot, for the support-loss reflex
     c_hat_t = -math.inf
+    # It uses Ĉ while the perception watchdog would (its bound; 0.1 s when it is off).
+    fresh_s = cfg.mux.perception_timeout_s or 0.1
     t0 = time.monotonic()
     n = 0
     try:
@@ -238,7 +236,7 @@ def _run_real_side(cfg: RealSideConfig, stop: _Stop) -> dict[str, Any]:
                 link.publish(command_message(n, out.command, source), n)
                 last = (out.command, source)
             cfg.camera.maybe_take(side.robot, t, 1.0 / rate)
-            fresh = c_hat if t - c_hat_t <= _C_HAT_FRESH_S else None
+            fresh = c_hat if t - c_hat_t <= fresh_s else None
             frame = side.step(n, out.command, mux.safe.damping_reason if out.damping else "", fresh)
             link.publish(frame, n)
     finally:
