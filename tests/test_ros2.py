@@ -5,6 +5,9 @@ IDL types, on the topic names and QoS that rmw_cyclonedds_cpp uses."""
 
 from __future__ import annotations
 
+import json
+import math
+import threading
 import time
 
 import pytest
@@ -51,7 +54,9 @@ def test_a_log_row_becomes_ros2_joint_states_odometry_tf_and_the_reflex_flag():
     assert (odom.header.frame_id, odom.child_frame_id) == ("world", "real_trunk")
     assert odom.pose.pose.position.x == pytest.approx(1.0)
     assert odom.pose.pose.orientation.z == pytest.approx(0.149438, abs=1e-6)  # yaw 0.3 rad
-    assert odom.twist.twist.linear.x == pytest.approx(0.5)
+    # REP 105: the twist in the child frame; (0.5, 0, 0) m/s in the world, yaw 0.3 rad.
+    assert odom.twist.twist.linear.x == pytest.approx(0.5 * math.cos(0.3))
+    assert odom.twist.twist.linear.y == pytest.approx(-0.5 * math.sin(0.3))
     frames = [tf.child_frame_id for tf in msgs["/tf"].transforms]
     assert frames == ["real_trunk", "double_trunk"]
     assert msgs["/reflex"].data is True
@@ -106,3 +111,170 @@ def test_ros2_flags_are_refused_where_they_cannot_work(capsys):
     assert "--ros2 publishes a networked run" in capsys.readouterr().err
     assert main(["ros2-bridge", "--connect", "127.0.0.1:1"]) == 2
     assert "cannot observe the synchronizer" in capsys.readouterr().err
+
+
+def test_the_live_structs_and_the_ros2_definitions_serialize_to_the_same_bytes():
+    """The wire format against the ROS 2 type definitions: each topic's Cyclone DDS struct
+    and the same message encoded from its ``.msg`` definition (mcap-ros2-support's CDR
+    encoder) give the same bytes."""
+    serialize_dynamic = pytest.importorskip("mcap_ros2._dynamic").serialize_dynamic
+    from ddouble.report.ros2_schemas import schema_text
+
+    msgs = ros2.row_messages(_row(step=1251, source=2))
+    msgs["/collapsibility"] = ros2.collapsibility_message([0.1, 0.2, 0.3, 0.4])
+    t = ros2._types()
+    msgs["/cmd_vel"] = t.Twist(linear=t.Vector3(0.4, -0.1, 0.0), angular=t.Vector3(0.0, 0.0, 0.3))
+    kinds = {**ros2.TOPICS, "/cmd_vel": "Twist"}
+    assert set(msgs) == set(kinds)
+    for topic, msg in msgs.items():
+        name = ros2.ros_type_name(kinds[topic])
+        encode = serialize_dynamic(name, schema_text(name))[name]
+        assert msg.serialize(use_version_2=False) == encode(msg), topic
+
+
+def test_a_schema_lists_each_nested_type_once_after_its_own_fields():
+    from ddouble.report.ros2_schemas import dependencies, schema_text
+
+    deps = dependencies("nav_msgs/msg/Odometry")
+    assert deps[:2] == ["std_msgs/msg/Header", "builtin_interfaces/msg/Time"]
+    assert len(deps) == len(set(deps)) and "geometry_msgs/msg/Vector3" in deps
+    text = schema_text("tf2_msgs/msg/TFMessage")
+    assert text.startswith("geometry_msgs/TransformStamped[] transforms\n")
+    assert text.count("MSG: geometry_msgs/Vector3") == 1
+
+
+def _write_log(rows: list[dict], folder) -> None:
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    folder.mkdir(parents=True)
+    pq.write_table(pa.Table.from_pylist(rows), folder / "log.parquet")
+
+
+def test_export_ros2_mcap_writes_a_run_and_a_walk_that_ros2_readers_decode(tmp_path):
+    reader = pytest.importorskip("mcap_ros2.reader")
+    rows = [_row(step=s, source=2 if s >= 60 else 0) for s in range(40, 80, 10)]
+    for k, r in enumerate(rows):
+        r.update({f"c_hat_{leg}": 0.1 * (k // 2) for leg in A1.legs})
+    _write_log(rows, tmp_path / "run")
+    assert main(["export", "--ros2-mcap", str(tmp_path / "run")]) == 0
+    got: dict[str, list] = {}
+    for m in reader.read_ros2_messages(str(tmp_path / "run" / "run_ros2.mcap")):
+        got.setdefault(m.channel.topic, []).append(m)
+    assert {t: len(v) for t, v in got.items()} == {
+        **dict.fromkeys(ros2.TOPICS, 4),
+        "/collapsibility": 2,  # a new message only when the estimate changes
+    }
+    js = got["/real/joint_states"][0]
+    assert js.schema.name == "sensor_msgs/msg/JointState" and js.log_time_ns == 80_000_000
+    assert list(js.ros_msg.position)[3] == pytest.approx(0.3)
+    assert [m.ros_msg.data for m in got["/reflex"]] == [False, False, True, True]
+    assert got["/collapsibility"][1].ros_msg.data[0] == pytest.approx(0.1)
+
+    walk = tmp_path / "walk"
+    assert (
+        main(["walk", "--scenario", "flat", "--duration", "0.3", "--out", str(walk), "--json"]) == 0
+    )
+    assert main(["export", "--ros2-mcap", str(walk), "--out", str(tmp_path / "w.mcap")]) == 0
+    topics = {m.channel.topic for m in reader.read_ros2_messages(str(tmp_path / "w.mcap"))}
+    assert topics == {"/real/joint_states", "/real/odom", "/tf"}  # one robot, no reflex column
+
+
+def test_export_ros2_mcap_of_a_missing_log_or_to_an_unwritable_place_is_one_line(tmp_path, capsys):
+    assert main(["export", "--ros2-mcap", str(tmp_path / "nothing")]) == 2
+    assert "not found" in capsys.readouterr().err
+    (tmp_path / "file").write_text("x")
+    _write_log([_row()], tmp_path / "run")
+    out = tmp_path / "file" / "x.mcap"
+    assert main(["export", "--ros2-mcap", str(tmp_path / "run"), "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "cannot write" in err
+
+
+class _FakeReader:
+    def __init__(self, batches):
+        self.batches, self.received, self.rejected = list(batches), 0, 0
+
+    def take(self):
+        return self.batches.pop(0) if self.batches else []
+
+
+def test_cmd_vel_becomes_clamped_operator_targets_and_a_quiet_topic_a_stop():
+    from ddouble.runs.cmd_vel import CmdVelInput
+    from ddouble.runs.teleop import TeleopConfig, TeleopState, VelocityTarget
+
+    source = CmdVelInput(_FakeReader([[(0.4, 2.0, -0.3)]]), timeout_s=0.05)
+    state = TeleopState(TeleopConfig())
+    first = source.read(0.01)
+    assert first == [VelocityTarget(0.4, 2.0, -0.3)]
+    state.apply(first[0])
+    c = state.command
+    assert (c.vx_m_s, c.vy_m_s, c.yaw_rate_rad_s) == (0.4, 0.5, -0.3)  # vy clamped to 0.5
+    assert c.body_height_m == TeleopConfig().nominal_body_height_m
+    assert source.read(0.01) == []  # quiet for less than the timeout: nothing yet
+    deadline = time.monotonic() + 2.0
+    got: list = []
+    while not got and time.monotonic() < deadline:
+        got = source.read(0.02)
+    assert got == [VelocityTarget()] and source.stale_stops == 1
+    assert source.read(0.08) == []  # one stop, not a stream of them
+    with pytest.raises(ValueError, match="timeout"):
+        CmdVelInput(_FakeReader([]), timeout_s=0.0)
+
+
+def test_ros2_bridge_drives_the_real_side_from_cmd_vel_as_the_authenticated_operator(capsys):
+    from cyclonedds.domain import DomainParticipant
+    from cyclonedds.pub import DataWriter
+    from cyclonedds.topic import Topic
+
+    from ddouble.sync import protocol as P
+    from sync_fakes import ServerThread, started_session, wait_until
+
+    domain = 19
+    t = ros2._types()
+    participant = DomainParticipant(domain)
+    writer = DataWriter(participant, Topic(participant, "rt/cmd_vel", t.Twist), qos=ros2.ros_qos())
+
+    def twist(vx: float, vy: float, yaw: float):
+        return t.Twist(linear=t.Vector3(vx, vy, 0.0), angular=t.Vector3(0.0, 0.0, yaw))
+
+    srv = ServerThread()
+    box: dict = {}
+    got: list = []
+
+    def collect_until(cond, publish=None, timeout_s: float = 8.0) -> None:
+        deadline = time.monotonic() + timeout_s
+        while not cond() and time.monotonic() < deadline:
+            if publish is not None:
+                writer.write(publish)
+            while (m := real.recv(0.02)) is not None:
+                if isinstance(m, P.CommandMsg):
+                    got.append(m)
+
+    try:
+        real, _double = started_session(srv)
+        args = ["ros2-bridge", "--connect", f"127.0.0.1:{srv.port}", "--domain", str(domain)]
+        args += ["--cmd-vel", "--cmd-vel-timeout", "0.3", "--duration", "8", "--json"]
+        th = threading.Thread(target=lambda: box.setdefault("rc", main(args)), daemon=True)
+        th.start()
+        wait_until(lambda: len(srv.server.observers) == 2, timeout_s=10)
+        # Publish until the command arrives (DDS discovery takes a moment), then a NaN one.
+        collect_until(lambda: any(m.vx_m_s != 0.0 for m in got), publish=twist(0.4, 2.0, 0.3))
+        collect_until(lambda: got[-1].vx_m_s == 0.0, publish=twist(math.nan, 0.0, 0.0))
+        th.join(15)
+        collect_until(lambda: False, timeout_s=0.2)
+    finally:
+        srv.stop()
+    assert box.get("rc") == 0
+    assert got and all(m.source == P.CommandSource.OPERATOR for m in got)
+    driving = next(m for m in got if m.vx_m_s != 0.0)
+    assert (driving.vx_m_s, driving.vy_m_s, driving.yaw_rate_rad_s) == (
+        pytest.approx(0.4),
+        pytest.approx(0.5),  # clamped to the operator's 0.5 m/s
+        pytest.approx(0.3),
+    )
+    assert got[-1].vx_m_s == 0.0  # a stop comes last
+    out = capsys.readouterr().out
+    summary = json.loads(out[out.index("{") :])
+    assert summary["cmd_vel_received"] >= 2 and summary["cmd_vel_rejected"] >= 1
+    assert summary["operator_commands_sent"] >= 2

@@ -553,6 +553,16 @@ def write_video(source, path: str | None, as_json: bool, title: str, config=None
     from ddouble.io.progress import count_progress
     from ddouble.report.video import export_video, video_of_log
 
+    if path is not None:  # before rendering: a folder that cannot be made fails at once
+        parent = Path(path).parent
+        try:
+            parent.mkdir(parents=True, exist_ok=True)
+        except FileExistsError:
+            raise CliError(
+                f"cannot write {path}: {parent} is a file, not a folder", title
+            ) from None
+        except OSError as exc:
+            raise CliError(f"cannot write {path}: {exc.strerror or exc}", title) from None
     with count_progress("rendering", as_json) as update:
 
         def progress(k: int, n: int) -> None:
@@ -567,5 +577,8 @@ def write_video(source, path: str | None, as_json: bool, title: str, config=None
                 )
         except (FileNotFoundError, ValueError) as exc:
             raise CliError(exc, title) from None
+        except OSError as exc:  # the output cannot be written (a read-only folder, a full disk)
+            where = exc.filename or path or "the video"
+            raise CliError(f"cannot write {where}: {exc.strerror or exc}", title) from None
     if not as_json:
         print(f"wrote {written}")

@@ -1,4 +1,5 @@
-"""``ddouble export``: write a recorded run for other tools (Foxglove MCAP)."""
+"""``ddouble export``: write a recorded run for other tools (Foxglove MCAP, ROS 2 MCAP,
+video)."""
 
 from __future__ import annotations
 
@@ -21,6 +22,13 @@ def add_parser(sub) -> argparse.ArgumentParser:
         "walk --out` folder (one robot), or the log itself: write it as MCAP",
     )
     what.add_argument(
+        "--ros2-mcap",
+        metavar="RUN_DIR",
+        help="the same, as a ROS 2 MCAP file (ROS 2 message schemas, CDR data): the topics of "
+        "`ros2-bridge` (joint states, odometry, /tf, Ĉ, the reflex), for `ros2 bag play` or "
+        "Foxglove; needs the ros2 extra",
+    )
+    what.add_argument(
         "--video",
         metavar="RUN_DIR",
         help="the same, rendered as a video (an animated GIF, or an H.264 MP4 with --out "
@@ -28,7 +36,9 @@ def add_parser(sub) -> argparse.ArgumentParser:
         "its one robot), with the time, the command source and C per foot",
     )
     export.add_argument(
-        "--out", metavar="FILE", help="output file (default RUN_DIR/run.mcap or RUN_DIR/run.gif)"
+        "--out",
+        metavar="FILE",
+        help="output file (default RUN_DIR/run.mcap, RUN_DIR/run_ros2.mcap or RUN_DIR/run.gif)",
     )
     export.add_argument(
         "--fps", type=float, default=10.0, metavar="HZ", help="video frames per second (default 10)"
@@ -39,6 +49,8 @@ def add_parser(sub) -> argparse.ArgumentParser:
 def run(args: argparse.Namespace) -> int:
     if args.video is not None:
         return _video(args)
+    if args.ros2_mcap is not None:
+        return _ros2_mcap(args)
     from ddouble.report.foxglove_io import FoxgloveUnavailable, export_mcap
 
     try:
@@ -57,4 +69,16 @@ def _video(args: argparse.Namespace) -> int:
     except ValueError as exc:
         raise CliError(f"--fps: {exc}") from None
     write_video(args.video, args.out, False, "ddouble export", config)
+    return 0
+
+
+def _ros2_mcap(args: argparse.Namespace) -> int:
+    from ddouble.report.ros2 import Ros2Unavailable, export_ros2_mcap
+
+    try:
+        path, counts = export_ros2_mcap(args.ros2_mcap, args.out)
+    except (FileNotFoundError, ValueError, Ros2Unavailable) as exc:
+        raise CliError(exc) from None
+    topics = ", ".join(f"{t} {n}" for t, n in counts.items() if n)
+    print(f"wrote {path}  ({topics}; `ros2 bag play {path}` or Foxglove: Open local file)")
     return 0

@@ -1,11 +1,20 @@
-"""``ddouble ros2-bridge``: publish a running session on ROS 2 topics (an observer)."""
+"""``ddouble ros2-bridge``: publish a running session on ROS 2 topics (an observer), and
+with ``--cmd-vel`` drive it from ``/cmd_vel`` as the operator."""
 
 from __future__ import annotations
 
 import argparse
 import time
 
-from ddouble.cli._common import CliError, dds_domain, emit, positive_float, ros2_bridge
+from ddouble.cli._common import (
+    CliError,
+    add_token_arg,
+    dds_domain,
+    emit,
+    positive_float,
+    ros2_bridge,
+    token_from_args,
+)
 
 NAME = "ros2-bridge"
 
@@ -35,6 +44,21 @@ def add_parser(sub) -> argparse.ArgumentParser:
         metavar="S",
         help="stop after this many seconds (default: when the session ends)",
     )
+    p.add_argument(
+        "--cmd-vel",
+        action="store_true",
+        help="also drive the robot from geometry_msgs/Twist on /cmd_vel, as the operator "
+        "(x forward, y left, angular z turn; clamped to 1.0 m/s, 0.5 m/s, 1.0 rad/s; a stop "
+        "when /cmd_vel is quiet for --cmd-vel-timeout); needs the session token",
+    )
+    p.add_argument(
+        "--cmd-vel-timeout",
+        type=positive_float,
+        default=0.5,
+        metavar="S",
+        help="a stop is sent when /cmd_vel has been quiet this long (default 0.5 s)",
+    )
+    add_token_arg(p, "(with --cmd-vel, to join as the operator)")
     p.add_argument("--json", action="store_true", help="print the figures as JSON")
     return p
 
@@ -47,6 +71,7 @@ def run(args: argparse.Namespace) -> int:
         host, port = parse_address(args.connect)
     except ValueError as exc:
         raise CliError(f"--connect: {exc}") from None
+    token = token_from_args(args) if args.cmd_vel else ""
     with ros2_bridge(args.domain) as bridge:
         try:
             recorder = Recorder(host, port, listeners=[bridge])
@@ -54,23 +79,72 @@ def run(args: argparse.Namespace) -> int:
             raise CliError(f"cannot observe the synchronizer at {args.connect}: {exc}") from None
         recorder.start()
         start = time.monotonic()
-        interrupted = False
+        operator: dict = {}
         try:
-            while recorder.is_alive():
-                recorder.join(0.2)
-                if args.duration is not None and time.monotonic() - start >= args.duration:
-                    break
-        except KeyboardInterrupt:
-            interrupted = True
-        recorder.stop()
-        recorder.join(5)
+            if args.cmd_vel:
+                operator = _drive_from_cmd_vel(args, host, port, token, bridge, recorder)
+                interrupted = operator.pop("interrupted")
+            else:
+                interrupted = _observe(args, recorder, start)
+        finally:
+            recorder.stop()
+            recorder.join(5)
         published = dict(bridge.published)
     summary = {
         "domain_id": args.domain,
         "pairs_received": recorder.pairs,
         **{f"published{topic.replace('/', '_')}": n for topic, n in published.items()},
+        **operator,
         "interrupted": interrupted,
         "wall_s": time.monotonic() - start,
     }
     emit(summary, None, args.json, "ddouble ros2-bridge")
     return 130 if interrupted else 0
+
+
+def _observe(args: argparse.Namespace, recorder, start: float) -> bool:
+    """Publish until the session ends, ``--duration`` passes or Ctrl-C (True)."""
+    try:
+        while recorder.is_alive():
+            recorder.join(0.2)
+            if args.duration is not None and time.monotonic() - start >= args.duration:
+                break
+    except KeyboardInterrupt:
+        return True
+    return False
+
+
+def _drive_from_cmd_vel(args: argparse.Namespace, host, port, token, bridge, recorder) -> dict:
+    """Run the operator loop on ``/cmd_vel`` until the session ends, ``--duration`` passes
+    or Ctrl-C; its figures (and ``interrupted``)."""
+    import math
+
+    from ddouble.report.ros2 import CmdVelReader
+    from ddouble.runs.cmd_vel import CmdVelInput
+    from ddouble.runs.teleop import run_teleop
+    from ddouble.sync import protocol as P
+    from ddouble.sync.client import ObserverLink
+
+    reader = CmdVelReader(bridge.participant)
+    source = CmdVelInput(reader, timeout_s=args.cmd_vel_timeout)
+    try:
+        link = ObserverLink(host, port, token, role=P.Role.OPERATOR)
+    except (ConnectionError, OSError) as exc:
+        raise CliError(f"cannot join the synchronizer as the operator: {exc}") from None
+    max_s = args.duration if args.duration is not None else math.inf
+    try:
+        figures = run_teleop(link, source, max_s=max_s)
+    except ConnectionError as exc:
+        recorder.join(1.0)
+        if recorder.is_alive():
+            raise CliError(
+                f"synchronizer link lost ({exc}); the robot stops within 0.5 s"
+            ) from None
+        figures = {"commands_sent": None, "quit_by_key": False}  # the session ended
+    return {
+        "cmd_vel_received": reader.received,
+        "cmd_vel_rejected": reader.rejected,
+        "cmd_vel_stale_stops": source.stale_stops,
+        "operator_commands_sent": figures["commands_sent"],
+        "interrupted": bool(figures["quit_by_key"]),
+    }

@@ -22,15 +22,24 @@ The DDS side follows what ``rmw_cyclonedds_cpp`` expects:
 - data use XCDR1 (classic CDR);
 - QoS is reliable, volatile and keep-last 10 (ROS 2's defaults).
 
+Odometry follows ROS's convention (REP 105): the pose in ``world``, the twist in the child
+frame (the trunk), so the logged world-frame velocity is rotated into the trunk's axes; the
+angular velocity is not logged and is sent as zero.
+
 Timestamps are the run's simulated time (``time_s``), as ``use_sim_time`` nodes expect. The
 bridge is a :class:`ddouble.runs.session.Recorder` listener: ``run --ros2`` and ``demo
---ros2`` attach it.
+--ros2`` attach it.  ``ddouble ros2-bridge --cmd-vel`` also reads ``geometry_msgs/Twist`` on
+``/cmd_vel`` (:class:`CmdVelReader`) and drives the robot with it as the operator.
+
+:func:`export_ros2_mcap` writes the same topics from a recorded log into an MCAP file with
+ROS 2 schemas (``ddouble export --ros2-mcap``), which ``ros2 bag play`` and Foxglove read.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Mapping
+from pathlib import Path
 from typing import Any
 
 from ddouble.robot.robots.a1 import A1
@@ -63,6 +72,15 @@ TOPICS: dict[str, str] = {
     "/reflex": "Bool",
 }
 WORLD_FRAME = "world"
+#: The operator's velocity command (``geometry_msgs/msg/Twist``), read by :class:`CmdVelReader`.
+CMD_VEL_TOPIC = "/cmd_vel"
+
+
+def ros_type_name(kind: str) -> str:
+    """The ROS 2 name (``pkg/msg/Type``) of a message type of :func:`_types` by its class
+    name (``JointState`` → ``sensor_msgs/msg/JointState``), from its DDS type name."""
+    pkg, _msg, _dds, name = getattr(_types(), kind).__idl_typename__.split("::")
+    return f"{pkg}/msg/{name.removesuffix('_')}"
 
 
 def dds_topic(ros_topic: str) -> str:
@@ -95,6 +113,21 @@ def _quat(t: Any, roll: float, pitch: float, yaw: float) -> Any:
     return t.Quaternion(x=x, y=y, z=z, w=w)
 
 
+def world_to_body(rpy: list[float], v_world: list[float]) -> list[float]:
+    """``Rᵀ v``: a world-frame vector (3,) in the axes of a body at roll, pitch, yaw (rad;
+    R = Rz Ry Rx, URDF's convention)."""
+    roll, pitch, yaw = rpy
+    cr, sr = math.cos(roll), math.sin(roll)
+    cp, sp = math.cos(pitch), math.sin(pitch)
+    cy, sy = math.cos(yaw), math.sin(yaw)
+    x, y, z = v_world
+    # Undo the yaw, then the pitch, then the roll.
+    x, y = cy * x + sy * y, -sy * x + cy * y
+    x, z = cp * x - sp * z, sp * x + cp * z
+    y, z = cr * y + sr * z, -sr * y + cr * z
+    return [x, y, z]
+
+
 def row_messages(row: Mapping[str, Any], robot: RobotSpec = A1) -> dict[str, Any]:
     """The ROS 2 messages of one log row (a :func:`~ddouble.double.record.pair_row` dict),
     by ROS 2 topic; a side whose columns the row lacks is left out."""
@@ -114,16 +147,16 @@ def row_messages(row: Mapping[str, Any], robot: RobotSpec = A1) -> dict[str, Any
             header=t.Header(stamp=stamp, frame_id=""),
             name=list(robot.joint_names),
             position=[float(row[c]) for c in q_cols],
-            velocity=[float(row.get(c, 0.0)) for c in dq_cols],
-            effort=[float(row.get(c, 0.0)) for c in tau_cols] if tau_cols[0] in row else [],
+            # ROS 2: an empty array when a quantity is not known (a walk log has no q̇).
+            velocity=[float(row[c]) for c in dq_cols] if dq_cols[0] in row else [],
+            effort=[float(row[c]) for c in tau_cols] if tau_cols[0] in row else [],
         )
         if f"{side}_est_x_m" not in row:
             continue
-        rot = _quat(
-            t, *(float(row.get(f"{side}_{n}", 0.0)) for n in ("roll_rad", "pitch_rad", "yaw_rad"))
-        )
+        rpy = [float(row.get(f"{side}_{n}", 0.0)) for n in ("roll_rad", "pitch_rad", "yaw_rad")]
+        rot = _quat(t, *rpy)
         pos = [float(row[f"{side}_est_{a}_m"]) for a in "xyz"]
-        vel = [float(row.get(f"{side}_est_v{a}_m_s", 0.0)) for a in "xyz"]
+        vel = world_to_body(rpy, [float(row.get(f"{side}_est_v{a}_m_s", 0.0)) for a in "xyz"])
         child = f"{side}_{robot.base_link}"
         header = t.Header(stamp=stamp, frame_id=WORLD_FRAME)
         out[f"/{side}/odom"] = t.Odometry(
@@ -211,11 +244,138 @@ class Ros2Bridge:
         self.participant = None
 
 
+class CmdVelReader:
+    """Reads ``geometry_msgs/Twist`` on ``/cmd_vel`` (ROS's axes, REP 103: x forward, y
+    left, angular z counter-clockwise: those of :class:`ddouble.robot.types.Command`).
+
+    Args:
+        participant: the DDS participant (the bridge's).
+
+    Attributes:
+        received: messages taken.
+        rejected: messages refused (a non-finite field); a refused message counts as a stop.
+    """
+
+    def __init__(self, participant: Any) -> None:
+        t = _types()
+        from cyclonedds.sub import DataReader
+        from cyclonedds.topic import Topic
+
+        topic = Topic(participant, dds_topic(CMD_VEL_TOPIC), t.Twist)
+        self.reader = DataReader(participant, topic, qos=ros_qos())
+        self.received = 0
+        self.rejected = 0
+
+    def take(self) -> list[tuple[float, float, float]]:
+        """The velocity commands since the last call, oldest first: (vx m/s, vy m/s,
+        yaw rate rad/s) each; a message with a NaN or infinite field becomes (0, 0, 0)."""
+        out = []
+        for msg in self.reader.take(N=64):
+            if not isinstance(msg, self.reader.topic.data_type):
+                continue  # an instance-state sample (a writer went away), no data
+            self.received += 1
+            v = (float(msg.linear.x), float(msg.linear.y), float(msg.angular.z))
+            if not all(math.isfinite(x) for x in v):
+                self.rejected += 1
+                v = (0.0, 0.0, 0.0)
+            out.append(v)
+        return out
+
+
+def _walk_as_run_row(row: dict[str, Any]) -> dict[str, Any]:
+    """A walk row (:func:`~ddouble.report.foxglove_io.walk_row`) with the estimate under a
+    run log's names: ``real_est_{x,y,z}_m`` and a world-frame velocity from the heading-frame
+    one (rotated by the yaw; the vertical one is not logged)."""
+    if "real_est_pos_x_m" not in row:
+        return row
+    out = dict(row)
+    for a in "xyz":
+        out[f"real_est_{a}_m"] = row[f"real_est_pos_{a}_m"]
+    yaw = float(row.get("real_yaw_rad", 0.0))
+    vx, vy = float(row["real_est_vx_heading_m_s"]), float(row["real_est_vy_heading_m_s"])
+    out["real_est_vx_m_s"] = math.cos(yaw) * vx - math.sin(yaw) * vy
+    out["real_est_vy_m_s"] = math.sin(yaw) * vx + math.cos(yaw) * vy
+    out["real_est_vz_m_s"] = 0.0
+    return out
+
+
+def export_ros2_mcap(run: str | Path, out: str | Path | None = None) -> tuple[Path, dict[str, int]]:
+    """Write a recorded run (or a ``ddouble walk`` log) as a ROS 2 MCAP file: the bridge's
+    topics, with ROS 2 message definitions as schemas and CDR data, stamped and logged at
+    the run's simulated time.  ``/collapsibility`` holds each new estimate.
+
+    Args:
+        run: a run folder (``log.parquet``, or a killed run's partial log), a walk's
+            ``--out`` folder, or the log file itself.
+        out: the MCAP file (default: ``run_ros2.mcap`` next to the log); overwritten.
+
+    Returns:
+        The file's path and the number of messages per topic.
+
+    Raises:
+        FileNotFoundError: no log.
+        ValueError: the log is unreadable or is not a ddouble log, or ``out`` cannot be
+            written.
+        Ros2Unavailable: the ``ros2`` extra is missing.
+    """
+    from ddouble.io.table_log import read_log
+    from ddouble.report import foxglove_io as fio
+    from ddouble.report.ros2_schemas import schema_text
+
+    path = fio.log_path(Path(run))
+    table = read_log(path)
+    meta = {k.decode(): v.decode() for k, v in (table.schema.metadata or {}).items()}
+    walk = fio.is_walk_log(table.column_names, meta)
+    if not walk and "real_q_FL_hip_rad" not in table.column_names:
+        raise ValueError(f"{path} is neither a ddouble run log nor a walk log")
+    _types()
+    try:
+        from mcap_ros2.writer import Writer
+    except ImportError as exc:
+        raise Ros2Unavailable(f"ROS 2 MCAP files need mcap-ros2-support: {INSTALL_HINT}") from exc
+    out_path = Path(out) if out is not None else path.with_name("run_ros2.mcap")
+    c_hat_cols = A1.leg_columns("c_hat_{leg}")
+    counts = dict.fromkeys(TOPICS, 0)
+    try:
+        out_path.parent.mkdir(parents=True, exist_ok=True)
+        f = open(out_path, "wb")
+    except OSError as exc:
+        raise ValueError(f"cannot write {out_path}: {exc.strerror or exc}") from None
+    with f:
+        writer = Writer(f)
+        schemas = {
+            kind: writer.register_msgdef(ros_type_name(kind), schema_text(ros_type_name(kind)))
+            for kind in sorted(set(TOPICS.values()))
+        }
+        last_c_hat: list[float] | None = None
+        for row in table.to_pylist():
+            if walk:
+                row = _walk_as_run_row(fio.walk_row(row))
+            t_ns = fio.log_time_ns(row["time_s"])
+            messages = row_messages(row)
+            c_hat = [row.get(c) for c in c_hat_cols]
+            if all(c is not None and math.isfinite(c) for c in c_hat) and c_hat != last_c_hat:
+                messages["/collapsibility"] = collapsibility_message(c_hat)
+                last_c_hat = c_hat
+            for topic, msg in messages.items():
+                writer.write_message(
+                    topic, schemas[TOPICS[topic]], msg, log_time=t_ns, publish_time=t_ns
+                )
+                counts[topic] += 1
+        writer.finish()
+    return out_path, counts
+
+
 __all__ = [
+    "CMD_VEL_TOPIC",
     "TOPICS",
+    "CmdVelReader",
     "Ros2Bridge",
     "Ros2Unavailable",
     "collapsibility_message",
     "dds_topic",
+    "export_ros2_mcap",
+    "ros_type_name",
     "row_messages",
+    "world_to_body",
 ]

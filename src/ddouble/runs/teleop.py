@@ -102,6 +102,21 @@ class PadReading:
     quit: bool = False
 
 
+@dataclass(frozen=True)
+class VelocityTarget:
+    """An absolute velocity command (a ROS ``/cmd_vel`` Twist, :mod:`ddouble.runs.cmd_vel`).
+
+    Attributes:
+        vx_m_s: forward, m/s.
+        vy_m_s: left, m/s.
+        yaw_rate_rad_s: counter-clockwise, rad/s.
+    """
+
+    vx_m_s: float = 0.0
+    vy_m_s: float = 0.0
+    yaw_rate_rad_s: float = 0.0
+
+
 #: Body height change per gamepad step (the d-pad), m.
 PAD_HEIGHT_STEP_M = 0.01
 
@@ -144,14 +159,27 @@ class TeleopState:
         value = round(min(max(getattr(self.command, name) + step, lo), hi), 4)
         self.command = replace(self.command, **{name: value})
 
-    def apply(self, item: str | PadReading) -> None:
-        """Apply one input: a key press (:meth:`press`) or a gamepad reading — the sticks
+    def apply(self, item: str | PadReading | VelocityTarget) -> None:
+        """Apply one input: a key press (:meth:`press`), a gamepad reading — the sticks
         set the velocity as a fraction of the operator's limits while the enable button
-        is held (a stop otherwise), the d-pad steps the body height."""
+        is held (a stop otherwise), the d-pad steps the body height — or a velocity
+        target, clamped to the operator's limits (the body height is kept)."""
         if isinstance(item, str):
             self.press(item)
             return
         cfg = self.config
+        if isinstance(item, VelocityTarget):
+
+            def limited(value: float, limit: float) -> float:
+                return round(min(max(value, -limit), limit), 4)
+
+            self.command = replace(
+                self.command,
+                vx_m_s=limited(item.vx_m_s, cfg.max_vx_m_s),
+                vy_m_s=limited(item.vy_m_s, cfg.max_vy_m_s),
+                yaw_rate_rad_s=limited(item.yaw_rate_rad_s, cfg.max_yaw_rate_rad_s),
+            )
+            return
         if item.quit:
             self.press("x")
             return
@@ -192,9 +220,9 @@ class InputSource(ABC):
     is_pad: bool = False
 
     @abstractmethod
-    def read(self, timeout_s: float) -> list[str | PadReading]:
-        """The inputs since the last call (key presses, gamepad readings), waiting at most
-        ``timeout_s`` for one."""
+    def read(self, timeout_s: float) -> list[str | PadReading | VelocityTarget]:
+        """The inputs since the last call (key presses, gamepad readings, velocity
+        targets), waiting at most ``timeout_s`` for one."""
 
     def close(self) -> None:  # noqa: B027 (optional)
         """Give the device back."""
