@@ -278,3 +278,25 @@ def test_ros2_bridge_drives_the_real_side_from_cmd_vel_as_the_authenticated_oper
     summary = json.loads(out[out.index("{") :])
     assert summary["cmd_vel_received"] >= 2 and summary["cmd_vel_rejected"] >= 1
     assert summary["operator_commands_sent"] >= 2
+
+
+def test_the_teleop_probe_pairs_each_press_with_the_first_executed_command_of_its_speed():
+    from ddouble.bench.interop_bench import _TeleopProbe
+
+    probe = _TeleopProbe(presses=3)
+    probe.keys.pressed = [(10.0, 0.1), (10.25, 0.0), (10.5, 0.1)]
+    # The first press executed after 4 ms (then again: ignored), the second never (lost),
+    # the third after 6 ms; a command of the wrong speed does not count.
+    probe.executed = [(10.004, 0.1), (10.006, 0.1), (10.3, 0.1), (10.506, 0.1)]
+    assert probe.latencies_s() == pytest.approx([0.004, 0.006])
+
+
+@pytest.mark.slow
+def test_the_bridge_bench_delivers_every_row_to_a_subscriber_in_another_process():
+    from ddouble.bench.interop_bench import bench_ros2_bridge
+
+    fig = bench_ros2_bridge(seconds=0.5, warmup_s=1.0, domain=43)
+    assert fig["bridge_rows_sent"] == 250
+    assert fig["bridge_joint_states_received"] + fig["bridge_joint_states_lost"] == 250
+    assert fig["bridge_joint_states_received"] >= 200  # reliable QoS, keep-last 10
+    assert fig["bridge_latency_median_ms"] > 0.0

@@ -14,7 +14,7 @@ def add_parser(sub) -> argparse.ArgumentParser:
     bench = sub.add_parser(NAME, help="measure speed against the reference figures")
     bench.add_argument(
         "what",
-        choices=["controller", "qp", "sync", "perception", "a1-link", "faults"],
+        choices=["controller", "qp", "sync", "perception", "a1-link", "faults", "interop"],
         help="what to measure",
     )
     bench.add_argument(
@@ -94,6 +94,11 @@ def run(args: argparse.Namespace) -> int:
         from ddouble.bench.sync_bench import run_sync_bench
 
         summary, title = run_sync_bench(), "ddouble bench sync (loopback synchronizer)"
+    elif args.what == "interop":
+        from ddouble.bench.interop_bench import run_interop_bench
+
+        summary = run_interop_bench(real_loop_ms=args.real_loop_ms)
+        title = "ddouble bench interop (teleop latency, ROS 2 bridge at 500 Hz, video render)"
     elif args.what == "a1-link":
         from ddouble.bench.a1_link_bench import run_a1_link_bench
 

@@ -230,9 +230,12 @@ class Recorder(threading.Thread):
     """Observer thread turning published pairs into log rows.
 
     ``listeners`` (e.g. a live Foxglove stream) see the run as it
-    is recorded: ``on_row(row)`` with every log row (a :func:`pair_row` dict) and
-    ``on_estimate(est)`` with every ``P.Estimate``, on this thread; either method may be
-    absent.  A listener that raises is dropped (with a warning): it never stops the log."""
+    is recorded: ``on_row(row)`` with every log row (a :func:`pair_row` dict),
+    ``on_estimate(est)`` with every ``P.Estimate``, ``on_command(msg)`` with every command
+    the real side executed (``P.CommandMsg``, sent when it changes) and, first,
+    ``on_session((host, port))`` with the synchronizer's address, on this thread; any method
+    may be absent.  A listener that raises is dropped (with a warning): it never stops the
+    log."""
 
     def __init__(
         self,
@@ -246,6 +249,7 @@ class Recorder(threading.Thread):
         self.pair_every = pair_every
         self.listeners: list[Any] = list(listeners or [])
         self.link = ObserverLink(host, port)
+        self.address = (host, port)
         self.log = TableLog()
         self.events: list[tuple[int, float, str]] = []
         self.commands = CommandHistory()
@@ -260,6 +264,7 @@ class Recorder(threading.Thread):
 
     def run(self) -> None:
         try:
+            self._notify("on_session", self.address)
             self._receive()
         finally:
             if self.partial is not None:
@@ -295,6 +300,7 @@ class Recorder(threading.Thread):
             elif isinstance(msg, P.CommandMsg):
                 self.commands.add(msg)
                 self.latest_source = msg.source
+                self._notify("on_command", msg)
             elif isinstance(msg, P.Estimate):
                 self.estimates[msg.step] = msg
                 self.latest_estimate = msg

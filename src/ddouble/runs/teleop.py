@@ -282,8 +282,9 @@ def run_teleop(
     on_update: Callable[[TeleopState], None] | None = None,
     max_s: float = math.inf,
 ) -> dict[str, Any]:
-    """Send the inputs' operator command at ``config.rate_hz`` until quit (or ``max_s``);
-    a stop is the last command sent.  Returns figures (commands sent, how it ended).
+    """Send the inputs' operator command at ``config.rate_hz``, and at once when an input
+    changes it, until quit (or ``max_s``); a stop is the last command sent.  Returns
+    figures (commands sent, how it ended).
 
     Raises:
         ConnectionError: the synchronizer link was lost (the real side stops by itself
@@ -295,12 +296,13 @@ def run_teleop(
     next_send = t0
     try:
         while not state.quit and time.monotonic() - t0 < max_s:
+            before = state.command
             for item in keys.read(max(0.0, min(period, next_send - time.monotonic()))):
                 state.apply(item)
             while (msg := link.recv(0.0)) is not None:
                 state.absorb(msg)
             now = time.monotonic()
-            if now >= next_send or state.quit:
+            if now >= next_send or state.quit or state.command != before:
                 link.send_command(state.message())
                 state.sent += 1
                 next_send = now + period
