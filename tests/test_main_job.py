@@ -4,6 +4,7 @@ estimator with the shipped model, as separate processes; its run folder and repo
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -66,6 +67,48 @@ def test_run_folder_has_log_plots_pictures_and_a_self_contained_report(flat_run)
     assert "no collapse in this run" in page  # flat ground: nothing to detect
     assert "reflex threshold 0.2" in page and "<dt>C_gt</dt>" in page
     assert page.count("<h2>") == len(set(__import__("re").findall(r"<h2>(.*?)</h2>", page)))
+
+
+_LAYOUT_PROBE = """<script>window.addEventListener('load', function () {
+  var imgs = Array.from(document.images);
+  var out = document.createElement('pre');
+  out.id = 'layout-check';
+  out.textContent = JSON.stringify({
+    images: imgs.length,
+    broken: imgs.filter(function (i) { return !(i.complete && i.naturalWidth > 0); }).length,
+    scroll_width: document.documentElement.scrollWidth,
+    viewport: document.documentElement.clientWidth});
+  document.body.appendChild(out);
+});</script>"""
+
+
+def _layout_in_chromium(page: Path, width_px: int) -> dict:
+    """Open ``page`` (with a probe script added) in headless Chromium at ``width_px``;
+    what the probe saw: images, broken images, page width against the viewport."""
+    import re
+    import shutil
+    import subprocess
+
+    exe = next((shutil.which(n) for n in ("chromium", "chromium-browser") if shutil.which(n)), None)
+    if exe is None:
+        pytest.skip("no Chromium here (the Debian package `chromium`)")
+    probed = page.with_name("report_probe.html")
+    probed.write_text(page.read_text().replace("</body>", _LAYOUT_PROBE + "</body>"))
+    args = [exe, "--headless", "--no-sandbox", "--disable-gpu", f"--window-size={width_px},900"]
+    args += ["--virtual-time-budget=10000", "--dump-dom", probed.as_uri()]
+    dom = subprocess.run(args, capture_output=True, text=True, timeout=120).stdout
+    found = re.search(r'<pre id="layout-check">([^<]*)</pre>', dom)
+    assert found, f"the probe did not run in Chromium: {dom[-300:]!r}"
+    return json.loads(found.group(1).replace("&quot;", '"'))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("width_px", [1280, 800, 420])
+def test_the_report_shows_every_picture_and_never_scrolls_sideways_in_a_browser(flat_run, width_px):
+    _, out = flat_run
+    seen = _layout_in_chromium(out / "report.html", width_px)
+    assert seen["images"] >= 6 and seen["broken"] == 0, seen
+    assert seen["scroll_width"] <= seen["viewport"], seen  # wide tables scroll by themselves
 
 
 def test_cli_run_with_a_missing_model_is_a_clear_error(tmp_path, capsys):

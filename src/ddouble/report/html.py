@@ -87,6 +87,7 @@ table.card tr.na{background:#f6f6f6;color:#666} td.mark{white-space:nowrap;font-
 td.meaning{color:#555;font-size:.85em} .banner{background:#fff4d6;border:1px solid #e0c060;
 padding:.5em .8em} dl.glossary dt{font-weight:bold;margin-top:.4em}
 dl.glossary dd{margin-left:1.2em}
+@media (max-width:800px){body{margin:1em .6em} table{display:block;overflow-x:auto}}
 """
 
 
@@ -109,7 +110,9 @@ def write_report(
     stamp = dt.datetime.now(dt.UTC).strftime("%Y-%m-%d %H:%M UTC")
     body = "".join(f"<h2>{html.escape(h)}</h2>{b}" for h, b in sections)
     path.write_text(
-        f"<!doctype html><html><head><meta charset='utf-8'><title>{html.escape(title)}</title>"
+        f"<!doctype html><html><head><meta charset='utf-8'>"
+        "<meta name='viewport' content='width=device-width, initial-scale=1'>"
+        f"<title>{html.escape(title)}</title>"
         f"<style>{_STYLE}</style></head><body><h1>{html.escape(title)}</h1>"
         f"<p>{intro}</p><p style='color:#777;font-size:.8em'>generated {stamp} by ddouble</p>"
         f"{body}</body></html>",
