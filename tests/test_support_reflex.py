@@ -80,6 +80,28 @@ def test_support_config_names_the_bad_field():
         SupportConfig(hold_mpc_weights=(1.0, 2.0))
 
 
+def test_with_hold_liftoff_s_the_feet_due_up_stay_down_while_a_foot_due_down_feels_nothing():
+    mon = _monitor(hold_liftoff_s=0.05)
+    # Legs 0 and 3 in stance, 1 and 2 in the air; at t = 0 the pairs swap.
+    mon.update(-DT, _planned(1, 0, 0, 1), _planned(1, 0, 0, 1), DOWN, None)
+    assert mon.held == []
+    mon.update(0.0, _planned(0, 1, 1, 0), _planned(1, 0, 1, 1), DOWN, None)
+    assert mon.held == [0, 3]  # leg 1 has felt nothing yet
+    mon.update(0.048, _planned(0, 1, 1, 0), _planned(1, 0, 1, 1), DOWN, None)
+    assert mon.held == [0, 3]
+    mon.update(0.05, _planned(0, 1, 1, 0), _planned(1, 0, 1, 1), DOWN, None)
+    assert mon.held == []  # held for at most hold_liftoff_s
+    # Off by default, and released as soon as the foot due down is felt.
+    off = _monitor()
+    off.update(-DT, _planned(1, 0, 0, 1), DOWN, DOWN, None)
+    off.update(0.0, _planned(0, 1, 1, 0), _planned(1, 0, 1, 1), DOWN, None)
+    assert off.held == []
+    mon = _monitor(hold_liftoff_s=0.05)
+    mon.update(-DT, _planned(1, 0, 0, 1), DOWN, DOWN, None)
+    mon.update(0.0, _planned(0, 1, 1, 0), DOWN, DOWN, None)
+    assert mon.held == []
+
+
 # -- the reflex's phases ---------------------------------------------------------------------
 FEET = np.array([[0.2, 0.13, 0.05], [0.25, -0.13, -0.01], [-0.2, 0.13, 0.02], [-0.2, -0.13, 0.06]])
 #: Where each foot was last felt on the ground.
@@ -116,6 +138,36 @@ def test_a_late_foot_makes_the_robot_brace_and_search_and_the_feet_in_the_air_co
     assert end0[0] == pytest.approx(0.1 - 0.04) and end0[1] == pytest.approx(0.13)
     end3 = reflex.moves[3].at(1.0 + cfg.catch_swing_s)[0]
     assert end3[0] == pytest.approx(CAPTURE[3][0])
+
+
+def test_with_midline_fraction_the_front_foot_next_to_the_late_one_lands_towards_the_midline():
+    # Leg 0 is the front neighbour of the late leg 1 (nearest capture point).
+    reflex = _braced(SupportConfig(enabled=True, midline_fraction=0.5))
+    end0 = reflex.moves[0].at(1.0 + reflex.config.catch_swing_s)[0]
+    assert end0[1] == pytest.approx(0.5 * (CAPTURE[0][1] + CAPTURE[1][1]))
+    # The hind foot in the air is not next to a doubtful one: under its hip as before.
+    end3 = reflex.moves[3].at(1.0 + reflex.config.catch_swing_s)[0]
+    assert end3[1] == pytest.approx(CAPTURE[3][1])
+    # Off by default.
+    default = _braced(SupportConfig(enabled=True))
+    assert default.moves[0].at(1.0 + 0.03)[0][1] == pytest.approx(CAPTURE[0][1])
+
+
+def test_with_crouch_m_the_body_is_lowered_while_the_reflex_holds_it():
+    reflex = _braced(SupportConfig(enabled=True, crouch_m=0.05))
+    assert reflex.command(Command(vx_m_s=0.5)).body_height_m == pytest.approx(0.28 - 0.05)
+    reflex.phase = "back_out"
+    assert reflex.command(Command(vx_m_s=0.5)).body_height_m == pytest.approx(0.28)
+    assert _braced(SupportConfig(enabled=True)).command(Command()).body_height_m == 0.28
+
+
+def test_the_experimental_levers_name_their_bad_values():
+    with pytest.raises(ValueError, match="hold_liftoff_s"):
+        SupportConfig(hold_liftoff_s=-0.01)
+    with pytest.raises(ValueError, match="midline_fraction"):
+        SupportConfig(midline_fraction=1.5)
+    with pytest.raises(ValueError, match="crouch_m"):
+        SupportConfig(crouch_m=-0.1)
 
 
 def test_a_late_foot_that_finds_the_ground_within_reach_lets_the_robot_walk_on():

@@ -2,7 +2,8 @@
 
     python tools/withstand.py --out models/eval/withstand [--engines pybullet,mujoco]
     python tools/withstand.py --out models/eval/withstand/rigid --rigid 20
-
+    python tools/withstand.py --out /tmp/ws --engines pybullet --depths 0.2 --speeds 0.3,0.5 \
+        --support '{"hold_liftoff_s": 0.05}'
 
 A controller-only walk (no double, no estimator: the reflex's own evidence) straight at a
 0.6 × 1.2 m pit under grass, for each depth × speed, with the support-loss reflex
@@ -14,6 +15,10 @@ within 0.15 m of the nominal ground (the lawn's surface) or tilts past 1 rad, as
 selection seed: no training set uses it) in PyBullet with their imperfections, reflex on
 and off, and reports falls, reflex engagements and the longest time from a planned
 touchdown to the first felt contact.
+
+``--support JSON`` sets :class:`~ddouble.control.support.SupportConfig` fields of the runs
+with the reflex on (its experimental levers, e.g. ``hold_liftoff_s``); ``--depths`` and
+``--speeds`` walk a subset of the pit grid.
 """
 
 from __future__ import annotations
@@ -68,11 +73,16 @@ def _sim(engine: str):
     return PyBulletA1
 
 
+#: SupportConfig fields of the runs with the reflex on (``--support``).
+SUPPORT_OVERRIDES: dict = {}
+
+
 def _walk(sim, sc, reflex: bool, on_tick=None) -> tuple[Controller, float | None, float]:
     """Walk ``sim`` through scenario ``sc`` with the support reflex on or off; return the
     controller, the fall time (None: no fall, by ``ddouble walk``'s criterion) and the
     trunk's final x, m.  ``on_tick(t, ctl, state)`` is called after each controller step."""
-    ctl = Controller(ControllerConfig(support=SupportConfig(enabled=reflex)))
+    support = SupportConfig(enabled=True, **SUPPORT_OVERRIDES) if reflex else SupportConfig()
+    ctl = Controller(ControllerConfig(support=support))
     try:
         state = sim.reset()
         for k in range(round(sc.duration_s * RATE_HZ)):
@@ -161,7 +171,7 @@ def rigid_main(out: Path, n: int) -> int:
                 file=sys.stderr,
                 flush=True,
             )
-    summary = {"runs": rows}
+    summary = {"support_overrides": dict(SUPPORT_OVERRIDES), "runs": rows}
     for reflex in (True, False):
         sel = [r for r in rows if r["support_reflex"] == reflex]
         key = "reflex" if reflex else "no_reflex"
@@ -188,7 +198,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", required=True, help="output folder")
     ap.add_argument("--engines", default="pybullet,mujoco", help="comma-separated engines")
     ap.add_argument("--rigid", type=int, default=0, metavar="N", help="walk N rigid trials")
+    ap.add_argument("--support", default="{}", help="SupportConfig fields (JSON) with the reflex")
+    ap.add_argument("--depths", default=",".join(map(str, DEPTHS_M)), help="pit depths, m")
+    ap.add_argument("--speeds", default=",".join(map(str, SPEEDS_M_S)), help="speeds, m/s")
     args = ap.parse_args(argv)
+    SUPPORT_OVERRIDES.clear()
+    SUPPORT_OVERRIDES.update(json.loads(args.support))
+    SupportConfig(**SUPPORT_OVERRIDES)  # (refuses unknown or invalid fields up front)
     if args.rigid > 0:
         return rigid_main(Path(args.out), args.rigid)
     engines = [e for e in args.engines.split(",") if e]
@@ -196,9 +212,9 @@ def main(argv: list[str] | None = None) -> int:
     if bad:
         print(f"error: unknown engines {bad} (choose from pybullet, mujoco)", file=sys.stderr)
         return 2
-    plan = [
-        (e, d, v, r) for e in engines for d in DEPTHS_M for v in SPEEDS_M_S for r in (True, False)
-    ]
+    depths = [float(x) for x in args.depths.split(",") if x]
+    speeds = [float(x) for x in args.speeds.split(",") if x]
+    plan = [(e, d, v, r) for e in engines for d in depths for v in speeds for r in (True, False)]
     rows, t0 = [], time.monotonic()
     for i, (e, d, v, r) in enumerate(plan):
         rows.append(run_one(e, d, v, r))
@@ -212,7 +228,7 @@ def main(argv: list[str] | None = None) -> int:
         )
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    summary = {"runs": rows}
+    summary = {"support_overrides": dict(SUPPORT_OVERRIDES), "runs": rows}
     for e in engines:
         for r in (True, False):
             sel = [x for x in rows if x["engine"] == e and x["support_reflex"] == r]
@@ -224,8 +240,8 @@ def main(argv: list[str] | None = None) -> int:
         "|---|---|---|---|---|",
     ]
     for e in engines:
-        for d in DEPTHS_M:
-            for v in SPEEDS_M_S:
+        for d in depths:
+            for v in speeds:
                 on = next(
                     x
                     for x in rows

@@ -386,10 +386,13 @@ class Controller:
             reports = self.support_monitor.update(
                 t_s, phase.stance, state.foot_contact, stance, collapsibility, set(reflex.moves)
             )
-            if reflex.active or reports:
+            held = self.support_monitor.held
+            if reflex.active or reports or held:
                 # The reflex decides which feet are down: the doubtful ones are not, from
-                # this tick on, nor the feet it is still moving.
+                # this tick on, nor the feet it is still moving; the held ones are.
                 down = stance.tolist()
+                for leg in held:
+                    down[leg] = True
                 for leg, move in reflex.moves.items():
                     down[leg] = move.landed
                 for r in reports:
@@ -698,7 +701,8 @@ class Controller:
         )
         if reflex.braces != braces:
             # No ramp, no integral action left over; all four feet planned down.
-            self._cmd = Command(body_height_m=self._cmd.body_height_m)
+            crouch = self.config.support.crouch_m
+            self._cmd = Command(body_height_m=self._cmd.body_height_m - crouch)
             self._vel_int[:] = [0.0, 0.0, 0.0]
             self.gait = GaitScheduler(self._stand_gait, t_s)
 

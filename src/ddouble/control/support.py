@@ -86,6 +86,16 @@ class SupportConfig:
         retreat_clearance_m: height above its last support the lost foot is lifted to.
         edge_margin_m: feet put back down land this far behind their last support (against
             the direction of travel), away from an edge they may have stood on, m.
+        hold_liftoff_s: experimental, 0 (off) by default.  A foot due to lift off stays
+            on the ground, for at most this long after its planned lift-off, while a foot
+            due down has felt nothing yet (the robot never stands on one foot over a
+            hole), s.  Measured in ``docs/withstand.md``: it does not save the robot yet.
+        midline_fraction: experimental, 0 (off) by default.  A foot in the air whose
+            neighbour at the same end of the body is in doubt lands this fraction of the
+            way from its own capture point towards its neighbour's (0.5: under the body's
+            midline), so that the support holds the body on that side.
+        crouch_m: experimental, 0 (off) by default.  The body is lowered by this much
+            while the reflex holds it (brace, catch, settle), m.
         settle_s: standing time on four feet before backing out, s.
         back_out_speed_m_s: speed of the back-out walk.
         back_out_s: duration of the back-out walk, s.
@@ -98,6 +108,7 @@ class SupportConfig:
 
     enabled: bool = False
     brace_after_s: float = 0.04
+    hold_liftoff_s: float = 0.0
     search_speed_m_s: float = 0.5
     reach_m: float = 0.12
     lost_after_s: float = 0.4
@@ -106,6 +117,8 @@ class SupportConfig:
     retreat_swing_s: float = 0.15
     retreat_clearance_m: float = 0.08
     edge_margin_m: float = 0.04
+    midline_fraction: float = 0.0
+    crouch_m: float = 0.0
     settle_s: float = 0.3
     back_out_speed_m_s: float = 0.3
     back_out_s: float = 1.0
@@ -139,6 +152,8 @@ class SupportConfig:
             "reach_m",
             "retreat_clearance_m",
             "edge_margin_m",
+            "hold_liftoff_s",
+            "crouch_m",
             "settle_s",
             "back_out_speed_m_s",
             "back_out_s",
@@ -146,6 +161,7 @@ class SupportConfig:
         ):
             non_negative(self, name)
         within(self, "lost_collapsibility", 0.0, 1.0)
+        within(self, "midline_fraction", 0.0, 1.0)
         ok = self.lost_after_s > self.brace_after_s
         check(ok, self, "lost_after_s", "longer than brace_after_s", self.lost_after_s)
         freeze_tuple(self, "hold_mpc_weights")
@@ -173,6 +189,9 @@ class SupportMonitor:
         self._felt = [True] * self._n
         self._prev_planned = [True] * self._n
         self._touchdown_s = [-math.inf] * self._n
+        self._liftoff_s = [-math.inf] * self._n
+        #: Feet kept on the ground past their planned lift-off this tick (see :meth:`update`).
+        self.held: list[int] = []
 
     def update(
         self,
@@ -203,6 +222,8 @@ class SupportMonitor:
             down = planned_l[i]
             if down and not prev[i]:
                 felt[i], touchdown[i] = False, t_s  # a new planned stance: nothing felt yet
+            elif prev[i] and not down:
+                self._liftoff_s[i] = t_s
             if touch[i]:
                 felt[i] = True
             prev[i] = down
@@ -219,6 +240,17 @@ class SupportMonitor:
                     out.append(
                         SupportReport(i, "giving_way", f"its ground gives way (C_hat {c:.2f})")
                     )
+        # Feet due to lift off stay down while a foot due down has felt nothing yet (up to
+        # ``hold_liftoff_s``): the robot never stands on a single foot over a hole.
+        self.held = []
+        if cfg.hold_liftoff_s > 0.0:
+            waiting = any(planned_l[i] and not felt[i] and i not in ignore for i in range(self._n))
+            if waiting:
+                self.held = [
+                    i
+                    for i in range(self._n)
+                    if not planned_l[i] and t_s - self._liftoff_s[i] < cfg.hold_liftoff_s
+                ]
         return out
 
     def felt(self) -> list[bool]:
@@ -419,10 +451,16 @@ class SupportReflex:
         for leg in range(self._n):
             if leg in self.moves or leg in new_lost or on_ground[leg]:
                 continue
+            target = np.asarray(capture_world_m[leg], dtype=float)
+            partner = self._partner(leg, capture_world_m)
+            if partner in doubtful:
+                # Its neighbour at the same end has nothing under it: land towards the
+                # body's midline, so that the support holds the body on that side.
+                target = target + cfg.midline_fraction * (capture_world_m[partner] - target)
             self.moves[leg] = FootMove(
                 "return",
                 feet_world_m[leg].copy(),
-                self._within(capture_world_m[leg], frontier),
+                self._within(target, frontier),
                 t_s,
                 cfg.catch_swing_s,
             )
@@ -456,6 +494,13 @@ class SupportReflex:
         self.phase, self.since_s = "brace", t_s
         self.braces += 1
         self.moves, self.lost, self._due_s = {}, [], {}
+
+    def _partner(self, leg: int, capture_world_m: np.ndarray) -> int:
+        """The leg at the same end of the body as ``leg`` (the nearest capture point)."""
+        p = np.asarray(capture_world_m, dtype=float)
+        d = np.hypot(p[:, 0] - p[leg, 0], p[:, 1] - p[leg, 1])
+        d[leg] = math.inf
+        return int(np.argmin(d))
 
     def _frontier(self, last_support_world_m: np.ndarray, doubtful: set[int]) -> float:
         """How far along the travel the known ground reaches, less the margin, m: the
@@ -510,6 +555,8 @@ class SupportReflex:
         if self.phase == "idle":
             return operator
         height = operator.body_height_m
+        if self.active:
+            height -= self.config.crouch_m
         if self.phase == "back_out":
             s = self.config.back_out_speed_m_s
             bx, by = self._back_dir
