@@ -59,11 +59,14 @@ DATA_rigid     := data/randomized data/paper data/rigid
 DATA_dyn       := data/randomized data/paper data/randomized_dyn
 DATA_rigid_dyn := data/randomized data/paper data/rigid data/randomized_dyn
 DATA_rigid_wide := data/randomized data/paper data/rigid data/rigid_wide
-GAP_RECIPES    := base rigid dyn rigid_dyn rigid_wide
+# rigid_wide_cal: rigid_wide's data with the standing calibration (0.2-0.5 s, before walking).
+DATA_rigid_wide_cal := $(DATA_rigid_wide)
+OPTS_rigid_wide_cal := --calibrate 0.2 0.5
+GAP_RECIPES    := base rigid dyn rigid_dyn rigid_wide rigid_wide_cal
 SHIPPED_RECIPE ?= rigid_wide
 TRAIN_RECIPE := --epochs 24 --lr 1e-4 --seed 0 --patience 6 --threads 1 --loss l1 --json
 TRAIN_MIXED  := --data data/randomized data/paper --epochs 12 --lr 1e-4 --seed 0 --patience 3 --threads 1 --json
-TRAIN_SHIPPED := --data $(DATA_$(SHIPPED_RECIPE)) $(TRAIN_RECIPE)
+TRAIN_SHIPPED := --data $(DATA_$(SHIPPED_RECIPE)) $(TRAIN_RECIPE) $(OPTS_$(SHIPPED_RECIPE))
 TRAIN_PAPER  := --data data/paper --epochs 20 --lr 1e-4 --seed 0 --threads 1 --json
 # Validation-only sets that choose between the recipes (seeds no training set uses).
 SELECT := data/select/randomized data/select/randomized_dyn data/select/rigid data/select/rigid_dyn \
@@ -110,7 +113,7 @@ model: $(addsuffix /manifest.json,$(DATA_$(SHIPPED_RECIPE)))
 # held-out benchmark (collected on first use): runs/perception_gap/summary.json.
 perception-gap: datasets selection-sets
 	$(foreach r,$(GAP_RECIPES),$(BIN)/ddouble train --model $(SHIPPED) --data $(DATA_$(r)) \
-	  $(TRAIN_RECIPE) --out runs/perception_gap/$(r).safetensors > /dev/null && ) true
+	  $(TRAIN_RECIPE) $(OPTS_$(r)) --out runs/perception_gap/$(r).safetensors > /dev/null && ) true
 	$(BIN)/ddouble benchmark perception --out runs/benchmark/perception --json > /dev/null
 	$(BIN)/python tools/perception_gap.py --select $(SELECT) --out runs/perception_gap \
 	  $(foreach r,$(GAP_RECIPES),--model $(r)=runs/perception_gap/$(r).safetensors)

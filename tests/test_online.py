@@ -69,6 +69,60 @@ def test_online_estimates_equal_the_offline_ones_sample_by_sample(name, spec):
     assert ((got[spec.first_index :] >= 0) & (got[spec.first_index :] <= 1)).all()
 
 
+@pytest.mark.parametrize("streaming", [True, False])
+def test_a_calibrated_model_online_equals_offline_and_ignores_a_static_offset(streaming):
+    spec = WindowSpec(calibration_s=(0.2, 0.5))
+    est = make_estimator("cnn", spec)
+    trial = make_trial()
+    offline = est.estimate_trial(trial)
+    online = OnlineEstimator(est, streaming=streaming)
+    got = []
+    for i in range(len(trial)):
+        c = online.push(
+            trial.disc[i], trial.contact[i], trial.real_force[i], time_s=trial.time_s[i]
+        )
+        got.append(np.full(4, np.nan) if c is None else c)
+    got = np.array(got)
+    assert np.isnan(got[: spec.first_index]).all()  # no estimate later than without it
+    np.testing.assert_allclose(got[spec.first_index :], offline[spec.first_index :], atol=1e-6)
+    np.testing.assert_allclose(online.offset, trial.disc[10:25].mean(axis=0))
+    # A constant offset of the whole stream (another robot's static error) changes nothing;
+    # without the calibration it does.
+    shifted = Trial(**{**trial.__dict__, "disc": trial.disc + 0.3})
+    np.testing.assert_allclose(est.estimate_trial(shifted), offline, atol=1e-6, equal_nan=True)
+    plain = make_estimator("cnn", WindowSpec())
+    assert not np.allclose(
+        plain.estimate_trial(shifted)[25:], plain.estimate_trial(trial)[25:], atol=1e-3
+    )
+
+
+def test_a_calibration_span_must_end_by_the_first_window_and_a_trial_must_cover_it():
+    from ddouble.perception.windows import WindowError, features
+
+    with pytest.raises(WindowError, match="calibration_s"):
+        WindowSpec(calibration_s=(0.2, 0.8))  # the first window ends at 0.5 s
+    spec = WindowSpec(calibration_s=(0.2, 0.5))
+    assert WindowSpec.from_dict(spec.to_dict()) == spec
+    assert "calibration_s" not in WindowSpec().to_dict()  # old cards read as before
+    late = make_trial()
+    late.time_s = late.time_s + 1.0
+    with pytest.raises(WindowError, match="no sample in the calibration span"):
+        features(late, spec)
+
+
+def test_a_stream_joined_after_the_span_calibrates_on_its_first_samples(caplog):
+    est = make_estimator("cnn", WindowSpec(calibration_s=(0.2, 0.5)))
+    trial = make_trial()
+    online = OnlineEstimator(est)
+    outs = [
+        online.push(trial.disc[i], trial.contact[i], trial.real_force[i], time_s=3.0 + i / 50)
+        for i in range(40)
+    ]
+    assert "after the calibration span" in caplog.text
+    np.testing.assert_allclose(online.offset, trial.disc[:15].mean(axis=0))
+    assert all(o is None for o in outs[:25]) and outs[25] is not None
+
+
 def test_a_gap_or_a_non_finite_sample_restarts_the_window():
     est = make_estimator("cnn", WindowSpec())
     trial = make_trial()

@@ -59,6 +59,15 @@ def add_parser(sub) -> argparse.ArgumentParser:
     )
     trn.add_argument("--threads", type=int, default=1, help="torch CPU threads (default 1)")
     trn.add_argument("--loss", choices=["mse", "l1", "huber"], default="mse")
+    trn.add_argument(
+        "--calibrate",
+        nargs=2,
+        type=float,
+        metavar=("START_S", "END_S"),
+        help="standing calibration: subtract each trial's (and online, each session's) mean "
+        "discrepancy over START_S ≤ t < END_S, while the robot stands before walking "
+        "(e.g. 0.2 0.5; must end by the first window, 0.5 s)",
+    )
     trn.add_argument("--json", action="store_true", help="no progress bar; print JSON")
     return trn
 
@@ -88,6 +97,7 @@ def run(args: argparse.Namespace) -> int:
             val_fraction=args.val_fraction,
             threads=args.threads,
             loss=args.loss,
+            window={"calibration_s": tuple(args.calibrate)} if args.calibrate else {},
         )
         est, path = train_with_progress(cfg, quiet=args.json)
     except (DatasetError, WindowError, ValueError) as exc:

@@ -20,7 +20,7 @@ import logging
 import time
 from collections import deque
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -68,6 +68,13 @@ class OnlineEstimator:
     sample only (same numbers to float32 rounding); any other model runs on the buffered
     window (the batch path).
 
+    A model with a standing calibration (``spec.calibration_s``) holds the session's first
+    samples until the span has passed, subtracts their mean over the span from every sample
+    from then on (a gap keeps it: it belongs to the session), and goes on as above; the span
+    ends by the first window's end, so no estimate comes later than without it.  A stream
+    that starts after the span (an estimator joined late) is calibrated on its first
+    samples instead, with a warning: the robot may not be standing then.
+
     Args:
         estimator: a trained :class:`ddouble.perception.estimator.Estimator`.
         streaming: use the streaming path when it applies (False: always the batch path).
@@ -84,6 +91,14 @@ class OnlineEstimator:
             StreamingPaperCNN(estimator) if streaming and streaming_applicable(estimator) else None
         )
         self._feat_index = foot_feature_index()
+        #: The batch path's spec: its samples are calibrated as they come.
+        self._feature_spec = replace(spec, calibration_s=None)
+        self.calibration_s = spec.calibration_s
+        #: The standing calibration's offset (31,), once known (None: none yet, or none).
+        self.offset: np.ndarray | None = None
+        self._held: list[tuple[np.ndarray, np.ndarray, np.ndarray, bool]] = []
+        self._held_times: list[float] = []
+        self._samples_seen = 0
         self._disc: deque[np.ndarray] = deque(maxlen=self.length)
         self._contact: deque[np.ndarray] = deque(maxlen=self.length)
         self._force: deque[np.ndarray] = deque(maxlen=self.length)
@@ -106,6 +121,7 @@ class OnlineEstimator:
         contact: np.ndarray,
         real_force_n: np.ndarray,
         gap_before: bool = False,
+        time_s: float | None = None,
     ) -> np.ndarray | None:
         """Add one sample; return Ĉ (4,) in code leg order, or None while the window fills.
 
@@ -114,6 +130,8 @@ class OnlineEstimator:
             contact: (4,) the real robot's contact flags.
             real_force_n: (4,) the real robot's foot forces, N.
             gap_before: samples are missing before this one (the window restarts).
+            time_s: the sample's control time, s (for the standing calibration; None: the
+                sample count at the spec's rate).
 
         A sample with a non-finite number is skipped (None) and empties the window, so
         that no later estimate is computed from it.
@@ -123,6 +141,49 @@ class OnlineEstimator:
             log.warning("non-finite discrepancy sample skipped; window restarted")
             self.reset()
             return None
+        if self.calibration_s is not None and self.offset is None:
+            return self._calibrate(disc, contact, real_force_n, gap_before, time_s)
+        if self.offset is not None:
+            disc = disc - self.offset
+        return self._estimate(disc, contact, real_force_n, gap_before)
+
+    def _calibrate(self, disc, contact, real_force_n, gap_before, time_s) -> np.ndarray | None:
+        """Hold samples until the calibration span has passed; then the offset, and the
+        held samples' estimates (the last one's Ĉ is returned)."""
+        t0, t1 = self.calibration_s
+        rate = self.estimator.spec.rate_hz
+        t = self._samples_seen / rate if time_s is None else float(time_s)
+        self._samples_seen += 1
+        self._held.append((disc, np.asarray(contact, float), np.asarray(real_force_n), gap_before))
+        self._held_times.append(t)
+        times = np.asarray(self._held_times)
+        inside = (times >= t0 - 1e-9) & (times < t1 - 1e-9)
+        needed = max(1, round((t1 - t0) * rate))
+        if t < t1 - 1e-9:
+            return None
+        if not inside.any():  # joined after the span: the first samples stand in for it
+            if len(self._held) < needed:
+                return None
+            log.warning(
+                "the stream started at %.2f s, after the calibration span %g–%g s: calibrated "
+                "on its first %d samples",
+                self._held_times[0],
+                t0,
+                t1,
+                needed,
+            )
+            inside = np.zeros(len(times), bool)
+            inside[:needed] = True
+        held = np.stack([h[0] for h in self._held])
+        self.offset = held[inside].mean(axis=0)
+        c_hat = None
+        for d, c, f, g in self._held:
+            c_hat = self._estimate(d - self.offset, c, f, g)
+        self._held.clear()
+        self._held_times.clear()
+        return c_hat
+
+    def _estimate(self, disc, contact, real_force_n, gap_before) -> np.ndarray | None:
         if gap_before and self._count:
             self.reset()
         if self.streaming is not None:
@@ -150,7 +211,7 @@ class OnlineEstimator:
             contact=np.stack(self._contact),
             real_force=np.stack(self._force),
         )
-        feats = features(trial, self.estimator.spec)
+        feats = features(trial, self._feature_spec)
         window = self.estimator.latest_window(feats, n - 1)
         return np.clip(np.asarray(self.estimator.estimate(window), float).reshape(-1), 0.0, 1.0)
 
@@ -162,6 +223,7 @@ class OnlineEstimator:
             pair.real.contact.astype(float),
             real[_FORCE],
             gap_before,
+            pair.real.time_s,
         )
 
 

@@ -14,6 +14,15 @@ Windows end every ``stride`` samples (2 = 0.04 s for training, 1 for evaluation)
 ``first_index`` (25: the first sample with a full 26-sample history) on; a window reaching
 before the first sample (only for ``length > first_index + 1``) repeats sample 0.
 
+With a **standing calibration** (``WindowSpec.calibration_s = (t0, t1)``) every
+discrepancy channel first has its mean over the trial's samples with ``t0 ≤ time < t1``
+subtracted: the robot stands there, before it walks, so the offset is the static part of
+the gap between the real robot and its double (joint errors under load, sensor biases),
+which differs from one robot, engine or session to the next.  The span ends no later than
+the first window (``first_index / rate_hz``), so the online estimator
+(:class:`~ddouble.perception.online.OnlineEstimator`) has its offset before its first
+estimate and computes the same numbers.
+
 Arrays are ``(N, C, L)`` float32 (channels first, as ``torch.nn.Conv1d`` wants).
 Normalisation statistics (mean/std per channel) come from the training trials only
 (:func:`fit_normalizer`) and travel with the model.  The split is by trial, never by window
@@ -53,6 +62,8 @@ class WindowSpec:
         first_index: first window end index (25 by default for every model, so that all
             models are scored on the same samples).
         rate_hz: sample rate of the rows.
+        calibration_s: (start, end) s of the standing calibration (see the module
+            docstring), or None (no calibration).  It must end by the first window's end.
     """
 
     length: int = 26
@@ -61,11 +72,21 @@ class WindowSpec:
     extras: tuple[str, ...] = ()
     first_index: int = 25
     rate_hz: float = 50.0
+    calibration_s: tuple[float, float] | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "extras", tuple(self.extras))
         if self.length < 1 or self.stride < 1 or self.first_index < 0:
             raise WindowError(f"bad window spec {self}")
+        if self.calibration_s is not None:
+            t0, t1 = (float(t) for t in self.calibration_s)
+            object.__setattr__(self, "calibration_s", (t0, t1))
+            first_s = self.first_index / self.rate_hz
+            if not 0.0 <= t0 < t1 <= first_s + 1e-9:
+                raise WindowError(
+                    f"calibration_s must be (start, end) with 0 ≤ start < end ≤ {first_s:g} s "
+                    f"(the first window's end), got {self.calibration_s}"
+                )
         allowed = {"foot": FOOT_EXTRAS, "robot": ROBOT_EXTRAS}.get(self.layout)
         if allowed is None:
             raise WindowError(f"layout must be 'foot' or 'robot', got {self.layout!r}")
@@ -108,6 +129,10 @@ class WindowSpec:
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)
         d["extras"] = list(self.extras)
+        if self.calibration_s is None:
+            del d["calibration_s"]  # (the cards of models without one stay as they were)
+        else:
+            d["calibration_s"] = list(self.calibration_s)
         d["channels"] = list(self.channels)
         return d
 
@@ -115,8 +140,15 @@ class WindowSpec:
     def from_dict(cls, d: dict[str, Any]) -> WindowSpec:
         if not isinstance(d, dict):  # `k in d` of a string would pass for a default spec
             raise WindowError(f"a window spec must be an object, got {d!r:.40}")
-        keys = ("length", "stride", "layout", "extras", "first_index", "rate_hz")
-        return cls(**{k: (tuple(d[k]) if k == "extras" else d[k]) for k in keys if k in d})
+        keys = ("length", "stride", "layout", "extras", "first_index", "rate_hz", "calibration_s")
+        tuples = ("extras", "calibration_s")
+        return cls(
+            **{
+                k: (tuple(d[k]) if k in tuples and d[k] is not None else d[k])
+                for k in keys
+                if k in d
+            }
+        )
 
 
 @dataclass
@@ -196,9 +228,31 @@ def leg_columns(leg: int) -> tuple[list[int], list[int]]:
     return q, dq
 
 
+def calibration_offset(trial: Trial, spec: WindowSpec) -> np.ndarray | None:
+    """(31,) mean discrepancy over the trial's standing calibration span, or None when the
+    spec has none.
+
+    Raises:
+        WindowError: the trial has no sample in the span.
+    """
+    if spec.calibration_s is None:
+        return None
+    t0, t1 = spec.calibration_s
+    inside = (trial.time_s >= t0 - 1e-9) & (trial.time_s < t1 - 1e-9)
+    if not inside.any():
+        raise WindowError(
+            f"trial {trial.trial_id!r} has no sample in the calibration span {t0:g}–{t1:g} s"
+        )
+    return trial.disc[inside].mean(axis=0)
+
+
 def features(trial: Trial, spec: WindowSpec) -> np.ndarray:
-    """Per-sample features: (T, 4, C) for the foot layout, (T, C) for the robot layout."""
+    """Per-sample features: (T, 4, C) for the foot layout, (T, C) for the robot layout
+    (discrepancies less the standing calibration's offset, when the spec has one)."""
     s = trial.disc
+    offset = calibration_offset(trial, spec)
+    if offset is not None:
+        s = s - offset
     if spec.layout == "robot":
         parts = [s]
         if "contact" in spec.extras:

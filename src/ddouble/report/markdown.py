@@ -64,6 +64,16 @@ def model_card_markdown(card: dict[str, Any]) -> str:
         f"{w['stride']} ({w['stride'] / w['rate_hz']:.2f} s), first window end index "
         f"{w['first_index']}",
         f"- extras: {', '.join(w['extras']) or 'none'}",
+        *(
+            [
+                f"- standing calibration: each trial's (online: each session's) mean "
+                f"discrepancy over {w['calibration_s'][0]:g} ≤ t < {w['calibration_s'][1]:g} s, "
+                "while the robot stands before walking, is subtracted first (the statistics "
+                "below are of what is left)"
+            ]
+            if w.get("calibration_s")
+            else []
+        ),
         "",
         "| channel | mean | std |",
         "|---|---:|---:|",
