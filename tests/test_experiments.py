@@ -30,9 +30,10 @@ def test_select_refuses_unknown_names(capsys):
     assert cli.main(["experiments", "--out", "x", "--real", "gazebo"]) == 2
 
 
-def _run(exp, seed, reflex, collapse, latency, mae_fr, error=None, lost=None):
+def _run(exp, seed, reflex, collapse, latency, mae_fr, error=None, lost=None, condition=None):
     return {
         "experiment": exp, "real": "sim", "seed": seed, "reflex": reflex,
+        **({"condition": condition} if condition else {}),
         "folder": f"{exp}/sim/seed{seed}", "error": error,
         "mae_percent_FL": 0.1, "mae_percent_FR": mae_fr, "mae_percent_BL": 0.1,
         "mae_percent_BR": 1.0, "mae_percent_mean": 0.5, "stiffness_mae_percent_mean": 9.0,
@@ -72,3 +73,25 @@ def test_results_table_counts_falls_with_and_without_reflex(tmp_path):
     assert "flat_collapsible/sim/seed2" in page and "failed: boom" in page
     assert "without estimator" in page and "2.7" in page
     assert "| real_loop_p99_ms | 2.60 | 2.70 |" in effect_markdown(effect)
+
+
+def test_the_full_reflex_is_a_third_condition_counted_on_its_own():
+    from ddouble.runs.experiments import conditions
+
+    (pit,) = select(["pitfall_deep"])
+    (step,) = select(["step_rigid"])
+    assert conditions(pit, False) == ("velocity", "none")
+    assert conditions(pit, True) == ("velocity", "none", "full")
+    assert conditions(step, True) == ("velocity", "full")
+    runs = [
+        _run("pitfall_deep", 0, True, True, 0.1, 4.0),  # velocity only (an old summary)
+        _run("pitfall_deep", 0, False, True, None, 5.0),  # none
+        _run("pitfall_deep", 0, True, False, 0.1, 4.0, condition="full"),
+        _run("pitfall_deep", 1, True, True, 0.1, 4.0, condition="full"),
+    ]
+    (row,) = results_table(runs, [pit], ("sim",))
+    assert (row["n"], row["falls_with_reflex"]) == (1, 1)
+    assert (row["n_without_reflex"], row["falls_without_reflex"]) == (1, 1)
+    assert (row["n_full_reflex"], row["falls_with_full_reflex"]) == (2, 1)
+    assert row["n_runs"] == 4 and row["full_reflex_fired"] == 2
+    assert "| 1/1 | 1/1 | 1/2 |" in table_markdown([row])

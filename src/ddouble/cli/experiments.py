@@ -18,6 +18,13 @@ def add_parser(sub) -> argparse.ArgumentParser:
     exp.add_argument("--repeats", type=int, default=2, help="seeds per condition (default 2)")
     exp.add_argument("--real", default="sim", help="sim, mujoco or sim,mujoco (default sim)")
     exp.add_argument("--model", default=None, metavar="PATH", help="default: the shipped model")
+    exp.add_argument(
+        "--support-reflex",
+        action="store_true",
+        help="also run every experiment with the full reflex (the controller's experimental "
+        "support-loss reflex under the velocity reflex): three conditions where the suite "
+        "compares (full, velocity only, none); docs/withstand.md",
+    )
     exp.add_argument("--json", action="store_true")
     add_real_loop_arg(exp)
     return exp
@@ -46,6 +53,7 @@ def run(args: argparse.Namespace) -> int:
             reals=reals,
             model=args.model,
             real_loop_ms=args.real_loop_ms,
+            support_reflex=args.support_reflex,
         )
     except ValueError as exc:
         raise CliError(exc) from None

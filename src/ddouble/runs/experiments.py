@@ -3,9 +3,13 @@
 Each experiment is a shipped scenario run with the online estimator and the reflex
 (:func:`ddouble.runs.perceive.run_perceive`: separate processes over sockets), repeated
 over seeds; those marked ``compare_reflex`` are also run without the reflex, to count
-falls with and without it.  Every run keeps its own folder (log, plots, report.html); the
-suite writes a results table laid out like the paper's section 3 (``results.md``,
-``summary.json``) and one ``report.html`` with the table and links to the runs.
+falls with and without it.  With ``support_reflex`` every experiment is also run with the
+full reflex: the real robot's controller runs the support-loss reflex
+(:mod:`ddouble.control.support`) below the velocity reflex.  A run's ``condition`` is
+``full``, ``velocity`` (the velocity reflex only) or ``none``.  Every run keeps its own
+folder (log, plots, report.html); the suite writes a results table laid out like the
+paper's section 3 (``results.md``, ``summary.json``) and one ``report.html`` with the table
+and links to the runs.
 """
 
 from __future__ import annotations
@@ -78,6 +82,8 @@ class SuiteConfig:
         model: collapsibility model (None: shipped).
         estimator_effect: also measure the real robot's loop with and without the
             estimator (flat ground, one run each).
+        support_reflex: also run every experiment with the full reflex (the support-loss
+            reflex in the real robot's controller, under the velocity reflex).
         real_loop_ms: wall-clock loop period of the simulated real robot (None: the
             nominal 2 ms).  On a machine that cannot keep the 2 ms pace with five
             processes, the estimates come late and the perception watchdog stops the robot
@@ -92,6 +98,7 @@ class SuiteConfig:
     model: str | None = None
     estimator_effect: bool = True
     real_loop_ms: float | None = None
+    support_reflex: bool = False
 
     def __post_init__(self) -> None:
         if isinstance(self.only, list):
@@ -109,18 +116,19 @@ def run_suite(
     ``on_run(label, index, total)`` is called before each run (progress)."""
     exps = select(cfg.only)
     plan = [
-        (exp, real, seed, reflex)
+        (exp, real, seed, condition)
         for exp in exps
         for real in cfg.reals
-        for reflex in ((True, False) if exp.compare_reflex else (True,))
+        for condition in conditions(exp, cfg.support_reflex)
         for seed in range(cfg.repeats)
     ]
     out = Path(cfg.out)
     runs: list[dict[str, Any]] = []
-    for i, (exp, real, seed, reflex) in enumerate(plan):
-        label = f"{exp.name}/{real}/seed{seed}{'' if reflex else '_noreflex'}"
+    for i, (exp, real, seed, condition) in enumerate(plan):
+        label = f"{exp.name}/{real}/seed{seed}{_SUFFIX[condition]}"
         if on_run is not None:
             on_run(label, i, len(plan))
+        reflex = condition != "none"
         pc = PerceiveConfig(
             session=SessionConfig(
                 scenario=exp.scenario,
@@ -129,6 +137,7 @@ def run_suite(
                 reflex=reflex,
                 seed=seed,
                 real_loop_period_ms=cfg.real_loop_ms,
+                support_reflex=condition == "full",
             )
         )
         try:
@@ -145,6 +154,7 @@ def run_suite(
                 "real": real,
                 "seed": seed,
                 "reflex": reflex,
+                "condition": condition,
                 "folder": label,
                 "error": error,
                 **{k: s.get(k) for k in _RUN_KEYS},
@@ -162,6 +172,22 @@ def run_suite(
     )
     write_suite_report(out, table, runs, summary.get("estimator_effect"))
     return summary
+
+
+#: Run folder suffix per condition.
+_SUFFIX = {"velocity": "", "none": "_noreflex", "full": "_full"}
+
+
+def conditions(exp: Experiment, support_reflex: bool) -> tuple[str, ...]:
+    """The conditions ``exp`` runs in: the velocity reflex; without any reflex when it
+    compares; with the full reflex when the suite has ``support_reflex``."""
+    out = ("velocity", "none") if exp.compare_reflex else ("velocity",)
+    return (*out, "full") if support_reflex else out
+
+
+def _condition(run: dict[str, Any]) -> str:
+    """A run's condition (older summaries have only ``reflex``)."""
+    return run.get("condition") or ("velocity" if run["reflex"] else "none")
 
 
 def _loop_figures(log, figures: dict[str, Any]) -> dict[str, Any]:
@@ -231,6 +257,8 @@ _RUN_KEYS = (
     "perception_lost_s",
     "safe_stop_reason",
     "real_loop_overrun_pct",
+    "support_braces",
+    "support_losses",
 )
 
 
@@ -247,22 +275,14 @@ def results_table(
     rows = []
     for exp in exps:
         for real in reals:
-            on = [
+            ok = [
                 r
                 for r in runs
-                if r["experiment"] == exp.name
-                and r["real"] == real
-                and r["reflex"]
-                and not r["error"]
+                if r["experiment"] == exp.name and r["real"] == real and not r["error"]
             ]
-            off = [
-                r
-                for r in runs
-                if r["experiment"] == exp.name
-                and r["real"] == real
-                and not r["reflex"]
-                and not r["error"]
-            ]
+            on = [r for r in ok if _condition(r) == "velocity"]
+            off = [r for r in ok if _condition(r) == "none"]
+            full = [r for r in ok if _condition(r) == "full"]
             failed = [
                 r for r in runs if r["experiment"] == exp.name and r["real"] == real and r["error"]
             ]
@@ -282,12 +302,22 @@ def results_table(
             row["falls_with_reflex"] = int(sum(1 for r in on if r["went_down"]))
             # Runs the perception watchdog stopped (late estimates: see real_loop_ms).
             row["safe_stops"] = int(
-                sum(1 for r in on + off if r.get("perception_lost_s") is not None)
+                sum(1 for r in on + off + full if r.get("perception_lost_s") is not None)
             )
-            row["n_runs"] = len(on) + len(off)
+            row["n_runs"] = len(on) + len(off) + len(full)
             row["n_without_reflex"] = len(off)
             row["falls_without_reflex"] = (
                 int(sum(1 for r in off if r["went_down"])) if off else None
+            )
+            row["n_full_reflex"] = len(full)
+            row["falls_with_full_reflex"] = (
+                int(sum(1 for r in full if r["went_down"])) if full else None
+            )
+            # The full reflex on rigid ground must not act: runs where it fired at all.
+            row["full_reflex_fired"] = (
+                int(sum(1 for r in full if r.get("reflex_count") or r.get("support_braces")))
+                if full
+                else None
             )
             rows.append(row)
     return rows
@@ -305,19 +335,22 @@ def table_markdown(table: list[dict[str, Any]]) -> str:
     """The results table (Markdown)."""
     head = (
         "| experiment | real | N | MAE % FL | FR | BL | BR | k̂ MAE % | detection s | "
-        "false alarms | reflex fired | down with reflex | down without reflex | safe stops |"
+        "false alarms | reflex fired | down with reflex | down without reflex | "
+        "down with full reflex | safe stops |"
     )
-    lines = [head, "|" + "---|" * 14]
+    lines = [head, "|" + "---|" * 15]
     for r in table:
         without = (
             f"{r['falls_without_reflex']}/{r['n_without_reflex']}" if r["n_without_reflex"] else "–"
         )
+        n_full = r.get("n_full_reflex") or 0
+        full = f"{r['falls_with_full_reflex']}/{n_full}" if n_full else "–"
         lines.append(
             f"| {r['title']} | {r['real']} | {r['n']} | "
             + " | ".join(_f(r[f"mae_percent_{p}"]) for p in a1.PAPER_LEG_NAMES)
             + f" | {_f(r['stiffness_mae_percent'])} | {_f(r['detection_latency_s'])} | "
             f"{r['false_alarms']} | {r['reflex_fired']}/{r['n']} | "
-            f"{r['falls_with_reflex']}/{r['n']} | {without} | "
+            f"{r['falls_with_reflex']}/{r['n']} | {without} | {full} | "
             f"{r.get('safe_stops', 0)}/{r.get('n_runs', r['n'])} |"
         )
     return "\n".join(lines) + "\n"
@@ -345,6 +378,8 @@ def write_suite_report(
         "reflex fired",
         "down (reflex)",
         "down (no reflex)",
+        "down (full reflex)",
+        "safe stops",
     ]
     rows = [
         [
@@ -360,6 +395,10 @@ def write_suite_report(
             f"{r['falls_without_reflex']}/{r['n_without_reflex']}"
             if r["n_without_reflex"]
             else "–",
+            f"{r['falls_with_full_reflex']}/{r['n_full_reflex']}"
+            if r.get("n_full_reflex")
+            else "–",
+            f"{r.get('safe_stops', 0)}/{r.get('n_runs', r['n'])}",
         ]
         for r in table
     ]
