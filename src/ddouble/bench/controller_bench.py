@@ -25,7 +25,9 @@ REFERENCE = {
     "paper_double_with_sync_loop_ms": 2.3,
     "anchor_python_mpc_solve_ms": 10.0,
 }
-TARGETS = {"step_median_ms": 0.5, "step_p99_ms": 2.0, "real_time_factor": 3.0}
+#: The project's targets for one run on one core: controller step median and p99, and
+#: simulation + controller at least 5× faster than real time.
+TARGETS = {"step_median_ms": 0.25, "step_p99_ms": 0.6, "real_time_factor": 5.0}
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -88,12 +88,30 @@ class MPCSolution:
     Attributes:
         forces_world_n: (horizon, 4, 3) planned ground-reaction forces (zero in swing).
         ok: True when the QP was solved.
-        predicted_states: (horizon, 13) predicted trajectory.
+        predicted_states: (horizon, 13) predicted trajectory ((0, 13) when the QP failed),
+            computed on first access (a controller that applies only the first forces
+            never pays for it).
     """
 
     forces_world_n: np.ndarray
     ok: bool
-    predicted_states: np.ndarray = field(default_factory=lambda: np.zeros((0, 13)))
+    _predicted: np.ndarray | None = field(default=None, repr=False)
+    #: (Aqp (n·13, 13), x0 (13,), Bqp (n·13, n_cols), u (n_cols,)) of the prediction.
+    _prediction_terms: tuple[np.ndarray, ...] | None = field(
+        default=None, repr=False, compare=False
+    )
+
+    @property
+    def predicted_states(self) -> np.ndarray:
+        """(horizon, 13) predicted trajectory, ``Aqp x0 + Bqp u`` ((0, 13) when unsolved)."""
+        if self._predicted is None:
+            if self._prediction_terms is None:
+                self._predicted = np.zeros((0, 13))
+            else:
+                aqp, x0, bqp, u = self._prediction_terms
+                self._predicted = (aqp @ x0 + bqp @ u).reshape(-1, 13)
+                self._prediction_terms = None
+        return self._predicted
 
 
 _EYE13 = np.eye(13)
@@ -103,15 +121,6 @@ _A_CONST[3:6, 9:12] = np.eye(3)
 _A_CONST[11, 12] = 1.0
 _EYE13.flags.writeable = False
 _A_CONST.flags.writeable = False
-
-
-def _skew(v: np.ndarray) -> np.ndarray:
-    """(..., 3, 3) cross-product matrices of (..., 3) vectors."""
-    s = np.zeros((*v.shape[:-1], 3, 3))
-    s[..., 0, 1], s[..., 0, 2] = -v[..., 2], v[..., 1]
-    s[..., 1, 0], s[..., 1, 2] = v[..., 2], -v[..., 0]
-    s[..., 2, 0], s[..., 2, 1] = -v[..., 1], v[..., 0]
-    return s
 
 
 class ConvexMPC:
@@ -124,7 +133,7 @@ class ConvexMPC:
         self._inertia_cache: tuple[bytes, np.ndarray] | None = None
         self._mass_cache: tuple[float, np.ndarray] | None = None
         self._templates: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = {}
-        self._columns_cache: dict[tuple, tuple[np.ndarray, list[int], list[np.ndarray]]] = {}
+        self._columns_cache: dict[tuple, tuple[np.ndarray, list[int]]] = {}
 
     def _inverse_inertia(self, inertia: np.ndarray) -> np.ndarray:
         key = inertia.tobytes()
@@ -137,27 +146,19 @@ class ConvexMPC:
             self._mass_cache = (mass_kg, np.tile(np.eye(3) / mass_kg, (1, N_LEGS)))
         return self._mass_cache[1]
 
-    def _stance_columns(
-        self, contact: np.ndarray
-    ) -> tuple[np.ndarray, list[int], list[np.ndarray]]:
+    def _stance_columns(self, contact: np.ndarray) -> tuple[np.ndarray, list[int]]:
         """Force columns of a (horizon, 4) contact schedule (cached: schedules repeat).
 
         Returns the flat indices into the (horizon · 12) force vector of the stance
-        forces, their count per step, and each step's column indices into its 12 forces.
+        forces, and their count per step.
         """
         key = (contact.shape, contact.tobytes())
         cached = self._columns_cache.get(key)
         if cached is None:
             # (step, 12) flags of the stance-force columns.
             col_mask = np.repeat(np.asarray(contact, dtype=bool), 3, axis=1)
-            cached = (
-                np.flatnonzero(col_mask.reshape(-1)),
-                col_mask.sum(axis=1).tolist(),
-                [np.flatnonzero(row) for row in col_mask],
-            )
+            cached = (np.flatnonzero(col_mask.reshape(-1)), col_mask.sum(axis=1).tolist())
             cached[0].flags.writeable = False  # (shared by every solve of this schedule)
-            for step_cols in cached[2]:
-                step_cols.flags.writeable = False
             if len(self._columns_cache) >= 4096:
                 self._columns_cache.clear()  # (a bound; trotting uses a few dozen)
             self._columns_cache[key] = cached
@@ -193,12 +194,22 @@ class ConvexMPC:
         Ad = _EYE13 + A * dt + (A @ A) * (0.5 * dt * dt)
         inv_inertia = rz @ self._inverse_inertia(inertia_base) @ rz.T
         steps = foot_offsets_world_m.shape[0]
-        Bc = np.zeros((steps, 13, 12))
-        ang = inv_inertia @ _skew(foot_offsets_world_m)  # (steps, 4, 3, 3)
-        Bc[:, 6:9, :] = ang.transpose(0, 2, 1, 3).reshape(steps, 3, 12)
-        Bc[:, 9:12, :] = self._linear_block(mass_kg)
-        Bd = Bc * dt + (A @ Bc) * (0.5 * dt * dt)
-        return Ad, Bd
+        # Bc is built as (13, steps, 12), the steps' input matrices side by side, so that
+        # each product below is one matrix product instead of one per step or foot (every
+        # element is the same short dot product); Bd is returned as a (steps, 13, 12) view.
+        Bc = np.zeros((13, steps, 12))
+        # inv_inertia [r]× for every step and foot: the cross-product matrices laid side
+        # by side, sk[a, step, leg, b] = [r]×[a, b].
+        r = foot_offsets_world_m
+        sk = np.zeros((3, steps, N_LEGS, 3))
+        sk[0, ..., 1], sk[0, ..., 2] = -r[..., 2], r[..., 1]
+        sk[1, ..., 0], sk[1, ..., 2] = r[..., 2], -r[..., 0]
+        sk[2, ..., 0], sk[2, ..., 1] = -r[..., 1], r[..., 0]
+        Bc[6:9] = (inv_inertia @ sk.reshape(3, -1)).reshape(3, steps, 12)
+        Bc[9:12] = self._linear_block(mass_kg)[:, None, :]
+        a_bc = (A @ Bc.reshape(13, -1)).reshape(13, steps, 12)
+        Bd = Bc * dt + a_bc * (0.5 * dt * dt)
+        return Ad, Bd.transpose(1, 0, 2)
 
     def solve(self, problem: MPCProblem) -> MPCSolution:
         """Plan forces over the horizon; swing feet get exactly zero force."""
@@ -219,18 +230,22 @@ class ConvexMPC:
 
         # Condensed input matrix restricted to stance-force columns: the column block of
         # step j holds Ad^(k-j) Bd_j in the row block of every step k >= j.
-        cols, counts, step_cols = self._stance_columns(problem.contact)
+        cols, counts = self._stance_columns(problem.contact)
+        # Every step's stance columns Bd_j[:, mask_j] side by side (13, n_cols), F-ordered
+        # as the boolean index builds them (the layout selects the same BLAS kernel), and
+        # all their products with Ad⁰ … Ad^(n−1) in one matrix product (13 n, n_cols):
+        # each element is the same 13-term dot product as step by step.
+        bd_all = Bd.transpose(0, 2, 1).reshape(n * 12, 13).take(cols, axis=0).T
+        products = powers[:n].reshape(n * 13, 13) @ bd_all
         Bqp = np.zeros((n * 13, cols.size))
         start = 0
         for j in range(n):
             c_j = counts[j]
             if c_j == 0:
                 continue
-            # Bd[j][:, mask_j] as the boolean index builds it (an F-ordered copy: the
-            # layout is kept so that the product below runs the same BLAS kernel).
-            bd = Bd[j].T.take(step_cols[j], axis=0).T
-            Bqp[j * 13 :, start : start + c_j] = (powers[: n - j] @ bd).reshape(-1, c_j)
-            start += c_j
+            stop = start + c_j
+            Bqp[j * 13 :, start:stop] = products[: (n - j) * 13, start:stop]
+            start = stop
         Bw = Bqp * self._q_sqrt[:, None]
         err0 = (Aqp @ problem.x0 - problem.x_ref.reshape(-1)) * self._q_sqrt
         H = 2.0 * (Bw.T @ Bw)
@@ -241,13 +256,12 @@ class ConvexMPC:
         A_ineq, lower, upper, sense = self._template(n_f)
         res = solve_dense(H, g, A_ineq, lower, upper, sense)
         u = np.zeros(n * 12)
+        terms = None
         if res.ok:
             u[cols] = res.x
-            predicted = (Aqp @ problem.x0 + Bqp @ res.x).reshape(n, 13)
-        else:
-            predicted = np.zeros((0, 13))
+            terms = (Aqp, problem.x0, Bqp, res.x)
         forces = u.reshape(n, N_LEGS, 3)
-        return MPCSolution(forces, res.ok, predicted)
+        return MPCSolution(forces, res.ok, _prediction_terms=terms)
 
 
 def friction_pyramid_matrix(n_forces: int, mu: float) -> np.ndarray:

@@ -134,18 +134,25 @@ class RobotModel:
         # RNEA pass stores data.a = the J̇v bias accelerations, bit for bit what
         # ``forwardKinematics(q, v, 0)`` writes), which give the feet's drift terms.
         pin.computeAllTerms(model, data, q, v)
-        offsets = np.empty((4, 3))
-        jac6 = np.empty((4, 6, model.nv))
-        drifts = np.empty((4, 3))
-        for i, fid in enumerate(self.foot_frame_ids):
+        offsets_l, jac6_l, drifts_l = [], [], []
+        placement, jacobian, acceleration = (
+            pin.updateFramePlacement,
+            pin.getFrameJacobian,
+            pin.getFrameClassicalAcceleration,
+        )
+        for fid in self.foot_frame_ids:
             # Only the feet's placements are needed: ``updateFramePlacement`` computes the
             # one frame (oMi · placement, as ``updateFramePlacements`` does for all of
             # them).  The frame Jacobians and accelerations compute their placements
             # themselves.  (``.translation`` copies the same doubles as
-            # ``.homogeneous[:3, 3]``, more cheaply.)
-            offsets[i] = pin.updateFramePlacement(model, data, fid).translation
-            jac6[i] = pin.getFrameJacobian(model, data, fid, _LWA)
-            drifts[i] = pin.getFrameClassicalAcceleration(model, data, fid, _LWA).linear
+            # ``.homogeneous[:3, 3]``, more cheaply.)  Collected in lists and stacked
+            # once: cheaper than a row assignment per result.
+            offsets_l.append(placement(model, data, fid).translation)
+            jac6_l.append(jacobian(model, data, fid, _LWA))
+            drifts_l.append(acceleration(model, data, fid, _LWA).linear)
+        offsets = np.array(offsets_l)  # (4, 3)
+        jac6 = np.array(jac6_l)  # (4, 6, nv)
+        drifts = np.array(drifts_l)  # (4, 3)
         twists = jac6 @ v  # (4, 6): linear and angular velocity of each foot frame
         vels = twists[:, :3]
         # Point of the sphere touching the ground: v + ω × (0, 0, −r) = v + r (−ω_y, ω_x, 0),
