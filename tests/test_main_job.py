@@ -77,7 +77,8 @@ _LAYOUT_PROBE = """<script>window.addEventListener('load', function () {
     images: imgs.length,
     broken: imgs.filter(function (i) { return !(i.complete && i.naturalWidth > 0); }).length,
     scroll_width: document.documentElement.scrollWidth,
-    viewport: document.documentElement.clientWidth});
+    viewport: document.documentElement.clientWidth,
+    window_width: window.innerWidth});
   document.body.appendChild(out);
 });</script>"""
 
@@ -103,10 +104,11 @@ def _layout_in_chromium(page: Path, width_px: int) -> dict:
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("width_px", [1280, 800, 420])
+@pytest.mark.parametrize("width_px", [1280, 800, 500])  # (headless Chromium's narrowest: 500)
 def test_the_report_shows_every_picture_and_never_scrolls_sideways_in_a_browser(flat_run, width_px):
     _, out = flat_run
     seen = _layout_in_chromium(out / "report.html", width_px)
+    assert seen["window_width"] == width_px, seen  # the page got the width asked for
     assert seen["images"] >= 6 and seen["broken"] == 0, seen
     assert seen["scroll_width"] <= seen["viewport"], seen  # wide tables scroll by themselves
 

@@ -70,14 +70,13 @@ def test_collapsibility_is_a_labelled_float32_array_per_foot():
 
 
 def test_the_bridge_publishes_on_the_topics_rmw_cyclonedds_reads():
-    from cyclonedds.domain import DomainParticipant
     from cyclonedds.sub import DataReader
     from cyclonedds.topic import Topic
 
     domain = 17
     types = ros2._types()
     bridge = ros2.Ros2Bridge(domain)
-    participant = DomainParticipant(domain)
+    participant = ros2.participant(domain)
     readers = {
         topic: DataReader(
             participant,
@@ -220,10 +219,61 @@ def test_cmd_vel_becomes_clamped_operator_targets_and_a_quiet_topic_a_stop():
     assert source.read(0.08) == []  # one stop, not a stream of them
     with pytest.raises(ValueError, match="timeout"):
         CmdVelInput(_FakeReader([]), timeout_s=0.0)
+    with pytest.raises(ValueError, match="timeout"):
+        CmdVelInput(_FakeReader([]), timeout_s=2.0)  # would keep a dead node's robot walking
+    state.apply(VelocityTarget(math.nan, 0.1, math.inf))
+    assert (state.command.vx_m_s, state.command.yaw_rate_rad_s) == (0.0, 1.0)
+
+
+def test_a_fast_changing_input_is_sent_at_most_every_ten_ms(capsys):
+    from ddouble.runs.teleop import MIN_SEND_GAP_S, VelocityTarget, run_teleop
+
+    class Changing:
+        is_pad = False
+
+        def __init__(self):
+            self.k = 0
+
+        def read(self, timeout_s):
+            time.sleep(0.001)
+            self.k += 1
+            return [VelocityTarget(0.001 * (self.k % 500), 0.0, 0.0)]
+
+        def close(self):
+            pass
+
+    class Link:
+        def __init__(self):
+            self.times = []
+
+        def recv(self, timeout_s):
+            return None
+
+        def send_command(self, cmd):
+            self.times.append(time.monotonic())
+
+        def close(self):
+            pass
+
+    link = Link()
+    run_teleop(link, Changing(), max_s=1.0)
+    gaps = [b - a for a, b in zip(link.times[:-2], link.times[1:-1], strict=True)]
+    assert len(link.times) > 30  # changes do go out sooner than the 20 Hz tick
+    assert min(gaps) >= MIN_SEND_GAP_S - 1e-4 and len(link.times) <= 1.0 / MIN_SEND_GAP_S + 2
+    with pytest.raises(SystemExit):  # argparse's own one-line error
+        main(["ros2-bridge", "--connect", "127.0.0.1:1", "--cmd-vel-timeout", "5"])
+    assert "at most 1 s" in capsys.readouterr().err
+
+
+def test_the_bridge_stays_on_this_machine_unless_told_and_a_domain_keeps_its_mode():
+    cfg = ros2.LOOPBACK_CONFIG
+    assert '<NetworkInterface address="127.0.0.1"/>' in cfg and "<AllowMulticast>false" in cfg
+    ros2.participant(27)
+    with pytest.raises(ValueError, match="already open here on the loopback"):
+        ros2.participant(27, network=True)
 
 
 def test_ros2_bridge_drives_the_real_side_from_cmd_vel_as_the_authenticated_operator(capsys):
-    from cyclonedds.domain import DomainParticipant
     from cyclonedds.pub import DataWriter
     from cyclonedds.topic import Topic
 
@@ -232,7 +282,7 @@ def test_ros2_bridge_drives_the_real_side_from_cmd_vel_as_the_authenticated_oper
 
     domain = 19
     t = ros2._types()
-    participant = DomainParticipant(domain)
+    participant = ros2.participant(domain)
     writer = DataWriter(participant, Topic(participant, "rt/cmd_vel", t.Twist), qos=ros2.ros_qos())
 
     def twist(vx: float, vy: float, yaw: float):
@@ -300,3 +350,10 @@ def test_the_bridge_bench_delivers_every_row_to_a_subscriber_in_another_process(
     assert fig["bridge_joint_states_received"] + fig["bridge_joint_states_lost"] == 250
     assert fig["bridge_joint_states_received"] >= 200  # reliable QoS, keep-last 10
     assert fig["bridge_latency_median_ms"] > 0.0
+
+
+def test_the_readme_gives_ros2_users_the_bridges_own_dds_configuration():
+    from pathlib import Path
+
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    assert f"CYCLONEDDS_URI='{ros2.LOOPBACK_CONFIG}'" in readme

@@ -55,11 +55,10 @@ def _subscriber(transport: str, ready, results, quiet_s: float) -> None:
     t = ros2._types()
     got: list[tuple[float, float]] = []
     if transport == "dds":
-        from cyclonedds.domain import DomainParticipant
         from cyclonedds.sub import DataReader
         from cyclonedds.topic import Topic
 
-        p = DomainParticipant(44)
+        p = ros2.participant(44)
         topic = Topic(p, ros2.dds_topic("/real/joint_states"), t.JointState)
         reader = DataReader(p, topic, qos=ros2.ros_qos())
         ready.set()
@@ -113,13 +112,12 @@ def measure(transport: str, seconds: float, warmup_s: float = 2.0) -> dict:
     child.start()
     ready.wait(30)
     if transport == "dds":
-        from cyclonedds.domain import DomainParticipant
         from cyclonedds.pub import DataWriter
         from cyclonedds.topic import Topic
 
         from ddouble.report import ros2
 
-        p = DomainParticipant(44)
+        p = ros2.participant(44)
         topic = Topic(p, ros2.dds_topic("/real/joint_states"), ros2._types().JointState)
         writer = DataWriter(p, topic, qos=ros2.ros_qos())
 

@@ -154,6 +154,7 @@ def bench_teleop(presses: int = 40, real_loop_ms: float | None = None) -> dict[s
     lat = probe.latencies_s()
     return {
         **_stats_ms(lat, "teleop_key_to_executed"),
+        "teleop_key_to_executed_max_ms": max(lat) * 1e3 if lat else None,
         "teleop_presses": len(probe.keys.pressed),
         "teleop_presses_executed": len(lat),
         "teleop_error": probe.error or "; ".join(f"{k}: {v}" for k, v in result.errors.items()),
@@ -164,14 +165,13 @@ def bench_teleop(presses: int = 40, real_loop_ms: float | None = None) -> dict[s
 # -- 2. the ROS 2 bridge -----------------------------------------------------------------
 def _subscriber(domain: int, ready, results, quiet_s: float) -> None:
     """Child process: take ``/real/joint_states``, note (stamp ns, arrival monotonic s)."""
-    from cyclonedds.domain import DomainParticipant
     from cyclonedds.sub import DataReader
     from cyclonedds.topic import Topic
 
     from ddouble.report import ros2
 
     types = ros2._types()
-    participant = DomainParticipant(domain)
+    participant = ros2.participant(domain)
     topic = Topic(participant, ros2.dds_topic("/real/joint_states"), types.JointState)
     reader = DataReader(participant, topic, qos=ros2.ros_qos())
     ready.set()
@@ -226,7 +226,10 @@ def bench_ros2_bridge(seconds: float = 6.0, warmup_s: float = 2.0, domain: int =
     ready, results = ctx.Event(), ctx.Queue()
     child = ctx.Process(target=_subscriber, args=(domain, ready, results, 2.0), daemon=True)
     child.start()
-    ready.wait(30)
+    if not ready.wait(30):
+        child.kill()
+        bridge.close()
+        return {"bridge_skipped": "the subscriber process did not start within 30 s"}
     period = 1.0 / STATE_RATE_HZ
     n_warm, n = int(warmup_s * STATE_RATE_HZ), int(seconds * STATE_RATE_HZ)
     rows = [_bridge_row(k) for k in range(n_warm + n)]

@@ -189,15 +189,16 @@ def add_ros2_arg(p: argparse.ArgumentParser) -> None:
 
 
 @contextlib.contextmanager
-def ros2_bridge(domain: int | None):
-    """The ROS 2 bridge of a networked run (None without ``--ros2``), closed after."""
+def ros2_bridge(domain: int | None, network: bool = False):
+    """The ROS 2 bridge of a networked run (None without ``--ros2``), closed after; on this
+    machine's loopback only unless ``network``."""
     if domain is None:
         yield None
         return
     from ddouble.report.ros2 import Ros2Bridge, Ros2Unavailable
 
     try:
-        bridge = Ros2Bridge(domain)
+        bridge = Ros2Bridge(domain, network=network)
     except Ros2Unavailable as exc:
         raise CliError(exc) from None
     try:

@@ -53,14 +53,32 @@ def add_parser(sub) -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--cmd-vel-timeout",
-        type=positive_float,
+        type=cmd_vel_timeout,
         default=0.5,
         metavar="S",
-        help="a stop is sent when /cmd_vel has been quiet this long (default 0.5 s)",
+        help="a stop is sent when /cmd_vel has been quiet this long (default 0.5 s, at most 1.0 s)",
+    )
+    p.add_argument(
+        "--network",
+        action="store_true",
+        help="publish and subscribe on every network interface (default: this machine only, "
+        "Cyclone DDS on loopback; with --cmd-vel, any DDS participant that can reach the bridge "
+        "may steer, so use it only on a network you trust)",
     )
     add_token_arg(p, "(with --cmd-vel, to join as the operator)")
     p.add_argument("--json", action="store_true", help="print the figures as JSON")
     return p
+
+
+def cmd_vel_timeout(text: str) -> float:
+    """argparse type of ``--cmd-vel-timeout``: (0, 1.0] s (a longer one would keep a robot
+    whose ROS node died walking)."""
+    from ddouble.runs.cmd_vel import MAX_CMD_VEL_TIMEOUT_S
+
+    value = positive_float(text)
+    if value > MAX_CMD_VEL_TIMEOUT_S:
+        raise argparse.ArgumentTypeError(f"at most {MAX_CMD_VEL_TIMEOUT_S:g} s, got {text}")
+    return value
 
 
 def run(args: argparse.Namespace) -> int:
@@ -72,7 +90,7 @@ def run(args: argparse.Namespace) -> int:
     except ValueError as exc:
         raise CliError(f"--connect: {exc}") from None
     token = token_from_args(args) if args.cmd_vel else ""
-    with ros2_bridge(args.domain) as bridge:
+    with ros2_bridge(args.domain, args.network) as bridge:
         try:
             recorder = Recorder(host, port, listeners=[bridge])
         except (ConnectionError, OSError) as exc:
@@ -136,7 +154,7 @@ def _drive_from_cmd_vel(args: argparse.Namespace, host, port, token, bridge, rec
         figures = run_teleop(link, source, max_s=max_s)
     except ConnectionError as exc:
         recorder.join(1.0)
-        if recorder.is_alive():
+        if not recorder.said_bye:  # not the session's end: the synchronizer went away
             raise CliError(
                 f"synchronizer link lost ({exc}); the robot stops within 0.5 s"
             ) from None

@@ -39,6 +39,9 @@ from ddouble.sync import protocol as P
 log = logging.getLogger(__name__)
 
 _FORCE = slice(STATE_NAMES.index("foot_force_FL_n"), STATE_NAMES.index("foot_force_RR_n") + 1)
+_DQ = slice(STATE_NAMES.index("dq_FL_hip_rad_s"), STATE_NAMES.index("dq_RR_lower_rad_s") + 1)
+#: Mean joint speed above which the robot is taken as moving (not standing), rad/s.
+STANDING_JOINT_SPEED_RAD_S = 1.0
 
 #: Where ``make model`` puts the shipped model (relative to the project root).
 DEFAULT_MODEL_NAME = "default.safetensors"
@@ -98,6 +101,7 @@ class OnlineEstimator:
         self.offset: np.ndarray | None = None
         self._held: list[tuple[np.ndarray, np.ndarray, np.ndarray, bool]] = []
         self._held_times: list[float] = []
+        self._held_moving: list[bool | None] = []
         self._samples_seen = 0
         self._disc: deque[np.ndarray] = deque(maxlen=self.length)
         self._contact: deque[np.ndarray] = deque(maxlen=self.length)
@@ -122,6 +126,7 @@ class OnlineEstimator:
         real_force_n: np.ndarray,
         gap_before: bool = False,
         time_s: float | None = None,
+        moving: bool | None = None,
     ) -> np.ndarray | None:
         """Add one sample; return Ĉ (4,) in code leg order, or None while the window fills.
 
@@ -132,6 +137,8 @@ class OnlineEstimator:
             gap_before: samples are missing before this one (the window restarts).
             time_s: the sample's control time, s (for the standing calibration; None: the
                 sample count at the spec's rate).
+            moving: the real robot's joints were moving (a calibration taken while most of
+                its samples were moving is warned about; None: not known).
 
         A sample with a non-finite number is skipped (None) and empties the window, so
         that no later estimate is computed from it.
@@ -142,12 +149,14 @@ class OnlineEstimator:
             self.reset()
             return None
         if self.calibration_s is not None and self.offset is None:
-            return self._calibrate(disc, contact, real_force_n, gap_before, time_s)
+            return self._calibrate(disc, contact, real_force_n, gap_before, time_s, moving)
         if self.offset is not None:
             disc = disc - self.offset
         return self._estimate(disc, contact, real_force_n, gap_before)
 
-    def _calibrate(self, disc, contact, real_force_n, gap_before, time_s) -> np.ndarray | None:
+    def _calibrate(
+        self, disc, contact, real_force_n, gap_before, time_s, moving
+    ) -> np.ndarray | None:
         """Hold samples until the calibration span has passed; then the offset, and the
         held samples' estimates (the last one's Ĉ is returned)."""
         t0, t1 = self.calibration_s
@@ -156,6 +165,7 @@ class OnlineEstimator:
         self._samples_seen += 1
         self._held.append((disc, np.asarray(contact, float), np.asarray(real_force_n), gap_before))
         self._held_times.append(t)
+        self._held_moving.append(moving)
         times = np.asarray(self._held_times)
         inside = (times >= t0 - 1e-9) & (times < t1 - 1e-9)
         needed = max(1, round((t1 - t0) * rate))
@@ -174,13 +184,32 @@ class OnlineEstimator:
             )
             inside = np.zeros(len(times), bool)
             inside[:needed] = True
+        elif inside.sum() < needed / 2:  # joined inside the span
+            log.warning(
+                "only %d samples in the calibration span %g–%g s (the stream started at %.2f "
+                "s): a rough calibration",
+                int(inside.sum()),
+                t0,
+                t1,
+                self._held_times[0],
+            )
         held = np.stack([h[0] for h in self._held])
         self.offset = held[inside].mean(axis=0)
+        flags = [m for m, i in zip(self._held_moving, inside, strict=True) if i and m is not None]
+        if flags and np.mean(flags) > 0.5:
+            log.warning(
+                "the robot was moving during the calibration span %g–%g s (joint speeds above "
+                "%g rad/s): Ĉ may be off; start a session standing",
+                t0,
+                t1,
+                STANDING_JOINT_SPEED_RAD_S,
+            )
         c_hat = None
         for d, c, f, g in self._held:
             c_hat = self._estimate(d - self.offset, c, f, g)
         self._held.clear()
         self._held_times.clear()
+        self._held_moving.clear()
         return c_hat
 
     def _estimate(self, disc, contact, real_force_n, gap_before) -> np.ndarray | None:
@@ -224,6 +253,7 @@ class OnlineEstimator:
             real[_FORCE],
             gap_before,
             pair.real.time_s,
+            float(np.abs(real[_DQ]).mean()) > STANDING_JOINT_SPEED_RAD_S,
         )
 
 

@@ -87,6 +87,7 @@ table.card tr.na{background:#f6f6f6;color:#666} td.mark{white-space:nowrap;font-
 td.meaning{color:#555;font-size:.85em} .banner{background:#fff4d6;border:1px solid #e0c060;
 padding:.5em .8em} dl.glossary dt{font-weight:bold;margin-top:.4em}
 dl.glossary dd{margin-left:1.2em}
+pre{overflow-x:auto} code{overflow-wrap:anywhere}
 @media (max-width:800px){body{margin:1em .6em} table{display:block;overflow-x:auto}}
 """
 

@@ -116,16 +116,50 @@ def _quat(t: Any, roll: float, pitch: float, yaw: float) -> Any:
 def world_to_body(rpy: list[float], v_world: list[float]) -> list[float]:
     """``Rᵀ v``: a world-frame vector (3,) in the axes of a body at roll, pitch, yaw (rad;
     R = Rz Ry Rx, URDF's convention)."""
-    roll, pitch, yaw = rpy
-    cr, sr = math.cos(roll), math.sin(roll)
-    cp, sp = math.cos(pitch), math.sin(pitch)
-    cy, sy = math.cos(yaw), math.sin(yaw)
-    x, y, z = v_world
-    # Undo the yaw, then the pitch, then the roll.
-    x, y = cy * x + sy * y, -sy * x + cy * y
-    x, z = cp * x - sp * z, sp * x + cp * z
-    y, z = cr * y + sr * z, -sr * y + cr * z
-    return [x, y, z]
+    import numpy as np
+
+    from ddouble.report.robot_scene import quat_from_rpy
+    from ddouble.robot.types import quat_to_matrix
+
+    rot = quat_to_matrix(np.array(quat_from_rpy(*rpy)))
+    return (rot.T @ np.asarray(v_world, float)).tolist()
+
+
+#: Twist covariance: the angular velocity is not logged, so it is sent as zero with a
+#: variance of 1e6 (rad/s)², which tells a fuser (robot_localization) to ignore it.
+_TWIST_COVARIANCE = [0.0] * 21 + [1e6, 0, 0, 0, 0, 0, 0, 1e6, 0, 0, 0, 0, 0, 0, 1e6]
+
+#: Cyclone DDS on the loopback interface only, discovering by unicast (no multicast):
+#: what the bridge uses unless told ``network=True``.  A ROS 2 node on the same machine
+#: finds it with the same configuration (``CYCLONEDDS_URI``; see the README).
+LOOPBACK_CONFIG = (
+    '<CycloneDDS><Domain id="any"><General><Interfaces>'
+    '<NetworkInterface address="127.0.0.1"/></Interfaces>'
+    "<AllowMulticast>false</AllowMulticast></General><Discovery>"
+    "<ParticipantIndex>auto</ParticipantIndex><MaxAutoParticipantIndex>32</MaxAutoParticipantIndex>"
+    '<Peers><Peer address="127.0.0.1"/></Peers></Discovery></Domain></CycloneDDS>'
+)
+_DOMAINS: dict[int, Any] = {}
+
+
+def participant(domain_id: int, network: bool = False) -> Any:
+    """A DDS participant of ``domain_id``: on the loopback interface only (the default:
+    services bind to localhost), or on every interface with ``network``.
+
+    Raises:
+        Ros2Unavailable: the ``ros2`` extra is missing.
+        ValueError: this process already joined the domain the other way.
+    """
+    _types()
+    from cyclonedds.domain import Domain, DomainParticipant
+
+    mode = "network" if network else "loopback"
+    known = _DOMAINS.get(domain_id)
+    if known is None:
+        _DOMAINS[domain_id] = (mode, None if network else Domain(domain_id, LOOPBACK_CONFIG))
+    elif known[0] != mode:
+        raise ValueError(f"DDS domain {domain_id} is already open here on the {known[0]}")
+    return DomainParticipant(domain_id)
 
 
 def row_messages(row: Mapping[str, Any], robot: RobotSpec = A1) -> dict[str, Any]:
@@ -167,7 +201,7 @@ def row_messages(row: Mapping[str, Any], robot: RobotSpec = A1) -> dict[str, Any
             ),
             twist=t.TwistWithCovariance(
                 twist=t.Twist(linear=t.Vector3(*vel), angular=t.Vector3(0.0, 0.0, 0.0)),
-                covariance=zeros36,
+                covariance=_TWIST_COVARIANCE,
             ),
         )
         transforms.append(
@@ -201,19 +235,20 @@ class Ros2Bridge:
     Args:
         domain_id: the DDS domain (ROS 2's ``ROS_DOMAIN_ID``).
         robot: the robot (its URDF joint names).
+        network: reach every network interface (default: this machine only, see
+            :func:`participant`).
 
     Raises:
         Ros2Unavailable: the ``ros2`` extra is missing.
     """
 
-    def __init__(self, domain_id: int = 0, robot: RobotSpec = A1) -> None:
+    def __init__(self, domain_id: int = 0, robot: RobotSpec = A1, network: bool = False) -> None:
         t = _types()
-        from cyclonedds.domain import DomainParticipant
         from cyclonedds.pub import DataWriter
         from cyclonedds.topic import Topic
 
         self.robot = robot
-        self.participant = DomainParticipant(domain_id)
+        self.participant = participant(domain_id, network)
         qos = ros_qos()
         self.writers = {
             topic: DataWriter(
@@ -285,7 +320,8 @@ class CmdVelReader:
 def _walk_as_run_row(row: dict[str, Any]) -> dict[str, Any]:
     """A walk row (:func:`~ddouble.report.foxglove_io.walk_row`) with the estimate under a
     run log's names: ``real_est_{x,y,z}_m`` and a world-frame velocity from the heading-frame
-    one (rotated by the yaw; the vertical one is not logged)."""
+    one (rotated by the yaw).  A walk log has no vertical velocity: it is taken as 0, which
+    the trunk-frame twist then carries through the pitch and roll (small on a walk)."""
     if "real_est_pos_x_m" not in row:
         return row
     out = dict(row)
@@ -375,6 +411,7 @@ __all__ = [
     "collapsibility_message",
     "dds_topic",
     "export_ros2_mcap",
+    "participant",
     "ros_type_name",
     "row_messages",
     "world_to_body",

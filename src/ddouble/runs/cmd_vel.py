@@ -18,6 +18,9 @@ from ddouble.runs.teleop import InputSource, VelocityTarget
 
 #: How long ``/cmd_vel`` may stay quiet before it counts as a stop, s.
 CMD_VEL_TIMEOUT_S = 0.5
+#: The longest quiet time allowed: the teleop loop re-sends the last command, so the real
+#: side's own operator timeout never fires while the bridge lives.
+MAX_CMD_VEL_TIMEOUT_S = 1.0
 
 
 class CmdVelInput(InputSource):
@@ -36,8 +39,10 @@ class CmdVelInput(InputSource):
     def __init__(
         self, reader: Any, timeout_s: float = CMD_VEL_TIMEOUT_S, poll_s: float = 0.002
     ) -> None:
-        if not timeout_s > 0:
-            raise ValueError(f"the /cmd_vel timeout must be > 0 s, got {timeout_s}")
+        if not 0 < timeout_s <= MAX_CMD_VEL_TIMEOUT_S:
+            raise ValueError(
+                f"the /cmd_vel timeout must be in (0, {MAX_CMD_VEL_TIMEOUT_S:g}] s, got {timeout_s}"
+            )
         self.reader = reader
         self.timeout_s = timeout_s
         self.poll_s = poll_s

@@ -258,6 +258,8 @@ class Recorder(threading.Thread):
         self.latest_estimate: P.Estimate | None = None
         self.latest_source = P.CommandSource.SCRIPT
         self.pairs = 0
+        #: The synchronizer ended the session (a BYE), as opposed to the link breaking.
+        self.said_bye = False
         self._halt = threading.Event()
         self._last_step: int | None = None
         self.partial = PartialLogWriter(partial_log) if partial_log is not None else None
@@ -312,6 +314,7 @@ class Recorder(threading.Thread):
                 if self.partial is not None:
                     self.partial.add_event(self.events[-1])
             elif isinstance(msg, P.Bye):
+                self.said_bye = True
                 return
 
     def _notify(self, method: str, arg: Any) -> None:

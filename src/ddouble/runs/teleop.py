@@ -171,6 +171,8 @@ class TeleopState:
         if isinstance(item, VelocityTarget):
 
             def limited(value: float, limit: float) -> float:
+                if math.isnan(value):
+                    return 0.0  # a stop
                 return round(min(max(value, -limit), limit), 4)
 
             self.command = replace(
@@ -275,6 +277,11 @@ class TerminalKeys(InputSource):
         termios.tcsetattr(self._fd, termios.TCSADRAIN, self._saved)
 
 
+#: The shortest time between two operator commands, s (a fast stick or ``/cmd_vel`` is
+#: passed on at most at 100 Hz).
+MIN_SEND_GAP_S = 0.01
+
+
 def run_teleop(
     link: ObserverLink,
     keys: InputSource,
@@ -282,9 +289,9 @@ def run_teleop(
     on_update: Callable[[TeleopState], None] | None = None,
     max_s: float = math.inf,
 ) -> dict[str, Any]:
-    """Send the inputs' operator command at ``config.rate_hz``, and at once when an input
-    changes it, until quit (or ``max_s``); a stop is the last command sent.  Returns
-    figures (commands sent, how it ended).
+    """Send the inputs' operator command at ``config.rate_hz``, and as soon as an input
+    changes it (but at most every :data:`MIN_SEND_GAP_S`), until quit (or ``max_s``); a
+    stop is the last command sent.  Returns figures (commands sent, how it ended).
 
     Raises:
         ConnectionError: the synchronizer link was lost (the real side stops by itself
@@ -294,17 +301,21 @@ def run_teleop(
     period = 1.0 / state.config.rate_hz
     t0 = time.monotonic()
     next_send = t0
+    last_send = -math.inf
+    sent_command = None
     try:
         while not state.quit and time.monotonic() - t0 < max_s:
-            before = state.command
             for item in keys.read(max(0.0, min(period, next_send - time.monotonic()))):
                 state.apply(item)
             while (msg := link.recv(0.0)) is not None:
                 state.absorb(msg)
             now = time.monotonic()
-            if now >= next_send or state.quit or state.command != before:
+            if state.command != sent_command:  # a change goes out soon, not at the next tick
+                next_send = min(next_send, last_send + MIN_SEND_GAP_S)
+            if now >= next_send or state.quit:
                 link.send_command(state.message())
                 state.sent += 1
+                sent_command, last_send = state.command, now
                 next_send = now + period
                 if on_update is not None:
                     on_update(state)
