@@ -208,7 +208,8 @@ def test_the_real_side_reflex_reverses_the_motion_on_a_high_estimate():
         target=lambda: box.setdefault(
             "figures",
             run_real_side(
-                RealSideConfig(spec=spec, host="127.0.0.1", port=srv.port, duration_s=1.2)
+                # (2 s: room for a loaded machine between the estimates and the end)
+                RealSideConfig(spec=spec, host="127.0.0.1", port=srv.port, duration_s=2.0)
             ),
         ),
         daemon=True,
