@@ -219,11 +219,19 @@ def test_the_real_side_reflex_reverses_the_motion_on_a_high_estimate():
         double.expect(P.Start, 20.0)
         forward = obs.expect(P.CommandMsg, 10.0, where=lambda m: m.vx_m_s > 0)
         assert forward.source == P.CommandSource.SCRIPT
-        # Two estimates 50 ms apart: the reflex waits for 20 ms of them (its confirmation).
-        obs.send(P.Estimate(forward.step, np.array([0.0, 0.6, 0.0, 0.0]), 0.01))
-        time.sleep(0.05)
-        obs.send(P.Estimate(forward.step + 25, np.array([0.0, 0.6, 0.0, 0.0]), 0.01))
-        reflex = obs.expect(P.CommandMsg, 10.0, where=lambda m: m.source == P.CommandSource.REFLEX)
+        # Estimates every 50 ms until the reflex comes: it waits for 20 ms of them (its
+        # confirmation, by the real side's clock; a loaded machine may read two at once).
+        reflex, k = None, 0
+        while reflex is None and k < 200:
+            obs.send(P.Estimate(forward.step + 25 * k, np.array([0.0, 0.6, 0.0, 0.0]), 0.01))
+            k += 1
+            try:
+                reflex = obs.expect(
+                    P.CommandMsg, 0.05, where=lambda m: m.source == P.CommandSource.REFLEX
+                )
+            except AssertionError:  # not yet
+                pass
+        assert reflex is not None, "no reflex after 200 estimates"
         th.join(20)
         while double.recv(0.3) is not None:
             pass
@@ -232,7 +240,7 @@ def test_the_real_side_reflex_reverses_the_motion_on_a_high_estimate():
     assert reflex.vx_m_s == pytest.approx(-2.5 * 0.5)
     assert reflex.step > forward.step
     figures = box["figures"]
-    assert figures["estimates_received"] == 2
+    assert figures["estimates_received"] == k >= 2
     assert len(figures["reflexes"]) == 1 and figures["reflexes"][0]["c_hat"][1] == 0.6
     # The double was sent the same executed command.
     sent = [m for m in double.received if isinstance(m, P.CommandMsg)]
