@@ -45,13 +45,20 @@ def train_command(cfg: TrainConfig) -> str:
     parts += ["--epochs", str(cfg.epochs), "--lr", f"{cfg.lr:g}", "--seed", str(cfg.seed)]
     parts += ["--batch-size", str(cfg.batch_size), "--patience", str(cfg.patience)]
     parts += ["--val-fraction", f"{cfg.val_fraction:g}", "--threads", str(cfg.threads)]
-    parts += ["--loss", cfg.loss, "--out", str(cfg.out)]
+    parts += ["--loss", cfg.loss]
+    window = dict(cfg.window)
+    calibration = window.pop("calibration_s", None)
+    if calibration is not None:
+        parts += ["--calibrate", *(f"{float(t):g}" for t in calibration)]
+    parts += ["--out", str(cfg.out)]
     default = type(cfg)()
     extra = {
         k: getattr(cfg, k)
-        for k in ("test_fraction", "split_seed", "weight_decay", "window", "model_kwargs")
+        for k in ("test_fraction", "split_seed", "weight_decay", "model_kwargs")
         if getattr(cfg, k) != getattr(default, k)
     }
+    if window:
+        extra["window"] = window
     command = " ".join(parts)
     return command + (f"  # plus API settings {json.dumps(extra)}" if extra else "")
 
