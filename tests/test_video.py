@@ -24,6 +24,27 @@ def test_video_config_names_the_bad_field():
         VideoConfig(width_px=0)
 
 
+def test_video_config_names_the_bad_field_and_counts_its_workers():
+    with pytest.raises(ValueError, match="workers"):
+        VideoConfig(workers=-1)
+    assert VideoConfig(workers=4).worker_count(frames=100) == 4
+    assert VideoConfig(workers=4).worker_count(frames=12) == 1  # not worth the start-up
+
+
+@pytest.mark.slow
+def test_frames_rendered_by_two_processes_are_those_of_one(tmp_path: Path):
+    from ddouble.io.table_log import read_log
+    from ddouble.report.video import video_of_log
+
+    walk = tmp_path / "walk"
+    assert main(["walk", "--scenario", "semi_fr", "--duration", "1.7", "--out", str(walk)]) == 0
+    table = read_log(walk / "log.parquet")
+    one = video_of_log(table, tmp_path / "one.gif", VideoConfig(workers=1))
+    two = video_of_log(table, tmp_path / "two.gif", VideoConfig(workers=2))
+    assert VideoConfig(workers=2).worker_count(17) == 2  # (17 frames: two processes ran)
+    assert one.read_bytes() == two.read_bytes()
+
+
 def test_a_walk_log_becomes_an_animated_gif_of_its_robot(tmp_path: Path, capsys):
     from PIL import Image
 

@@ -54,17 +54,31 @@ class VideoConfig:
         fps: frames per simulated second (the video plays in real time).
         width_px, height_px: size of each side's picture.
         max_frames: refuse to render more than this many frames (a long run: lower fps).
+        workers: processes rendering frames at once (0: one per CPU, at most 8; 1: this
+            process only).  PyBullet's CPU renderer takes ~0.2 s a picture; the frames come
+            out the same whatever the count (tested).
     """
 
     fps: float = 10.0
     width_px: int = 480
     height_px: int = 300
     max_frames: int = 600
+    workers: int = 0
 
     def __post_init__(self) -> None:
         positive(self, "fps")
         for name in ("width_px", "height_px", "max_frames"):
             positive_int(self, name)
+        if not (isinstance(self.workers, int) and self.workers >= 0):
+            raise ValueError(f"VideoConfig.workers must be an integer ≥ 0, got {self.workers!r}")
+
+    def worker_count(self, frames: int) -> int:
+        """Processes to use for ``frames`` frames (one when parallel start-up would cost
+        more than it saves: fewer than 8 frames per extra process)."""
+        import os
+
+        n = self.workers or min(os.cpu_count() or 1, 8)
+        return max(1, min(n, frames // 8))
 
 
 def frame_rows(rows: Sequence[Mapping[str, Any]], fps: float) -> list[Mapping[str, Any]]:
@@ -176,25 +190,28 @@ def render_video(
     for side in terrains:
         if f"{side}_true_x_m" not in frames[0]:
             raise ValueError(f"the log has no ground-truth trunk pose of the {side} robot")
-    worlds = {side: _PosedWorld(terrain, robot) for side, terrain in terrains.items()}
-    pictures = []
-    try:
-        for k, row in enumerate(frames):
-            if on_frame is not None:
-                on_frame(k, len(frames))
-            panels = [
-                _annotate(world.photograph(row, side, cfg), *_caption(row, side))
-                for side, world in worlds.items()
-            ]
-            from PIL import Image
+    workers = cfg.worker_count(len(frames))
+    pictures: list[Any] | None = None
+    if workers > 1:
+        from concurrent.futures.process import BrokenProcessPool
 
-            frame = Image.new("RGB", (cfg.width_px * len(panels), cfg.height_px))
-            for i, panel in enumerate(panels):
-                frame.paste(panel, (i * cfg.width_px, 0))
-            pictures.append(frame)
-    finally:
-        for world in worlds.values():
-            world.close()
+        try:
+            pictures = _render_parallel(frames, terrains, robot, cfg, workers, on_frame)
+        except (BrokenProcessPool, OSError) as exc:  # no processes here: render in this one
+            import warnings
+
+            warnings.warn(f"parallel rendering failed ({exc}); rendering here", stacklevel=2)
+    if pictures is None:
+        worlds = {side: _PosedWorld(terrain, robot) for side, terrain in terrains.items()}
+        pictures = []
+        try:
+            for k, row in enumerate(frames):
+                if on_frame is not None:
+                    on_frame(k, len(frames))
+                pictures.append(_frame(worlds, row, cfg))
+        finally:
+            for world in worlds.values():
+                world.close()
     out.parent.mkdir(parents=True, exist_ok=True)
     if out.suffix.lower() == ".mp4":
         write_mp4(pictures, out, cfg.fps)
@@ -208,6 +225,57 @@ def render_video(
             loop=0,
             optimize=False,
         )
+    return out
+
+
+def _frame(worlds: Mapping[str, _PosedWorld], row: Mapping[str, Any], cfg: VideoConfig) -> Any:
+    """One video frame: each side's captioned picture, left to right (a PIL image)."""
+    from PIL import Image
+
+    panels = [
+        _annotate(world.photograph(row, side, cfg), *_caption(row, side))
+        for side, world in worlds.items()
+    ]
+    frame = Image.new("RGB", (cfg.width_px * len(panels), cfg.height_px))
+    for i, panel in enumerate(panels):
+        frame.paste(panel, (i * cfg.width_px, 0))
+    return frame
+
+
+#: A rendering worker's own worlds (one per process; see :func:`_render_parallel`).
+_WORKER_WORLDS: dict[str, _PosedWorld] = {}
+
+
+def _start_worker(terrains: Mapping[str, Any], robot: RobotSpec) -> None:
+    _WORKER_WORLDS.update({side: _PosedWorld(t, robot) for side, t in terrains.items()})
+
+
+def _render_chunk(rows: list[Mapping[str, Any]], cfg: VideoConfig) -> list[Any]:
+    return [_frame(_WORKER_WORLDS, row, cfg) for row in rows]
+
+
+def _render_parallel(frames, terrains, robot, cfg, workers, on_frame) -> list[Any]:
+    """The frames rendered by ``workers`` processes (spawned: each builds its own PyBullet
+    worlds once), in order; ``on_frame`` as chunks complete."""
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor
+
+    size = max(1, -(-len(frames) // (4 * workers)))  # ~4 chunks per worker
+    chunks = [list(frames[i : i + size]) for i in range(0, len(frames), size)]
+    done = 0
+    out: list[Any] = []
+    with ProcessPoolExecutor(
+        workers,
+        mp_context=mp.get_context("spawn"),
+        initializer=_start_worker,
+        initargs=(dict(terrains), robot),
+    ) as pool:
+        for pictures in pool.map(_render_chunk, chunks, [cfg] * len(chunks)):
+            out += pictures
+            for _ in pictures:
+                if on_frame is not None:
+                    on_frame(done, len(frames))
+                done += 1
     return out
 
 
