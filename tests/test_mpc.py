@@ -254,3 +254,20 @@ def test_swing_feet_get_no_force_even_when_needed(standing):
     assert np.all(sol.forces_world_n[:, 0] == 0.0) and np.all(sol.forces_world_n[:, 3] == 0.0)
     assert np.all(sol.forces_world_n[:5, 1] == 0.0)
     assert np.all(sol.forces_world_n[5:, 1, 2] >= config.force_min_n - 1e-6)
+
+
+def test_a_solutions_prediction_ignores_later_changes_to_its_problem_and_pickles_small(standing):
+    import pickle
+
+    config = MPCConfig()
+    mpc = ConvexMPC(config)
+    problem = make_problem(standing, config, trot_schedule(config, 0.1), v_ref=(0.4, 0.0, 0.0))
+    sol = mpc.solve(problem)
+    twin = mpc.solve(problem)
+    problem.x0[9] += 1.0  # the caller reuses its array
+    again = mpc.solve(problem)
+    assert not np.array_equal(sol.predicted_states, again.predicted_states)
+    np.testing.assert_array_equal(sol.predicted_states, twin.predicted_states)
+    small = pickle.loads(pickle.dumps(twin))
+    np.testing.assert_array_equal(small.predicted_states, twin.predicted_states)
+    assert len(pickle.dumps(twin)) < 20_000  # the prediction, not the condensed matrices

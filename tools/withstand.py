@@ -202,9 +202,16 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--depths", default=",".join(map(str, DEPTHS_M)), help="pit depths, m")
     ap.add_argument("--speeds", default=",".join(map(str, SPEEDS_M_S)), help="speeds, m/s")
     args = ap.parse_args(argv)
+    try:
+        overrides = json.loads(args.support)
+        if not isinstance(overrides, dict) or "enabled" in overrides:
+            raise ValueError("--support takes an object of SupportConfig fields (not 'enabled')")
+        SupportConfig(enabled=True, **overrides)  # (refuses unknown or invalid fields up front)
+    except (ValueError, TypeError) as exc:
+        print(f"tools/withstand.py: error: --support: {exc}", file=sys.stderr)
+        return 2
     SUPPORT_OVERRIDES.clear()
-    SUPPORT_OVERRIDES.update(json.loads(args.support))
-    SupportConfig(**SUPPORT_OVERRIDES)  # (refuses unknown or invalid fields up front)
+    SUPPORT_OVERRIDES.update(overrides)
     if args.rigid > 0:
         return rigid_main(Path(args.out), args.rigid)
     engines = [e for e in args.engines.split(",") if e]

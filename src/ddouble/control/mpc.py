@@ -89,13 +89,14 @@ class MPCSolution:
         forces_world_n: (horizon, 4, 3) planned ground-reaction forces (zero in swing).
         ok: True when the QP was solved.
         predicted_states: (horizon, 13) predicted trajectory ((0, 13) when the QP failed),
-            computed on first access (a controller that applies only the first forces
-            never pays for it).
+            a property computed on first access from the terms :meth:`MPC.solve` keeps (a
+            controller that applies only the first forces never pays for it); pickling
+            computes it first and drops the terms.
     """
 
     forces_world_n: np.ndarray
     ok: bool
-    _predicted: np.ndarray | None = field(default=None, repr=False)
+    _predicted: np.ndarray | None = field(default=None, repr=False, compare=False)
     #: (Aqp (n·13, 13), x0 (13,), Bqp (n·13, n_cols), u (n_cols,)) of the prediction.
     _prediction_terms: tuple[np.ndarray, ...] | None = field(
         default=None, repr=False, compare=False
@@ -112,6 +113,10 @@ class MPCSolution:
                 self._predicted = (aqp @ x0 + bqp @ u).reshape(-1, 13)
                 self._prediction_terms = None
         return self._predicted
+
+    def __getstate__(self) -> dict:
+        self.predicted_states  # noqa: B018 (computed, so that the big terms are not pickled)
+        return self.__dict__.copy()
 
 
 _EYE13 = np.eye(13)
@@ -259,7 +264,8 @@ class ConvexMPC:
         terms = None
         if res.ok:
             u[cols] = res.x
-            terms = (Aqp, problem.x0, Bqp, res.x)
+            # (x0 copied: the caller's array may change before the prediction is read.)
+            terms = (Aqp, problem.x0.copy(), Bqp, res.x)
         forces = u.reshape(n, N_LEGS, 3)
         return MPCSolution(forces, res.ok, _prediction_terms=terms)
 

@@ -89,13 +89,16 @@ class SupportConfig:
         hold_liftoff_s: experimental, 0 (off) by default.  A foot due to lift off stays
             on the ground, for at most this long after its planned lift-off, while a foot
             due down has felt nothing yet (the robot never stands on one foot over a
-            hole), s.  Measured in ``docs/withstand.md``: it does not save the robot yet.
-        midline_fraction: experimental, 0 (off) by default.  A foot in the air whose
-            neighbour at the same end of the body is in doubt lands this fraction of the
-            way from its own capture point towards its neighbour's (0.5: under the body's
-            midline), so that the support holds the body on that side.
-        crouch_m: experimental, 0 (off) by default.  The body is lowered by this much
-            while the reflex holds it (brace, catch, settle), m.
+            hole), s, at most 0.3.  It engages at every touchdown of the trot, since the
+            foot due down is not felt yet on the switch tick, and is released when it is.
+            Measured in ``docs/withstand.md``: it does not save the robot yet.
+        midline_fraction: experimental, 0 (off) by default.  Any foot in the air whose
+            nearest neighbour is in doubt (late or lost; front or hind) lands this fraction
+            of the way from its own capture point towards that neighbour's (0.5: under the
+            body's midline), so that the support holds the body on that side.
+        crouch_m: experimental, 0 (off) by default, at most 0.15.  The body is lowered by
+            this much, in one step (not ramped), while the reflex holds it (brace, catch,
+            settle), m.
         settle_s: standing time on four feet before backing out, s.
         back_out_speed_m_s: speed of the back-out walk.
         back_out_s: duration of the back-out walk, s.
@@ -162,6 +165,10 @@ class SupportConfig:
             non_negative(self, name)
         within(self, "lost_collapsibility", 0.0, 1.0)
         within(self, "midline_fraction", 0.0, 1.0)
+        # A crouch deeper than 0.15 m would drive the A1's 0.28 m body towards the ground; a
+        # lift-off held for more than 0.3 s (a trot's half cycle) stops the gait itself.
+        within(self, "crouch_m", 0.0, 0.15)
+        within(self, "hold_liftoff_s", 0.0, 0.3)
         ok = self.lost_after_s > self.brace_after_s
         check(ok, self, "lost_after_s", "longer than brace_after_s", self.lost_after_s)
         freeze_tuple(self, "hold_mpc_weights")
