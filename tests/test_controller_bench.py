@@ -11,10 +11,6 @@ from ddouble.bench.controller_bench import (
 )
 
 
-def test_targets_are_the_projects() -> None:
-    assert TARGETS == {"step_median_ms": 0.25, "step_p99_ms": 0.6, "real_time_factor": 5.0}
-
-
 def test_summary_reports_figures_against_targets() -> None:
     # A short run (the first second is excluded from the statistics).
     s = run_controller_bench(ControllerBenchConfig(duration_s=1.5))

@@ -100,6 +100,13 @@ def test_with_hold_liftoff_s_the_feet_due_up_stay_down_while_a_foot_due_down_fee
     mon.update(-DT, _planned(1, 0, 0, 1), DOWN, DOWN, None)
     mon.update(0.0, _planned(0, 1, 1, 0), DOWN, DOWN, None)
     assert mon.held == []
+    # A hold already running lets go in the tick the foot due down is felt (here at 20 ms).
+    mon = _monitor(hold_liftoff_s=0.05)
+    mon.update(-DT, _planned(1, 0, 0, 1), _planned(1, 0, 0, 1), DOWN, None)
+    mon.update(0.0, _planned(0, 1, 1, 0), _planned(1, 0, 1, 1), DOWN, None)
+    assert mon.held == [0, 3]
+    mon.update(0.02, _planned(0, 1, 1, 0), _planned(1, 1, 1, 1), DOWN, None)
+    assert mon.held == []
 
 
 # -- the reflex's phases ---------------------------------------------------------------------
