@@ -23,9 +23,11 @@ from pathlib import Path
 
 import numpy as np
 
+from ddouble.bench.interop_bench import paced, receive_joint_states
 from ddouble.io.summary import write_summary
 
 RATE_HZ = 500.0
+DOMAIN = 44
 ZENOH_KEY = "ddouble/real/joint_states"
 ZENOH_ENDPOINT = "tcp/127.0.0.1:7447"
 
@@ -49,58 +51,44 @@ def _stamp_s(msg) -> float:
     return msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
 
 
+def _zenoh_session(endpoints: str):
+    """A peer-to-peer Zenoh session on loopback: ``endpoints`` is ``listen`` or ``connect``."""
+    import zenoh
+
+    conf = zenoh.Config()
+    conf.insert_json5("mode", '"peer"')
+    conf.insert_json5(f"{endpoints}/endpoints", f'["{ZENOH_ENDPOINT}"]')
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    return zenoh.open(conf)
+
+
 def _subscriber(transport: str, ready, results, quiet_s: float) -> None:
     from ddouble.report import ros2
 
+    if transport == "dds":  # the bridge bench's own receiver
+        got = [(ns * 1e-9, t) for ns, t in receive_joint_states(DOMAIN, ready, quiet_s)]
+        results.put(got)
+        return
     t = ros2._types()
     got: list[tuple[float, float]] = []
-    if transport == "dds":
-        from cyclonedds.sub import DataReader
-        from cyclonedds.topic import Topic
+    session = _zenoh_session("listen")
 
-        p = ros2.participant(44)
-        topic = Topic(p, ros2.dds_topic("/real/joint_states"), t.JointState)
-        reader = DataReader(p, topic, qos=ros2.ros_qos())
-        ready.set()
-        last = time.monotonic()
-        while time.monotonic() - last < quiet_s or not got:
-            samples = reader.take(N=256)
-            now = time.monotonic()
-            for s in samples:
-                if isinstance(s, t.JointState):
-                    got.append((_stamp_s(s), now))
-                    last = now
-            if not samples:
-                time.sleep(0.0002)
-            if time.monotonic() - last > 30:
-                break
-    else:
-        import zenoh
+    def on_sample(sample) -> None:
+        now = time.monotonic()
+        msg = t.JointState.deserialize(bytes(sample.payload.to_bytes()))
+        got.append((_stamp_s(msg), now))
 
-        conf = zenoh.Config()
-        conf.insert_json5("mode", '"peer"')
-        conf.insert_json5("listen/endpoints", f'["{ZENOH_ENDPOINT}"]')
-        conf.insert_json5("scouting/multicast/enabled", "false")
-        session = zenoh.open(conf)
-
-        def on_sample(sample) -> None:
-            now = time.monotonic()
-            msg = t.JointState.deserialize(bytes(sample.payload.to_bytes()))
-            got.append((_stamp_s(msg), now))
-
-        sub = session.declare_subscriber(ZENOH_KEY, on_sample)
-        ready.set()
-        last_n, last = -1, time.monotonic()
-        while True:
-            time.sleep(0.05)
-            if len(got) != last_n:
-                last_n, last = len(got), time.monotonic()
-            elif got and time.monotonic() - last > quiet_s:
-                break
-            elif time.monotonic() - last > 30:
-                break
-        sub.undeclare()
-        session.close()
+    sub = session.declare_subscriber(ZENOH_KEY, on_sample)
+    ready.set()
+    last_n, last = -1, time.monotonic()
+    while True:
+        time.sleep(0.05)
+        if len(got) != last_n:
+            last_n, last = len(got), time.monotonic()
+        elif (got and time.monotonic() - last > quiet_s) or time.monotonic() - last > 30:
+            break
+    sub.undeclare()
+    session.close()
     results.put(got)
 
 
@@ -117,41 +105,24 @@ def measure(transport: str, seconds: float, warmup_s: float = 2.0) -> dict:
 
         from ddouble.report import ros2
 
-        p = ros2.participant(44)
+        p = ros2.participant(DOMAIN)
         topic = Topic(p, ros2.dds_topic("/real/joint_states"), ros2._types().JointState)
         writer = DataWriter(p, topic, qos=ros2.ros_qos())
 
         def send(t_s: float) -> None:
             writer.write(_message(t_s))
     else:
-        import zenoh
-
-        conf = zenoh.Config()
-        conf.insert_json5("mode", '"peer"')
-        conf.insert_json5("connect/endpoints", f'["{ZENOH_ENDPOINT}"]')
-        conf.insert_json5("scouting/multicast/enabled", "false")
-        session = zenoh.open(conf)
+        session = _zenoh_session("connect")
         pub = session.declare_publisher(ZENOH_KEY)
 
         def send(t_s: float) -> None:
             pub.put(_message(t_s).serialize(use_version_2=False))
 
     time.sleep(1.0)  # discovery
-    period = 1.0 / RATE_HZ
     n_warm, n = int(warmup_s * RATE_HZ), int(seconds * RATE_HZ)
-    sent: list[float] = []
-    cost: list[float] = []
-    t_next = time.monotonic()
-    for k in range(n_warm + n):
-        while (now := time.monotonic()) < t_next:
-            if t_next - now > 0.0005:
-                time.sleep(t_next - now - 0.0004)
-        t_next += period
-        a = time.monotonic()
-        send(a)
-        if k >= n_warm:
-            sent.append(a)
-            cost.append(time.monotonic() - a)
+    # (the stamp is the send time: each call stamps its message with its own start)
+    paced(n_warm, RATE_HZ, lambda k: send(time.monotonic()))
+    sent, cost, _late = paced(n, RATE_HZ, lambda k: send(time.monotonic()))
     got = results.get(timeout=60)
     child.join(10)
     if transport == "zenoh":

@@ -28,6 +28,7 @@ import sys
 import tempfile
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -163,8 +164,10 @@ def bench_teleop(presses: int = 40, real_loop_ms: float | None = None) -> dict[s
 
 
 # -- 2. the ROS 2 bridge -----------------------------------------------------------------
-def _subscriber(domain: int, ready, results, quiet_s: float) -> None:
-    """Child process: take ``/real/joint_states``, note (stamp ns, arrival monotonic s)."""
+def receive_joint_states(domain: int, ready, quiet_s: float) -> list[tuple[int, float]]:
+    """Take ``/real/joint_states`` on ``domain`` (ROS 2's QoS) until ``quiet_s`` passes
+    without one after the first (30 s at most); (stamp ns, arrival monotonic s) of each.
+    ``ready`` (an event) is set once the reader exists."""
     from cyclonedds.sub import DataReader
     from cyclonedds.topic import Topic
 
@@ -188,7 +191,34 @@ def _subscriber(domain: int, ready, results, quiet_s: float) -> None:
             time.sleep(0.0002)
         if time.monotonic() - last > 30:
             break
-    results.put(got)
+    return got
+
+
+def _subscriber(domain: int, ready, results, quiet_s: float) -> None:
+    """Child process: :func:`receive_joint_states`, put on ``results``."""
+    results.put(receive_joint_states(domain, ready, quiet_s))
+
+
+def paced(n: int, rate_hz: float, call: Callable[[int], None]) -> tuple[list, list, int]:
+    """``call(k)`` for k = 0 … n−1 at ``rate_hz``, paced to the wall clock (sleeping
+    until 0.4 ms before each due time, then spinning); (start times, durations, calls
+    that began more than a period late)."""
+    period = 1.0 / rate_hz
+    starts: list[float] = []
+    costs: list[float] = []
+    late = 0
+    t_next = time.monotonic()
+    for k in range(n):
+        while (now := time.monotonic()) < t_next:
+            if t_next - now > 0.0005:
+                time.sleep(t_next - now - 0.0004)
+        late += now - t_next > period
+        t_next += period
+        a = time.monotonic()
+        call(k)
+        starts.append(a)
+        costs.append(time.monotonic() - a)
+    return starts, costs, late
 
 
 def _bridge_row(step: int) -> dict[str, Any]:
@@ -230,31 +260,18 @@ def bench_ros2_bridge(seconds: float = 6.0, warmup_s: float = 2.0, domain: int =
         child.kill()
         bridge.close()
         return {"bridge_skipped": "the subscriber process did not start within 30 s"}
-    period = 1.0 / STATE_RATE_HZ
     n_warm, n = int(warmup_s * STATE_RATE_HZ), int(seconds * STATE_RATE_HZ)
     rows = [_bridge_row(k) for k in range(n_warm + n)]
-    sent_at: dict[int, float] = {}
-    cost: list[float] = []
-    late = 0
-    t_next = time.monotonic()
-    t_first = None
-    for k, row in enumerate(rows):
-        while (now := time.monotonic()) < t_next:
-            if t_next - now > 0.0005:
-                time.sleep(t_next - now - 0.0004)
-        if now - t_next > period:
-            late += k >= n_warm
-        t_next += period
-        a = time.monotonic()
-        bridge.on_row(row)
+
+    def publish(k: int) -> None:
+        bridge.on_row(rows[k])
         if k % 10 == 0:
             bridge.on_estimate(_Estimate(k))
-        b = time.monotonic()
-        if k >= n_warm:
-            t_first = a if t_first is None else t_first
-            sent_at[round(row["time_s"] * 1e9)] = a
-            cost.append(b - a)
-    t_last = time.monotonic()
+
+    paced(n_warm, STATE_RATE_HZ, publish)  # the warm-up: not scored
+    starts, cost, late = paced(n, STATE_RATE_HZ, lambda k: publish(n_warm + k))
+    sent_at = {round(rows[n_warm + k]["time_s"] * 1e9): a for k, a in enumerate(starts)}
+    t_first, t_last = starts[0], time.monotonic()
     got = results.get(timeout=60)
     child.join(10)
     bridge.close()

@@ -106,23 +106,25 @@ def _stamp(t: Any, time_s: float) -> Any:
     return t.Time(sec=int(sec), nanosec=round((time_s - sec) * 1e9) % 1_000_000_000)
 
 
-def _quat(t: Any, roll: float, pitch: float, yaw: float) -> Any:
+def _quat_xyzw(rpy: list[float]) -> tuple[float, float, float, float]:
     from ddouble.report.robot_scene import quat_from_rpy
 
-    x, y, z, w = quat_from_rpy(roll, pitch, yaw)
-    return t.Quaternion(x=x, y=y, z=z, w=w)
+    return quat_from_rpy(*rpy)
 
 
 def world_to_body(rpy: list[float], v_world: list[float]) -> list[float]:
     """``Rᵀ v``: a world-frame vector (3,) in the axes of a body at roll, pitch, yaw (rad;
     R = Rz Ry Rx, URDF's convention)."""
+    return _into_body(_quat_xyzw(rpy), v_world)
+
+
+def _into_body(quat_xyzw, v_world: list[float]) -> list[float]:
+    """:func:`world_to_body` of a body at the orientation ``quat_xyzw``."""
     import numpy as np
 
-    from ddouble.report.robot_scene import quat_from_rpy
     from ddouble.robot.types import quat_to_matrix
 
-    rot = quat_to_matrix(np.array(quat_from_rpy(*rpy)))
-    return (rot.T @ np.asarray(v_world, float)).tolist()
+    return (quat_to_matrix(np.asarray(quat_xyzw)).T @ np.asarray(v_world, float)).tolist()
 
 
 #: Twist covariance: the angular velocity is not logged, so it is sent as zero with a
@@ -188,9 +190,10 @@ def row_messages(row: Mapping[str, Any], robot: RobotSpec = A1) -> dict[str, Any
         if f"{side}_est_x_m" not in row:
             continue
         rpy = [float(row.get(f"{side}_{n}", 0.0)) for n in ("roll_rad", "pitch_rad", "yaw_rad")]
-        rot = _quat(t, *rpy)
+        quat = _quat_xyzw(rpy)
+        rot = t.Quaternion(*quat)
         pos = [float(row[f"{side}_est_{a}_m"]) for a in "xyz"]
-        vel = world_to_body(rpy, [float(row.get(f"{side}_est_v{a}_m_s", 0.0)) for a in "xyz"])
+        vel = _into_body(quat, [float(row.get(f"{side}_est_v{a}_m_s", 0.0)) for a in "xyz"])
         child = f"{side}_{robot.base_link}"
         header = t.Header(stamp=stamp, frame_id=WORLD_FRAME)
         out[f"/{side}/odom"] = t.Odometry(
