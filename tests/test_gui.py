@@ -56,14 +56,32 @@ def test_the_pacer_never_lets_simulated_time_run_ahead_of_the_clock():
     assert time.monotonic() - t0 >= 0.1  # 0.1 s simulated took at least 0.1 s
 
 
+def _start_xvfb() -> tuple[subprocess.Popen, str]:
+    """An Xvfb on a free display, once it listens (its socket exists; a fixed sleep was too
+    short on a loaded machine)."""
+    from pathlib import Path
+
+    for n in range(87, 97):
+        sock = Path(f"/tmp/.X11-unix/X{n}")
+        if sock.exists():
+            continue
+        xvfb = subprocess.Popen(["Xvfb", f":{n}", "-screen", "0", "800x600x24"],
+                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)  # fmt: skip
+        deadline = time.monotonic() + 30.0
+        while time.monotonic() < deadline and xvfb.poll() is None:
+            if sock.exists():
+                return xvfb, f":{n}"
+            time.sleep(0.05)
+        xvfb.kill()
+        xvfb.wait(10)
+    pytest.fail("Xvfb did not start on any of the displays :87-:96")
+
+
 @pytest.mark.slow
 @pytest.mark.skipif(shutil.which("Xvfb") is None, reason="needs Xvfb (a virtual display)")
 def test_walk_gui_opens_the_window_and_keeps_json_clean(tmp_path):
-    display = ":87"
-    xvfb = subprocess.Popen(["Xvfb", display, "-screen", "0", "800x600x24"],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)  # fmt: skip
+    xvfb, display = _start_xvfb()
     try:
-        time.sleep(1.0)
         env = {**os.environ, "DISPLAY": display}
         cmd = [sys.executable, "-m", "ddouble.cli", "walk", "--gui", "--duration", "0.3", "--json"]
         out = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=300)

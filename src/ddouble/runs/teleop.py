@@ -315,7 +315,8 @@ def run_teleop(
             if now >= next_send or state.quit:
                 link.send_command(state.message())
                 state.sent += 1
-                sent_command, last_send = state.command, now
+                # (the gap counts from when the send finished: a preempted send stays apart)
+                sent_command, last_send = state.command, time.monotonic()
                 next_send = now + period
                 if on_update is not None:
                     on_update(state)
