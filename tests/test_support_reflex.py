@@ -57,16 +57,34 @@ def test_a_foot_that_touches_down_in_time_is_never_late():
         assert mon.update(k * DT, DOWN, sensed, DOWN, None) == []
 
 
-def test_a_stance_foot_whose_ground_gives_way_is_reported_at_the_collapsibility_threshold():
+def test_a_felt_foot_whose_ground_gives_way_is_handed_to_the_velocity_reflex_not_reported():
     mon = _monitor(lost_collapsibility=0.6)
     c_hat = np.array([0.0, 0.59, 0.0, 0.0])
-    assert mon.update(0.0, DOWN, DOWN, DOWN, c_hat) == []
+    assert mon.update(0.0, DOWN, DOWN, DOWN, c_hat) == [] and mon.handed == []
     c_hat[1] = 0.6
-    reports = mon.update(DT, DOWN, DOWN, DOWN, c_hat)
-    assert [(r.leg, r.kind) for r in reports] == [(1, "giving_way")]
-    # ... but not a foot in the air, nor one the reflex is already moving.
-    assert mon.update(2 * DT, DOWN, DOWN, _planned(1, 0, 1, 1), c_hat) == []
-    assert mon.update(3 * DT, DOWN, DOWN, DOWN, c_hat, ignore={1}) == []
+    # At the threshold: no report (no catch, the foot stays in stance), but handed over,
+    # and counted once per stance however long Ĉ stays high.
+    assert mon.update(DT, DOWN, DOWN, DOWN, c_hat) == []
+    assert mon.handed == [1] and mon.handoffs == 1
+    assert mon.update(2 * DT, DOWN, DOWN, DOWN, c_hat) == [] and mon.handoffs == 1
+    # Not a foot in the air, nor one the reflex is already moving.
+    mon.update(3 * DT, DOWN, DOWN, _planned(1, 0, 1, 1), c_hat)
+    assert mon.handed == []
+    mon.update(4 * DT, DOWN, DOWN, DOWN, c_hat, ignore={1})
+    assert mon.handed == []
+    # A new stance of that foot on the same ground counts again.
+    mon.update(5 * DT, _planned(1, 0, 1, 1), _planned(1, 0, 1, 1), _planned(1, 0, 1, 1), c_hat)
+    mon.update(6 * DT, DOWN, DOWN, DOWN, c_hat)
+    assert mon.handed == [1] and mon.handoffs == 2
+
+
+def test_a_late_foot_is_reported_late_whatever_the_collapsibility_under_it():
+    mon = _monitor(brace_after_s=0.04, lost_collapsibility=0.6)
+    mon.update(-DT, _planned(1, 0, 1, 1), _planned(1, 0, 1, 1), DOWN, None)
+    c_hat = np.array([0.0, 0.9, 0.0, 0.0])
+    assert mon.update(0.0, DOWN, _planned(1, 0, 1, 1), DOWN, c_hat) == []  # due down now
+    reports = mon.update(0.04, DOWN, _planned(1, 0, 1, 1), DOWN, c_hat)
+    assert [(r.leg, r.kind) for r in reports] == [(1, "late")] and mon.handed == []
 
 
 def test_support_config_names_the_bad_field():
@@ -221,8 +239,12 @@ def test_a_late_foot_with_no_ground_within_reach_is_lifted_back_to_known_ground(
 def test_after_a_catch_the_robot_settles_backs_out_against_the_motion_and_holds_until_released():
     cfg = SupportConfig(enabled=True, settle_s=0.2, back_out_s=0.5, back_out_speed_m_s=0.3)
     reflex = SupportReflex(4, cfg)
-    gives = [SupportReport(1, "giving_way", "C_hat 0.7")]
-    reflex.react(1.0, gives, FEET, SUPPORT, DOWN, (0.5, 0.0), 0.0, [0.9] * 4, CAPTURE)
+    late = [SupportReport(1, "late", "nothing felt")]
+    reflex.react(1.0, late, FEET, SUPPORT, DOWN, (0.5, 0.0), 0.0, [0.9] * 4, CAPTURE)
+    # Its search reaches the bottom of its reach and feels nothing: the foot is lost.
+    deep = FEET.copy()
+    deep[1, 2] = SUPPORT[1][2] - cfg.reach_m
+    reflex.react(1.0 + DT, [], deep, SUPPORT, DOWN, (0.5, 0.0), 0.0, [0.9] * 4, CAPTURE)
     assert reflex.phase == "catch" and reflex.lost == [1]
     forward = Command(vx_m_s=0.5)
     assert reflex.command(forward).vx_m_s == 0.0  # catching: stand still

@@ -281,6 +281,16 @@ class Controller:
         self.telemetry: ControllerTelemetry | None = None
         self.fault: str = ""
 
+    def support_figures(self) -> dict[str, int]:
+        """The support-loss layer's run figures (:data:`~ddouble.control.support.SUPPORT_FIGURES`):
+        braces for a late foot, feet caught as lost, stances handed to the velocity reflex
+        (a felt foot whose ground gave way under it)."""
+        return {
+            "support_braces": self.support_reflex.braces,
+            "support_losses": self.support_reflex.losses,
+            "support_handoffs": self.support_monitor.handoffs,
+        }
+
     # -- helpers -------------------------------------------------------------------------
     def shift_world(self, offset_world_m: np.ndarray) -> None:
         """Translate every world-frame position the controller keeps by ``offset_world_m``

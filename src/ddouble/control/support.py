@@ -12,8 +12,15 @@ simulator):
 
 * *late* — a foot planned in stance that has felt nothing ``brace_after_s`` after its
   planned touchdown (a step down, or a hole);
-* *giving way* — a stance foot whose estimated collapsibility Ĉ (an optional input from
-  the estimator) reaches ``lost_collapsibility``.
+* *soft but bearing* — a felt stance foot whose estimated collapsibility Ĉ (an optional
+  input from the estimator) reaches ``lost_collapsibility`` (a collapsible tile, mud) is
+  not this layer's: it stays in stance and is handed to the velocity reflex, which backs
+  the robot out while it keeps trotting (:attr:`SupportMonitor.handed`, counted in
+  ``handoffs``).  Measured (``docs/withstand.md``, "Fourth round"): catching such a foot
+  puts it down behind the tile's edge, where the body's momentum tips the robot over its
+  front feet (8 of 8 falls), while the trot backing out survives collapsible tiles of
+  150–600 N/m in both engines (0 of 8).  Whether a late foot's ground is there at all is
+  left to its search (a step down is found within ``reach_m``).
 
 **Reflex** (:class:`SupportReflex`), in phases:
 
@@ -25,7 +32,7 @@ simulator):
    estimate.
    If it finds the ground within ``reach_m`` below where it was due, it was a step down:
    the robot walks on (back to ``idle``).
-2. ``catch`` — a foot lost (not found within reach, or its ground giving way): it is lifted
+2. ``catch`` — a foot lost (not found within reach, nor within ``lost_after_s``): it is lifted
    straight up, carried back to where it was last felt on the ground and set down; the
    body is held still over the remaining support.
 3. ``settle`` — four feet on known ground, standing, for ``settle_s``.
@@ -55,6 +62,9 @@ from ddouble.io.config import (
 )
 from ddouble.robot.types import Command
 
+#: Run figures of the support-loss layer (see :meth:`Controller.support_figures`): braces
+#: for a late foot, feet caught as lost, and stances handed to the velocity reflex.
+SUPPORT_FIGURES = ("support_braces", "support_losses", "support_handoffs")
 #: Phases of the reflex, in order (``idle`` when it is not engaged).
 PHASES = ("idle", "brace", "catch", "settle", "back_out", "hold")
 #: A returned or retreated foot not felt at the end of its move keeps descending at this
@@ -78,8 +88,8 @@ class SupportConfig:
             support counts as lost, m.
         lost_after_s: a late foot not felt this long after its planned touchdown has lost
             its support, whatever its depth, s.
-        lost_collapsibility: Ĉ of a stance foot at or above which its ground is giving way
-            (collapsible, not merely soft: the velocity reflex handles that at 0.2).
+        lost_collapsibility: Ĉ of a felt stance foot at or above which its ground gives way
+            under it; the foot is handed to the velocity reflex (not caught).
         catch_swing_s: time for a foot in the air to land when the robot braces, s.
         retreat_swing_s: time for a lost foot to lift, move back to its last support and
             set down, s.
@@ -177,7 +187,7 @@ class SupportConfig:
 
 @dataclass(frozen=True)
 class SupportReport:
-    """One foot's support evidence: ``kind`` is ``late`` or ``giving_way``."""
+    """One foot's support evidence: ``kind`` is ``late`` (planned down, nothing felt)."""
 
     leg: int
     kind: str
@@ -199,6 +209,12 @@ class SupportMonitor:
         self._liftoff_s = [-math.inf] * self._n
         #: Feet kept on the ground past their planned lift-off this tick (see :meth:`update`).
         self.held: list[int] = []
+        #: Felt stance feet whose Ĉ reached ``lost_collapsibility`` this tick: soft ground
+        #: that still bears them, left to the velocity reflex.
+        self.handed: list[int] = []
+        #: Stances in which a foot was handed to the velocity reflex, so far.
+        self.handoffs = 0
+        self._handed_this_stance = [False] * self._n
 
     def update(
         self,
@@ -218,6 +234,8 @@ class SupportMonitor:
             stance: (n_legs,) feet the contact logic treats as supporting.
             collapsibility: (n_legs,) Ĉ per foot, or None when no estimate is available.
             ignore: legs not to judge (the ones the reflex is already moving).
+
+        Felt stance feet on ground that gives way are in :attr:`handed`, not reported.
         """
         cfg = self.config
         felt, prev, touchdown = self._felt, self._prev_planned, self._touchdown_s
@@ -225,10 +243,12 @@ class SupportMonitor:
         planned_l = np.asarray(planned).tolist()
         touch = np.asarray(sensed).tolist()
         supporting = np.asarray(stance).tolist()
+        self.handed = []
         for i in range(self._n):
             down = planned_l[i]
             if down and not prev[i]:
                 felt[i], touchdown[i] = False, t_s  # a new planned stance: nothing felt yet
+                self._handed_this_stance[i] = False
             elif prev[i] and not down:
                 self._liftoff_s[i] = t_s
             if touch[i]:
@@ -238,15 +258,18 @@ class SupportMonitor:
                 continue
             waited = t_s - touchdown[i]
             if down and not felt[i] and waited >= cfg.brace_after_s:
-                out.append(
-                    SupportReport(i, "late", f"nothing felt {waited * 1e3:.0f} ms after touchdown")
-                )
-            elif collapsibility is not None and supporting[i]:
-                c = float(collapsibility[i])
-                if c >= cfg.lost_collapsibility:
-                    out.append(
-                        SupportReport(i, "giving_way", f"its ground gives way (C_hat {c:.2f})")
-                    )
+                why = f"nothing felt {waited * 1e3:.0f} ms after touchdown"
+                out.append(SupportReport(i, "late", why))
+            elif (
+                collapsibility is not None
+                and supporting[i]
+                and felt[i]
+                and float(collapsibility[i]) >= cfg.lost_collapsibility
+            ):
+                self.handed.append(i)
+                if not self._handed_this_stance[i]:
+                    self._handed_this_stance[i] = True
+                    self.handoffs += 1
         # Feet due to lift off stay down while a foot due down has felt nothing yet (up to
         # ``hold_liftoff_s``): the robot never stands on a single foot over a hole.
         self.held = []
@@ -429,7 +452,7 @@ class SupportReflex:
         for r in reports:
             if r.leg in self.moves and self.moves[r.leg].kind != "search":
                 continue
-            if r.kind == "giving_way" or r.leg in self.lost:
+            if r.leg in self.lost:
                 new_lost.append(r.leg)
             elif r.leg not in self.moves:
                 # Late: search downwards, at most ``reach_m`` below where it was due.

@@ -252,15 +252,8 @@ def _run_real_side(cfg: RealSideConfig, stop: _Stop) -> dict[str, Any]:
         "sync_error": link.error,
         "fell": bool(side.fell),
         "sat_down_damped": bool(side.sat_down),
-        # The support-loss reflex (only when on): braces and feet counted lost.
-        **(
-            {
-                "support_braces": side.controller.support_reflex.braces,
-                "support_losses": side.controller.support_reflex.losses,
-            }
-            if cfg.support_reflex
-            else {}
-        ),
+        # The support-loss reflex (only when on): braces, feet counted lost, handoffs.
+        **(side.controller.support_figures() if cfg.support_reflex else {}),
         "estimates_received": estimates,
         "reflexes": reflexes,
         # The perception watchdog: when the safe stop began (s of run time, None: never),

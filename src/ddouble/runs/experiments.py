@@ -21,6 +21,7 @@ from typing import Any
 
 import numpy as np
 
+from ddouble.control.support import SUPPORT_FIGURES
 from ddouble.io.config import check, positive, positive_int
 from ddouble.io.summary import write_summary
 from ddouble.robot import a1_constants as a1
@@ -257,8 +258,7 @@ _RUN_KEYS = (
     "perception_lost_s",
     "safe_stop_reason",
     "real_loop_overrun_pct",
-    "support_braces",
-    "support_losses",
+    *SUPPORT_FIGURES,
 )
 
 

@@ -34,6 +34,7 @@ from typing import Any
 
 import numpy as np
 
+from ddouble.control.support import SUPPORT_FIGURES
 from ddouble.double.discrepancy import STATE_NAMES
 from ddouble.double.summary import anchor_figures, loop_overrun, summarize_run
 from ddouble.io.config import check
@@ -283,7 +284,7 @@ def perception_summary(
     out["entered_collapse"] = bool(sinking.any() or fell)
     # The perception watchdog (None: never lost): the exit code of the run follows it.
     out["perception_lost_s"] = real_figs.get("perception_lost_s")
-    for key in ("support_braces", "support_losses"):  # (with --support-reflex)
+    for key in SUPPORT_FIGURES:  # (with --support-reflex)
         if key in real_figs:
             out[key] = real_figs[key]
     out["safe_stop_reason"] = real_figs.get("safe_stop_reason", "")

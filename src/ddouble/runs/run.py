@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from ddouble import backends
+from ddouble.control.support import SUPPORT_FIGURES
 from ddouble.double.lockstep import LockstepConfig
 from ddouble.io.table_log import TableLog
 from ddouble.runs.session import SessionConfig
@@ -108,7 +109,7 @@ def run_networked(session: SessionConfig, listeners: tuple[Any, ...] = ()) -> Ru
     summary["fell"] = real.get("fell")
     # Lowered to the ground under the damping command (by design, not a fall).
     summary["sat_down_damped"] = real.get("sat_down_damped")
-    for key in ("support_braces", "support_losses"):  # (with --support-reflex)
+    for key in SUPPORT_FIGURES:  # (with --support-reflex)
         if key in real:
             summary[key] = real[key]
     summary["exit_codes"] = dict(res.exit_codes)

@@ -240,8 +240,7 @@ def run_walk(config: WalkConfig, on_progress: Callable[[float], None] | None = N
     simulated = (k + 1) / rate
     summary = _summary(config, log, step_s[: k + 1], simulated, wall, fell, fall_time)
     if config.support_reflex:
-        summary["support_braces"] = ctl.support_reflex.braces
-        summary["support_losses"] = ctl.support_reflex.losses
+        summary.update(ctl.support_figures())
     return WalkResult(log, summary, snapshots)
 
 
