@@ -7,6 +7,7 @@ import pytest
 from ddouble import cli
 from ddouble.runs.experiments import (
     EXPERIMENTS,
+    WITHSTAND_EXPERIMENTS,
     effect_markdown,
     results_table,
     select,
@@ -17,8 +18,19 @@ from ddouble.sim.scenario import load_scenario
 
 
 def test_every_experiment_names_a_shipped_scenario():
-    for exp in EXPERIMENTS:
+    for exp in (*EXPERIMENTS, *WITHSTAND_EXPERIMENTS):
         assert load_scenario(exp.scenario).name == exp.scenario
+
+
+def test_a_group_name_selects_its_experiments_once_and_the_default_is_the_papers_suite():
+    assert select(None) == list(EXPERIMENTS)
+    withstand = select(["withstand"])
+    assert withstand == list(WITHSTAND_EXPERIMENTS) and all(e.compare_reflex for e in withstand)
+    # A name also in a named group counts once, where it first appears.
+    both = select(["pitfall_deep", "withstand", "paper"])
+    names = [e.name for e in both]
+    assert names[0] == "pitfall_deep" and len(names) == len(set(names))
+    assert set(names) == {e.name for e in (*EXPERIMENTS, *WITHSTAND_EXPERIMENTS)}
 
 
 def test_select_refuses_unknown_names(capsys):

@@ -14,7 +14,13 @@ NAME = "experiments"
 def add_parser(sub) -> argparse.ArgumentParser:
     exp = sub.add_parser(NAME, help="the paper's experiment suite (section 3)")
     exp.add_argument("--out", required=True, type=out_dir, metavar="DIR")
-    exp.add_argument("--only", nargs="+", metavar="NAME", help="experiments to run (default all)")
+    exp.add_argument(
+        "--only",
+        nargs="+",
+        metavar="NAME",
+        help="experiments to run, or a group: paper (the default), withstand (hidden pits, "
+        "collapsible tiles 150-600 N/m, a missing stepping stone)",
+    )
     exp.add_argument("--repeats", type=int, default=2, help="seeds per condition (default 2)")
     exp.add_argument("--real", default="sim", help="sim, mujoco or sim,mujoco (default sim)")
     exp.add_argument("--model", default=None, metavar="PATH", help="default: the shipped model")

@@ -60,15 +60,47 @@ EXPERIMENTS: tuple[Experiment, ...] = (
 )
 
 
+#: The withstand suite (``--only withstand``): the hidden-pit and collapse cases the
+#: support-loss reflex is measured on (``docs/withstand.md``), all compared with and without
+#: the reflex.  Not in the default run (the paper's suite).
+WITHSTAND_EXPERIMENTS: tuple[Experiment, ...] = (
+    Experiment("tile_soft", "collapsible_fr_soft", "collapsible tile, 150 N/m (FR)", True),
+    EXPERIMENTS[1],  # flat_collapsible: 400 N/m
+    Experiment("tile_firm", "collapsible_fr_firm", "collapsible tile, 600 N/m (FR)", True),
+    Experiment("pit_20cm", "pitfall_grass_20cm", "pit under grass, 20 cm, 0.5 m/s", True),
+    EXPERIMENTS[5],  # pitfall_deep: 30 cm, 0.5 m/s
+    Experiment("pit_40cm_slow", "pitfall_grass_40cm_slow", "pit under grass, 40 cm, 0.3 m/s", True),
+    Experiment("pit_fast", "pitfall_grass_fast", "pit under grass, 30 cm, 1.0 m/s", True),
+    Experiment(
+        "pit_rear", "pitfall_grass_rear", "pit under grass, 30 cm, backwards (rear feet)", True
+    ),
+    Experiment(
+        "pit_side", "pitfall_grass_side", "pit under grass, 30 cm, sideways (right feet)", True
+    ),
+    Experiment("stone_missing", "stepping_stone_missing", "a missing stepping stone (FR)", True),
+)
+#: Group names ``--only`` also takes.
+GROUPS: dict[str, tuple[Experiment, ...]] = {
+    "paper": EXPERIMENTS,
+    "withstand": WITHSTAND_EXPERIMENTS,
+}
+
+
 def select(only: list[str] | None) -> list[Experiment]:
-    """The experiments named in ``only`` (all when None), with a clear error."""
+    """The experiments named in ``only`` (the paper's suite when None; a group name stands
+    for its experiments), in order, each once, with a clear error."""
     if not only:
         return list(EXPERIMENTS)
-    known = {e.name: e for e in EXPERIMENTS}
-    unknown = [n for n in only if n not in known]
+    known = {e.name: e for group in GROUPS.values() for e in group}
+    unknown = [n for n in only if n not in known and n not in GROUPS]
     if unknown:
-        raise ValueError(f"unknown experiments {unknown} (choose from {', '.join(known)})")
-    return [known[n] for n in only]
+        choices = ", ".join([*GROUPS, *known])
+        raise ValueError(f"unknown experiments {unknown} (choose from {choices})")
+    out: dict[str, Experiment] = {}
+    for n in only:
+        for e in GROUPS.get(n, (known.get(n),)):
+            out.setdefault(e.name, e)
+    return list(out.values())
 
 
 @dataclass(frozen=True, kw_only=True)
