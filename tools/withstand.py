@@ -4,6 +4,8 @@
     python tools/withstand.py --out models/eval/withstand/rigid --rigid 20
     python tools/withstand.py --out /tmp/ws --engines pybullet --depths 0.2 --speeds 0.3,0.5 \
         --support '{"hold_liftoff_s": 0.05}'
+    python tools/withstand.py --out models/eval/withstand/oracle --oracle collapsible_fr \
+        pitfall_grass stepping_stone_missing [--seeds 3]
 
 A controller-only walk (no double, no estimator: the reflex's own evidence) straight at a
 0.6 × 1.2 m pit under grass, for each depth × speed, with the support-loss reflex
@@ -16,6 +18,12 @@ selection seed: no training set uses it) in PyBullet with their imperfections, r
 and off, and reports falls, reflex engagements and the longest time from a planned
 touchdown to the first felt contact.
 
+``--oracle SCENARIO ...`` walks shipped scenarios instead, seeds 0..N-1 with their
+imperfections, giving the controller the ground truth C as its Ĉ, in three conditions:
+``none``; ``velocity`` (the velocity reflex acting on the ground truth, with no latency:
+:class:`OracleReflex`); ``full`` (that and the support-loss layer).  It separates what the
+reflexes can do from what the estimator lets them do.
+
 ``--support JSON`` sets :class:`~ddouble.control.support.SupportConfig` fields of the runs
 with the reflex on (its experimental levers, e.g. ``hold_liftoff_s``); ``--depths`` and
 ``--speeds`` walk a subset of the pit grid.
@@ -25,15 +33,19 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 import time
 from pathlib import Path
 
+import numpy as np
+
 from ddouble.control.controller import Controller, ControllerConfig
 from ddouble.control.support import SupportConfig
+from ddouble.robot.types import Command
 from ddouble.runs.walk import FALL_HEIGHT_M, FALL_TILT_RAD
 from ddouble.sim.imperfections import Imperfections
-from ddouble.sim.scenario import build_scenario
+from ddouble.sim.scenario import build_scenario, list_scenarios, load_scenario
 from ddouble.sim.simulated_a1 import SimConfig
 
 DEPTHS_M = (0.15, 0.2, 0.3, 0.4)
@@ -77,17 +89,24 @@ def _sim(engine: str):
 SUPPORT_OVERRIDES: dict = {}
 
 
-def _walk(sim, sc, reflex: bool, on_tick=None) -> tuple[Controller, float | None, float]:
+def _walk(
+    sim, sc, reflex: bool, on_tick=None, oracle=None
+) -> tuple[Controller, float | None, float]:
     """Walk ``sim`` through scenario ``sc`` with the support reflex on or off; return the
     controller, the fall time (None: no fall, by ``ddouble walk``'s criterion) and the
-    trunk's final x, m.  ``on_tick(t, ctl, state)`` is called after each controller step."""
+    trunk's final x, m.  ``on_tick(t, ctl, state)`` is called after each controller step;
+    ``oracle`` (an :class:`OracleReflex`), when given, replaces the scenario's command and
+    gives the controller the ground truth as its Ĉ."""
     support = SupportConfig(enabled=True, **SUPPORT_OVERRIDES) if reflex else SupportConfig()
     ctl = Controller(ControllerConfig(support=support))
     try:
         state = sim.reset()
         for k in range(round(sc.duration_s * RATE_HZ)):
             t = k / RATE_HZ
-            joint_cmd = ctl.step(state, sc.command_at(t), t)
+            command, c_hat = sc.command_at(t), None
+            if oracle is not None:
+                command, c_hat = oracle.step(t, command, sim.ground_truth().c_gt)
+            joint_cmd = ctl.step(state, command, t, collapsibility=c_hat)
             if on_tick is not None:
                 on_tick(t, ctl, state)
             state = sim.step(joint_cmd)
@@ -98,6 +117,105 @@ def _walk(sim, sc, reflex: bool, on_tick=None) -> tuple[Controller, float | None
         return ctl, None, float(sim.true_base_state().position_world_m[0])
     finally:
         sim.close()
+
+
+class OracleReflex:
+    """The velocity reflex with a perfect, instant estimate: the ground truth C of every
+    foot is its Ĉ.  Once any foot's C reaches 0.2 the robot backs out at 0.3 m/s against
+    the command it had, for 1.2 s, then stands (the multiplexer's reflex, without the
+    estimator's latency).  ``velocity`` False: never react (Ĉ is still the ground truth)."""
+
+    THRESHOLD, BACK_M_S, HOLD_S = 0.2, 0.3, 1.2
+
+    def __init__(self, velocity: bool) -> None:
+        self.velocity = velocity
+        self.fired_s: float | None = None
+        self._back = Command()
+
+    def step(self, t_s: float, command: Command, c_gt) -> tuple[Command, np.ndarray]:
+        c_hat = np.asarray(c_gt, dtype=float)
+        if self.velocity and self.fired_s is None and float(c_hat.max()) >= self.THRESHOLD:
+            self.fired_s = t_s
+            norm = math.hypot(command.vx_m_s, command.vy_m_s) or 1.0
+            s = self.BACK_M_S / norm
+            self._back = Command(vx_m_s=-s * command.vx_m_s, vy_m_s=-s * command.vy_m_s)
+        if self.fired_s is None:
+            return command, c_hat
+        return (self._back if t_s - self.fired_s < self.HOLD_S else Command()), c_hat
+
+
+#: The oracle runs' conditions: (name, velocity reflex, support-loss layer).
+ORACLE_CONDITIONS = (("none", False, False), ("velocity", True, False), ("full", True, True))
+
+
+def oracle_one(scenario: str, engine: str, seed: int, condition: str) -> dict:
+    """One controller-only run of a shipped scenario with the ground truth as Ĉ."""
+    _, velocity, support = next(c for c in ORACLE_CONDITIONS if c[0] == condition)
+    sc = load_scenario(scenario)
+    sim = _sim(engine)(
+        SimConfig(start_xy_m=sc.start_xy_m, start_yaw_rad=sc.start_yaw_rad),
+        sc.terrain,
+        Imperfections(seed=seed),
+    )
+    oracle = OracleReflex(velocity)
+    ctl, fell_s, _ = _walk(sim, sc, support, oracle=oracle)
+    return {
+        "scenario": scenario,
+        "engine": engine,
+        "seed": seed,
+        "condition": condition,
+        "fell": fell_s is not None,
+        "fall_time_s": fell_s,
+        "velocity_reflex_s": oracle.fired_s,
+        **(ctl.support_figures() if support else {}),
+    }
+
+
+def oracle_main(out: Path, scenarios: list[str], engines: list[str], seeds: int) -> int:
+    plan = [
+        (s, e, seed, c[0])
+        for s in scenarios
+        for e in engines
+        for c in ORACLE_CONDITIONS
+        for seed in range(seeds)
+    ]
+    rows, t0 = [], time.monotonic()
+    for i, (s, e, seed, c) in enumerate(plan):
+        rows.append(oracle_one(s, e, seed, c))
+        eta = (time.monotonic() - t0) / (i + 1) * (len(plan) - i - 1)
+        print(
+            f"[{i + 1}/{len(plan)}] {s} {e} seed {seed} {c}: {_outcome(rows[-1])} "
+            f"(ETA {eta:.0f} s)",
+            file=sys.stderr,
+            flush=True,
+        )
+    lines = [
+        "| scenario | engine | falls: full | velocity only | none |",
+        "|---|---|---|---|---|",
+    ]
+    table = []
+    for s in scenarios:
+        for e in engines:
+            row = {"scenario": s, "engine": e}
+            for c, *_ in ORACLE_CONDITIONS:
+                sel = [r for r in rows if (r["scenario"], r["engine"], r["condition"]) == (s, e, c)]
+                row[f"falls_{c}"] = sum(r["fell"] for r in sel)
+                row[f"runs_{c}"] = len(sel)
+            table.append(row)
+            lines.append(
+                f"| {s} | {e} | "
+                + " | ".join(
+                    f"{row[f'falls_{c}']} of {row[f'runs_{c}']}"
+                    for c in ("full", "velocity", "none")
+                )
+                + " |"
+            )
+    summary = {"support_overrides": dict(SUPPORT_OVERRIDES), "table": table, "runs": rows}
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    (out / "results.md").write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+    return 0
 
 
 def run_one(engine: str, depth_m: float, speed_m_s: float, reflex: bool) -> dict:
@@ -198,6 +316,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", required=True, help="output folder")
     ap.add_argument("--engines", default="pybullet,mujoco", help="comma-separated engines")
     ap.add_argument("--rigid", type=int, default=0, metavar="N", help="walk N rigid trials")
+    ap.add_argument(
+        "--oracle",
+        nargs="+",
+        metavar="SCENARIO",
+        help="walk these shipped scenarios with the ground truth as C_hat, in three "
+        "conditions (full, velocity reflex only, none)",
+    )
+    ap.add_argument("--seeds", type=int, default=3, help="with --oracle: seeds (default 3)")
     ap.add_argument("--support", default="{}", help="SupportConfig fields (JSON) with the reflex")
     ap.add_argument("--depths", default=",".join(map(str, DEPTHS_M)), help="pit depths, m")
     ap.add_argument("--speeds", default=",".join(map(str, SPEEDS_M_S)), help="speeds, m/s")
@@ -219,6 +345,14 @@ def main(argv: list[str] | None = None) -> int:
     if bad:
         print(f"error: unknown engines {bad} (choose from pybullet, mujoco)", file=sys.stderr)
         return 2
+    if args.oracle:
+        known = {name for name, _ in list_scenarios()}
+        unknown = [s for s in args.oracle if s not in known]
+        if unknown or args.seeds < 1:
+            why = f"unknown scenarios {unknown}" if unknown else "--seeds must be >= 1"
+            print(f"tools/withstand.py: error: {why}", file=sys.stderr)
+            return 2
+        return oracle_main(Path(args.out), args.oracle, engines, args.seeds)
     depths = [float(x) for x in args.depths.split(",") if x]
     speeds = [float(x) for x in args.speeds.split(",") if x]
     plan = [(e, d, v, r) for e in engines for d in depths for v in speeds for r in (True, False)]

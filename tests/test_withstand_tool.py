@@ -1,0 +1,52 @@
+"""tools/withstand.py: the oracle runs' velocity reflex and their bad input."""
+
+from __future__ import annotations
+
+import importlib.util
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from ddouble.robot.types import Command
+
+TOOL = Path(__file__).resolve().parents[1] / "tools" / "withstand.py"
+
+
+def _tool():
+    spec = importlib.util.spec_from_file_location("withstand_tool", TOOL)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_the_oracle_reflex_backs_out_against_the_command_once_the_ground_truth_reaches_0_2():
+    reflex = _tool().OracleReflex(velocity=True)
+    walk = Command(vx_m_s=0.3, vy_m_s=-0.4)
+    cmd, c_hat = reflex.step(1.0, walk, [0.0, 0.19, 0.0, 0.0])
+    assert cmd == walk and c_hat.tolist() == [0.0, 0.19, 0.0, 0.0] and reflex.fired_s is None
+    cmd, _ = reflex.step(1.002, walk, np.array([0.0, 0.2, 0.0, 0.0]))
+    assert reflex.fired_s == 1.002
+    # 0.3 m/s against the travel (0.5 m/s along (0.6, -0.8)), whatever the operator says.
+    assert (cmd.vx_m_s, cmd.vy_m_s) == pytest.approx((-0.18, 0.24))
+    assert reflex.step(2.0, Command(vx_m_s=1.0), [0.0] * 4)[0].vx_m_s == pytest.approx(-0.18)
+    # After its 1.2 s it stands.
+    assert reflex.step(1.002 + 1.2, walk, [0.0] * 4)[0] == Command()
+    # Without the velocity reflex the command passes and the ground truth is still Ĉ.
+    off = _tool().OracleReflex(velocity=False)
+    cmd, c_hat = off.step(1.0, walk, [0.0, 0.9, 0.0, 0.0])
+    assert cmd == walk and c_hat[1] == 0.9 and off.fired_s is None
+
+
+def test_an_unknown_scenario_for_the_oracle_runs_is_one_line_and_exit_2(tmp_path):
+    res = subprocess.run(
+        [sys.executable, str(TOOL), "--out", str(tmp_path / "o"), "--oracle", "moon"],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    assert res.returncode == 2
+    assert "unknown scenarios ['moon']" in res.stderr and "Traceback" not in res.stderr
+    assert not (tmp_path / "o").exists()
