@@ -3,6 +3,7 @@ controller."""
 
 from __future__ import annotations
 
+import itertools
 import json
 
 import numpy as np
@@ -291,7 +292,7 @@ def _pit_scenario(depth_m: float) -> dict:
     }
 
 
-def _walk(data: dict, config: ControllerConfig, until_s: float):
+def _walk(data: dict, config: ControllerConfig, until_s: float, c_hat=None):
     sc = build_scenario(data)
     sim = PyBulletA1(SimConfig(), sc.terrain, Imperfections.none())
     ctl = Controller(config)
@@ -300,7 +301,7 @@ def _walk(data: dict, config: ControllerConfig, until_s: float):
         state = sim.reset()
         for k in range(round(until_s / DT)):
             t = k * DT
-            joint_cmd = ctl.step(state, sc.command_at(t), t)
+            joint_cmd = ctl.step(state, sc.command_at(t), t, collapsibility=c_hat)
             tel = ctl.telemetry
             ticks.append(
                 (t, tel.support_phase, tel.phase.stance.copy(), tel.mpc_forces_world_n.copy())
@@ -343,6 +344,30 @@ def test_the_reflex_never_engages_on_flat_ground_at_speed_and_is_off_by_default(
     assert off.support_reflex.braces == 0 and {p for _, p, _, _ in ticks} == {"idle"}
 
 
+def test_a_felt_foot_on_ground_that_gives_way_stays_in_stance_and_the_layer_stays_idle():
+    # Ĉ 0.9 under the front-right foot all along, on rigid flat ground it does feel: the
+    # layer counts a handoff per stance of that foot and never engages.
+    flat = {
+        "name": "flat",
+        "duration_s": 1.6,
+        "commands": [{"t_s": 0.0}, {"t_s": 0.3, "vx_m_s": 0.5}],
+    }
+    on = ControllerConfig(support=SupportConfig(enabled=True))
+    c_hat = np.array([0.0, 0.9, 0.0, 0.0])
+    ctl, ticks = _walk(flat, on, 1.6, c_hat)
+    assert {p for _, p, _, _ in ticks} == {"idle"}
+    figures = ctl.support_figures()
+    assert figures["support_braces"] == 0 and figures["support_losses"] == 0
+    # One handoff per planned stance of leg 1 (standing counts as one).
+    stances = 1 + sum(
+        1 for (_, _, a, _), (_, _, b, _) in itertools.pairwise(ticks) if b[1] and not a[1]
+    )
+    assert figures["support_handoffs"] == stances and stances >= 3
+    # The MPC keeps planning force on it in its stance.
+    assert any(forces[1][2] > 10.0 for _, _, stance, forces in ticks[200:] if stance[1])
+    assert ctl.telemetry.support_handoffs == stances
+
+
 @pytest.mark.slow
 def test_walk_support_reflex_turns_it_on_and_reports_braces_and_losses(tmp_path):
     from ddouble.runs.walk import WalkConfig, run_walk
@@ -351,6 +376,7 @@ def test_walk_support_reflex_turns_it_on_and_reports_braces_and_losses(tmp_path)
     config = WalkConfig(scenario=load_scenario("pitfall_grass"), support_reflex=True)
     summary = run_walk(config).summary
     assert summary["support_braces"] >= 1 and summary["support_losses"] >= 1
+    assert summary["support_handoffs"] == 0  # (a walk has no estimator, so no Ĉ)
     off = run_walk(WalkConfig(duration_s=0.5)).summary
     assert "support_braces" not in off
 
@@ -365,5 +391,6 @@ def test_a_networked_run_turns_it_on_for_the_real_side_and_reports_it(capsys):
     # The real robot's controller braced over the pit (the double, on rigid ground, runs
     # its usual controller).
     assert summary["support_braces"] >= 1 and summary["support_losses"] >= 1
+    assert summary["support_handoffs"] >= 0
     assert main(["run", "--scenario", "flat", "--lockstep", "--support-reflex"]) == 2
     assert "--support-reflex runs on the networked real side" in capsys.readouterr().err

@@ -22,18 +22,24 @@ def _tool():
     return module
 
 
-def test_the_oracle_reflex_backs_out_against_the_command_once_the_ground_truth_reaches_0_2():
+def test_the_oracle_reflex_is_the_multiplexers_fed_the_ground_truth_at_every_tick():
     reflex = _tool().OracleReflex(velocity=True)
     walk = Command(vx_m_s=0.3, vy_m_s=-0.4)
     cmd, c_hat = reflex.step(1.0, walk, [0.0, 0.19, 0.0, 0.0])
     assert cmd == walk and c_hat.tolist() == [0.0, 0.19, 0.0, 0.0] and reflex.fired_s is None
-    cmd, _ = reflex.step(1.002, walk, np.array([0.0, 0.2, 0.0, 0.0]))
-    assert reflex.fired_s == 1.002
-    # 0.3 m/s against the travel (0.5 m/s along (0.6, -0.8)), whatever the operator says.
-    assert (cmd.vx_m_s, cmd.vy_m_s) == pytest.approx((-0.18, 0.24))
-    assert reflex.step(2.0, Command(vx_m_s=1.0), [0.0] * 4)[0].vx_m_s == pytest.approx(-0.18)
-    # After its 1.2 s it stands.
-    assert reflex.step(1.002 + 1.2, walk, [0.0] * 4)[0] == Command()
+    # The multiplexer's trigger: Ĉ ≥ 0.2 held for its 20 ms confirmation.
+    t = 1.002
+    while reflex.fired_s is None:
+        cmd, _ = reflex.step(t, walk, np.array([0.0, 0.2, 0.0, 0.0]))
+        t += 0.002
+        assert t < 1.1, "the reflex never fired"
+    assert reflex.fired_s == pytest.approx(1.022)
+    # It reverses the motion (0.5 m/s along (0.6, -0.8)) at 2.5 times its speed, clamped
+    # (vy to the multiplexer's 0.8 m/s).
+    assert (cmd.vx_m_s, cmd.vy_m_s) == pytest.approx((-0.75, 0.8))
+    # ... and hands control back to the script once its hold is over.
+    assert reflex.step(1.5, walk, [0.0] * 4)[0].vx_m_s == pytest.approx(-0.75)
+    assert reflex.step(2.2, walk, [0.0] * 4)[0] == walk
     # Without the velocity reflex the command passes and the ground truth is still Ĉ.
     off = _tool().OracleReflex(velocity=False)
     cmd, c_hat = off.step(1.0, walk, [0.0, 0.9, 0.0, 0.0])

@@ -20,7 +20,7 @@ touchdown to the first felt contact.
 
 ``--oracle SCENARIO ...`` walks shipped scenarios instead, seeds 0..N-1 with their
 imperfections, giving the controller the ground truth C as its Ĉ, in three conditions:
-``none``; ``velocity`` (the velocity reflex acting on the ground truth, with no latency:
+``none``; ``velocity`` (the multiplexer's velocity reflex acting on the ground truth at every tick:
 :class:`OracleReflex`); ``full`` (that and the support-loss layer).  It separates what the
 reflexes can do from what the estimator lets them do.
 
@@ -33,13 +33,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
+from ddouble.control.command_mux import CommandMux, MuxConfig
 from ddouble.control.controller import Controller, ControllerConfig
 from ddouble.control.support import SupportConfig
 from ddouble.robot.types import Command
@@ -120,28 +120,29 @@ def _walk(
 
 
 class OracleReflex:
-    """The velocity reflex with a perfect, instant estimate: the ground truth C of every
-    foot is its Ĉ.  Once any foot's C reaches 0.2 the robot backs out at 0.3 m/s against
-    the command it had, for 1.2 s, then stands (the multiplexer's reflex, without the
-    estimator's latency).  ``velocity`` False: never react (Ĉ is still the ground truth)."""
+    """The velocity reflex with a perfect estimate: the ground truth C of every foot is its
+    Ĉ, at every control tick, fed to the multiplexer the networked runs use
+    (:class:`~ddouble.control.command_mux.CommandMux`, its default reflex: Ĉ ≥ 0.2 held for
+    20 ms, back out at 2.5 times the speed for 1 s, 0.5 s cooldown; the scenario's commands
+    are its script).  ``velocity`` False: the script alone (Ĉ is still the ground truth).
 
-    THRESHOLD, BACK_M_S, HOLD_S = 0.2, 0.3, 1.2
+    Attributes:
+        fired_s: when the reflex first fired (None: never).
+    """
 
     def __init__(self, velocity: bool) -> None:
-        self.velocity = velocity
+        # No perception watchdog: the "estimate" is there at every tick.
+        self.mux = CommandMux(MuxConfig(perception_timeout_s=None)) if velocity else None
         self.fired_s: float | None = None
-        self._back = Command()
 
     def step(self, t_s: float, command: Command, c_gt) -> tuple[Command, np.ndarray]:
         c_hat = np.asarray(c_gt, dtype=float)
-        if self.velocity and self.fired_s is None and float(c_hat.max()) >= self.THRESHOLD:
-            self.fired_s = t_s
-            norm = math.hypot(command.vx_m_s, command.vy_m_s) or 1.0
-            s = self.BACK_M_S / norm
-            self._back = Command(vx_m_s=-s * command.vx_m_s, vy_m_s=-s * command.vy_m_s)
-        if self.fired_s is None:
+        if self.mux is None:
             return command, c_hat
-        return (self._back if t_s - self.fired_s < self.HOLD_S else Command()), c_hat
+        self.mux.submit("script", command, t_s)
+        if self.mux.observe_collapsibility(c_hat, t_s) and self.fired_s is None:
+            self.fired_s = t_s
+        return self.mux.select(t_s).command, c_hat
 
 
 #: The oracle runs' conditions: (name, velocity reflex, support-loss layer).
@@ -159,6 +160,7 @@ def oracle_one(scenario: str, engine: str, seed: int, condition: str) -> dict:
     )
     oracle = OracleReflex(velocity)
     ctl, fell_s, _ = _walk(sim, sc, support, oracle=oracle)
+    reflexes = oracle.mux.reflex_count if oracle.mux is not None else 0
     return {
         "scenario": scenario,
         "engine": engine,
@@ -167,6 +169,7 @@ def oracle_one(scenario: str, engine: str, seed: int, condition: str) -> dict:
         "fell": fell_s is not None,
         "fall_time_s": fell_s,
         "velocity_reflex_s": oracle.fired_s,
+        "velocity_reflexes": reflexes,
         **(ctl.support_figures() if support else {}),
     }
 

@@ -19,7 +19,8 @@ def add_parser(sub) -> argparse.ArgumentParser:
         nargs="+",
         metavar="NAME",
         help="experiments to run, or a group: paper (the default), withstand (hidden pits, "
-        "collapsible tiles 150-600 N/m, a missing stepping stone)",
+        "collapsible tiles 150-600 N/m, a missing stepping stone; add --support-reflex for "
+        "the full reflex's condition)",
     )
     exp.add_argument("--repeats", type=int, default=2, help="seeds per condition (default 2)")
     exp.add_argument("--real", default="sim", help="sim, mujoco or sim,mujoco (default sim)")

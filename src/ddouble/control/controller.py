@@ -180,6 +180,8 @@ class ControllerTelemetry:
             :mod:`ddouble.control.support`).
         support_braces: times so far the robot braced for a late foot.
         support_losses: feet so far found without support (the reflex caught the robot).
+        support_handoffs: stances so far in which a felt foot's Ĉ reached
+            ``lost_collapsibility`` (left to the velocity reflex, not caught).
     """
 
     estimate: BaseEstimate
@@ -198,6 +200,7 @@ class ControllerTelemetry:
     support_phase: str = "idle"
     support_braces: int = 0
     support_losses: int = 0
+    support_handoffs: int = 0
 
 
 class Controller:
@@ -365,8 +368,9 @@ class Controller:
             command: operator velocity command (heading frame).
             t_s: controller time, s (monotonic, from the caller's clock).
             collapsibility: (n_legs,) the estimator's newest Ĉ per foot, when there is
-                one: a stance foot whose ground gives way engages the support-loss reflex
-                (:mod:`ddouble.control.support`), as does a foot that finds no ground.
+                one.  The support-loss layer (:mod:`ddouble.control.support`) engages on a
+                foot that finds no ground; a felt foot whose Ĉ is high is only counted
+                (``support_handoffs``): the velocity reflex acts on it.
 
         Returns:
             The joint command; a damping command (``damping=True``, with ``reason``) when
@@ -668,6 +672,7 @@ class Controller:
             support_phase=reflex.phase,
             support_braces=reflex.braces,
             support_losses=reflex.losses,
+            support_handoffs=self.support_monitor.handoffs,
         )
         self._ticks += 1
         return joint_cmd

@@ -14,9 +14,10 @@ simulator):
   planned touchdown (a step down, or a hole);
 * *soft but bearing* — a felt stance foot whose estimated collapsibility Ĉ (an optional
   input from the estimator) reaches ``lost_collapsibility`` (a collapsible tile, mud) is
-  not this layer's: it stays in stance and is handed to the velocity reflex, which backs
-  the robot out while it keeps trotting (:attr:`SupportMonitor.handed`, counted in
-  ``handoffs``).  Measured (``docs/withstand.md``, "Fourth round"): catching such a foot
+  not this layer's: it stays in stance, and this layer only records it
+  (:attr:`SupportMonitor.handed`, counted in ``handoffs``).  The velocity reflex, in the
+  command multiplexer, acts on the same Ĉ (at 0.2) and backs the robot out while it keeps
+  trotting.  Measured (``docs/withstand.md``, "Fourth round"): catching such a foot
   puts it down behind the tile's edge, where the body's momentum tips the robot over its
   front feet (8 of 8 falls), while the trot backing out survives collapsible tiles of
   150–600 N/m in both engines (0 of 8).  Whether a late foot's ground is there at all is
@@ -88,8 +89,9 @@ class SupportConfig:
             support counts as lost, m.
         lost_after_s: a late foot not felt this long after its planned touchdown has lost
             its support, whatever its depth, s.
-        lost_collapsibility: Ĉ of a felt stance foot at or above which its ground gives way
-            under it; the foot is handed to the velocity reflex (not caught).
+        lost_collapsibility: Ĉ of a felt stance foot at or above which its ground counts as
+            giving way under it: recorded as a handoff (the velocity reflex's case), not
+            caught.
         catch_swing_s: time for a foot in the air to land when the robot braces, s.
         retreat_swing_s: time for a lost foot to lift, move back to its last support and
             set down, s.
@@ -210,7 +212,7 @@ class SupportMonitor:
         #: Feet kept on the ground past their planned lift-off this tick (see :meth:`update`).
         self.held: list[int] = []
         #: Felt stance feet whose Ĉ reached ``lost_collapsibility`` this tick: soft ground
-        #: that still bears them, left to the velocity reflex.
+        #: that still bears them, the velocity reflex's case (this layer leaves them be).
         self.handed: list[int] = []
         #: Stances in which a foot was handed to the velocity reflex, so far.
         self.handoffs = 0
@@ -452,9 +454,7 @@ class SupportReflex:
         for r in reports:
             if r.leg in self.moves and self.moves[r.leg].kind != "search":
                 continue
-            if r.leg in self.lost:
-                new_lost.append(r.leg)
-            elif r.leg not in self.moves:
+            if r.leg not in self.moves:
                 # Late: search downwards, at most ``reach_m`` below where it was due.
                 start = feet_world_m[r.leg].copy()
                 end = start.copy()

@@ -60,15 +60,17 @@ EXPERIMENTS: tuple[Experiment, ...] = (
 )
 
 
+_PAPER = {e.name: e for e in EXPERIMENTS}
 #: The withstand suite (``--only withstand``): the hidden-pit and collapse cases the
 #: support-loss reflex is measured on (``docs/withstand.md``), all compared with and without
-#: the reflex.  Not in the default run (the paper's suite).
+#: the reflex (and, with ``--support-reflex``, with the full reflex).  Not in the default
+#: run (the paper's suite).
 WITHSTAND_EXPERIMENTS: tuple[Experiment, ...] = (
     Experiment("tile_soft", "collapsible_fr_soft", "collapsible tile, 150 N/m (FR)", True),
-    EXPERIMENTS[1],  # flat_collapsible: 400 N/m
+    _PAPER["flat_collapsible"],  # 400 N/m
     Experiment("tile_firm", "collapsible_fr_firm", "collapsible tile, 600 N/m (FR)", True),
     Experiment("pit_20cm", "pitfall_grass_20cm", "pit under grass, 20 cm, 0.5 m/s", True),
-    EXPERIMENTS[5],  # pitfall_deep: 30 cm, 0.5 m/s
+    _PAPER["pitfall_deep"],  # 30 cm, 0.5 m/s
     Experiment("pit_40cm_slow", "pitfall_grass_40cm_slow", "pit under grass, 40 cm, 0.3 m/s", True),
     Experiment("pit_fast", "pitfall_grass_fast", "pit under grass, 30 cm, 1.0 m/s", True),
     Experiment(
@@ -109,7 +111,7 @@ class SuiteConfig:
 
     Attributes:
         out: output folder.
-        only: experiment names (None: all).
+        only: experiment or group names (None: the paper's suite).
         repeats: seeds per experiment and condition.
         reals: real-robot backends to run (``sim``, ``mujoco``: the reality-gap column).
         model: collapsibility model (None: shipped).
