@@ -46,13 +46,22 @@ def test_the_oracle_reflex_is_the_multiplexers_fed_the_ground_truth_at_every_tic
     assert cmd == walk and c_hat[1] == 0.9 and off.fired_s is None
 
 
-def test_an_unknown_scenario_for_the_oracle_runs_is_one_line_and_exit_2(tmp_path):
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--oracle", "moon"], "unknown scenarios ['moon']"),
+        (["--oracle", "flat", "--conditions", "full,fast"], "--conditions takes some of"),
+        (["--oracle", "flat", "--seeds", "0"], "--seeds must be >= 1"),
+        (["--oracle", "flat", "--mux", '{"reflex_gainx": 1}'], "--mux: "),
+    ],
+)
+def test_bad_oracle_arguments_are_one_line_and_exit_2(tmp_path, args, message):
     res = subprocess.run(
-        [sys.executable, str(TOOL), "--out", str(tmp_path / "o"), "--oracle", "moon"],
+        [sys.executable, str(TOOL), "--out", str(tmp_path / "o"), *args],
         capture_output=True,
         text=True,
         check=False,
     )
     assert res.returncode == 2
-    assert "unknown scenarios ['moon']" in res.stderr and "Traceback" not in res.stderr
+    assert message in res.stderr and "Traceback" not in res.stderr
     assert not (tmp_path / "o").exists()

@@ -87,6 +87,8 @@ def _sim(engine: str):
 
 #: SupportConfig fields of the runs with the reflex on (``--support``).
 SUPPORT_OVERRIDES: dict = {}
+#: MuxConfig fields of the oracle runs' velocity reflex (``--mux``).
+MUX_OVERRIDES: dict = {}
 
 
 def _walk(
@@ -130,9 +132,10 @@ class OracleReflex:
         fired_s: when the reflex first fired (None: never).
     """
 
-    def __init__(self, velocity: bool) -> None:
+    def __init__(self, velocity: bool, **mux_fields) -> None:
         # No perception watchdog: the "estimate" is there at every tick.
-        self.mux = CommandMux(MuxConfig(perception_timeout_s=None)) if velocity else None
+        config = MuxConfig(**{"perception_timeout_s": None, **mux_fields})
+        self.mux = CommandMux(config) if velocity else None
         self.fired_s: float | None = None
 
     def step(self, t_s: float, command: Command, c_gt) -> tuple[Command, np.ndarray]:
@@ -158,7 +161,7 @@ def oracle_one(scenario: str, engine: str, seed: int, condition: str) -> dict:
         sc.terrain,
         Imperfections(seed=seed),
     )
-    oracle = OracleReflex(velocity)
+    oracle = OracleReflex(velocity, **MUX_OVERRIDES)
     ctl, fell_s, _ = _walk(sim, sc, support, oracle=oracle)
     reflexes = oracle.mux.reflex_count if oracle.mux is not None else 0
     return {
@@ -174,12 +177,14 @@ def oracle_one(scenario: str, engine: str, seed: int, condition: str) -> dict:
     }
 
 
-def oracle_main(out: Path, scenarios: list[str], engines: list[str], seeds: int) -> int:
+def oracle_main(
+    out: Path, scenarios: list[str], engines: list[str], seeds: int, conditions: list[str]
+) -> int:
     plan = [
-        (s, e, seed, c[0])
+        (s, e, seed, c)
         for s in scenarios
         for e in engines
-        for c in ORACLE_CONDITIONS
+        for c in conditions
         for seed in range(seeds)
     ]
     rows, t0 = [], time.monotonic()
@@ -200,7 +205,7 @@ def oracle_main(out: Path, scenarios: list[str], engines: list[str], seeds: int)
     for s in scenarios:
         for e in engines:
             row = {"scenario": s, "engine": e}
-            for c, *_ in ORACLE_CONDITIONS:
+            for c in conditions:
                 sel = [r for r in rows if (r["scenario"], r["engine"], r["condition"]) == (s, e, c)]
                 row[f"falls_{c}"] = sum(r["fell"] for r in sel)
                 row[f"runs_{c}"] = len(sel)
@@ -208,12 +213,17 @@ def oracle_main(out: Path, scenarios: list[str], engines: list[str], seeds: int)
             lines.append(
                 f"| {s} | {e} | "
                 + " | ".join(
-                    f"{row[f'falls_{c}']} of {row[f'runs_{c}']}"
+                    f"{row[f'falls_{c}']} of {row[f'runs_{c}']}" if c in conditions else "–"
                     for c in ("full", "velocity", "none")
                 )
                 + " |"
             )
-    summary = {"support_overrides": dict(SUPPORT_OVERRIDES), "table": table, "runs": rows}
+    summary = {
+        "support_overrides": dict(SUPPORT_OVERRIDES),
+        "mux_overrides": dict(MUX_OVERRIDES),
+        "table": table,
+        "runs": rows,
+    }
     out.mkdir(parents=True, exist_ok=True)
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     (out / "results.md").write_text("\n".join(lines) + "\n")
@@ -327,6 +337,14 @@ def main(argv: list[str] | None = None) -> int:
         "conditions (full, velocity reflex only, none)",
     )
     ap.add_argument("--seeds", type=int, default=3, help="with --oracle: seeds (default 3)")
+    ap.add_argument(
+        "--conditions",
+        default="full,velocity,none",
+        help="with --oracle: which of full, velocity, none (default all three)",
+    )
+    ap.add_argument(
+        "--mux", default="{}", help="with --oracle: MuxConfig fields (JSON) of the velocity reflex"
+    )
     ap.add_argument("--support", default="{}", help="SupportConfig fields (JSON) with the reflex")
     ap.add_argument("--depths", default=",".join(map(str, DEPTHS_M)), help="pit depths, m")
     ap.add_argument("--speeds", default=",".join(map(str, SPEEDS_M_S)), help="speeds, m/s")
@@ -339,8 +357,18 @@ def main(argv: list[str] | None = None) -> int:
     except (ValueError, TypeError) as exc:
         print(f"tools/withstand.py: error: --support: {exc}", file=sys.stderr)
         return 2
+    try:
+        mux = json.loads(args.mux)
+        if not isinstance(mux, dict):
+            raise ValueError("--mux takes an object of MuxConfig fields")
+        MuxConfig(**mux)  # (refuses unknown or invalid fields up front)
+    except (ValueError, TypeError) as exc:
+        print(f"tools/withstand.py: error: --mux: {exc}", file=sys.stderr)
+        return 2
     SUPPORT_OVERRIDES.clear()
     SUPPORT_OVERRIDES.update(overrides)
+    MUX_OVERRIDES.clear()
+    MUX_OVERRIDES.update(mux)
     if args.rigid > 0:
         return rigid_main(Path(args.out), args.rigid)
     engines = [e for e in args.engines.split(",") if e]
@@ -351,11 +379,19 @@ def main(argv: list[str] | None = None) -> int:
     if args.oracle:
         known = {name for name, _ in list_scenarios()}
         unknown = [s for s in args.oracle if s not in known]
-        if unknown or args.seeds < 1:
-            why = f"unknown scenarios {unknown}" if unknown else "--seeds must be >= 1"
+        conditions = [c for c in args.conditions.split(",") if c]
+        names = [c[0] for c in ORACLE_CONDITIONS]
+        why = ""
+        if unknown:
+            why = f"unknown scenarios {unknown}"
+        elif args.seeds < 1:
+            why = "--seeds must be >= 1"
+        elif not conditions or any(c not in names for c in conditions):
+            why = f"--conditions takes some of {', '.join(names)}, got {args.conditions!r}"
+        if why:
             print(f"tools/withstand.py: error: {why}", file=sys.stderr)
             return 2
-        return oracle_main(Path(args.out), args.oracle, engines, args.seeds)
+        return oracle_main(Path(args.out), args.oracle, engines, args.seeds, conditions)
     depths = [float(x) for x in args.depths.split(",") if x]
     speeds = [float(x) for x in args.speeds.split(",") if x]
     plan = [(e, d, v, r) for e in engines for d in depths for v in speeds for r in (True, False)]
