@@ -223,6 +223,8 @@ CASES = [
     ("experiments --out {d}/x --only nosuch", "unknown experiments ['nosuch']"),
     ("experiments --out {d}/x --real nosuch", "--real takes sim and/or mujoco"),
     ("experiments --out {d}/x --repeats 0", "--repeats must be ≥ 1"),
+    ("experiments --out {d}/x --reflex-gain -1", "--reflex-gain: expected a positive number"),
+    ("run --scenario flat --reflex-gain 0", "--reflex-gain: expected a positive number"),
     ("experiments --out {d}/x --model {d}/missing.safetensors", "{d}/missing.safetensors"),
     ("experiments --out {d}/x --model {d}/ck_garbage", "corrupt weights file"),
     ("experiments --out {d}/garbage.parquet", "argument --out: {d}/garbage.parquet is a file"),

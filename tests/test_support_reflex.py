@@ -394,3 +394,24 @@ def test_a_networked_run_turns_it_on_for_the_real_side_and_reports_it(capsys):
     assert summary["support_handoffs"] >= 0
     assert main(["run", "--scenario", "flat", "--lockstep", "--support-reflex"]) == 2
     assert "--support-reflex runs on the networked real side" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_reflex_gain_sets_the_speed_the_real_side_backs_out_at(tmp_path):
+    import pyarrow.parquet as pq
+
+    from ddouble.cli import main
+    from ddouble.sync.protocol import CommandSource
+
+    out = tmp_path / "run"
+    args = ["run", "--scenario", "collapsible_fr", "--model", "default", "--duration", "3.2"]
+    main([*args, "--reflex-gain", "1.0", "--real-loop-ms", "5", "--out", str(out)])
+    log = pq.read_table(out / "log.parquet").to_pydict()
+    reflex = [
+        vx
+        for vx, src in zip(log["cmd_vx_m_s"], log["cmd_source"], strict=True)
+        if src == CommandSource.REFLEX
+    ]
+    # The walk at 0.5 m/s is reversed at 1.0 times its speed (the default backs out at 2.5).
+    assert reflex and max(abs(v) for v in reflex) <= 0.5 + 1e-6
+    assert min(reflex) == pytest.approx(-0.5, abs=0.05)

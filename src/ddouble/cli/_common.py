@@ -513,6 +513,18 @@ def add_support_reflex_arg(parser: argparse.ArgumentParser) -> None:
     )
 
 
+def add_reflex_gain_arg(parser: argparse.ArgumentParser) -> None:
+    """``--reflex-gain``: the velocity reflex's speed as a multiple of the motion."""
+    parser.add_argument(
+        "--reflex-gain",
+        type=positive_float,
+        default=None,
+        metavar="X",
+        help="the velocity reflex backs out at X times the speed it had (default 2.5, the "
+        "paper's 2-3 times; at least 0.3 m/s; clamped like every command)",
+    )
+
+
 def add_gui_arg(parser: argparse.ArgumentParser, what: str) -> None:
     """``--gui``: watch the simulated robot(s) live in the engine's viewer."""
     parser.add_argument(

@@ -6,7 +6,7 @@ import argparse
 from pathlib import Path
 
 from ddouble import backends
-from ddouble.cli._common import CliError, add_real_loop_arg, out_dir
+from ddouble.cli._common import CliError, add_real_loop_arg, add_reflex_gain_arg, out_dir
 
 NAME = "experiments"
 
@@ -34,6 +34,7 @@ def add_parser(sub) -> argparse.ArgumentParser:
     )
     exp.add_argument("--json", action="store_true")
     add_real_loop_arg(exp)
+    add_reflex_gain_arg(exp)
     return exp
 
 
@@ -61,6 +62,7 @@ def run(args: argparse.Namespace) -> int:
             model=args.model,
             real_loop_ms=args.real_loop_ms,
             support_reflex=args.support_reflex,
+            reflex_gain=args.reflex_gain,
         )
     except ValueError as exc:
         raise CliError(exc) from None

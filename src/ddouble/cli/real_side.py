@@ -13,6 +13,7 @@ from ddouble.cli._common import (
     add_camera_args,
     add_gui_arg,
     add_real_args,
+    add_reflex_gain_arg,
     add_scenario_args,
     add_support_reflex_arg,
     add_token_arg,
@@ -75,6 +76,7 @@ def add_parser(sub) -> argparse.ArgumentParser:
     add_scenario_args(real)
     add_gui_arg(real, "the real robot (simulated backends)")
     add_support_reflex_arg(real)
+    add_reflex_gain_arg(real)
     return real
 
 
@@ -110,6 +112,7 @@ def config_from_args(args: argparse.Namespace) -> RealSideChild:
         allow_perception_loss=args.allow_perception_loss,
         gui=args.gui,
         support_reflex=args.support_reflex,
+        reflex_gain=args.reflex_gain,
     )
 
 
@@ -168,7 +171,10 @@ def run_config(cfg: RealSideChild, snapshots: str | None = None) -> int:
                 duration_s=duration,
                 loop_period_s=period,
                 reflex=cfg.reflex,
-                mux=MuxConfig(perception_timeout_s=cfg.perception_timeout_ms / 1e3),
+                mux=MuxConfig(
+                    perception_timeout_s=cfg.perception_timeout_ms / 1e3,
+                    **({} if cfg.reflex_gain is None else {"reflex_gain": cfg.reflex_gain}),
+                ),
                 expect_estimates=cfg.expect_estimates,
                 camera=Camera(times, cfg.snapshot_dir or ".", "real"),
                 support_reflex=cfg.support_reflex,

@@ -16,6 +16,7 @@ from ddouble.cli._common import (
     add_perception_loss_arg,
     add_real_args,
     add_real_loop_arg,
+    add_reflex_gain_arg,
     add_ros2_arg,
     add_scenario_args,
     add_support_reflex_arg,
@@ -57,6 +58,7 @@ def add_parser(sub) -> argparse.ArgumentParser:
     add_video_arg(run)
     add_gui_arg(run, "the real robot and its double (one window each)")
     add_support_reflex_arg(run)
+    add_reflex_gain_arg(run)
     add_ros2_arg(run)
     run.add_argument(
         "--model",
@@ -102,6 +104,7 @@ def run(args: argparse.Namespace) -> int:
             anchor_every_s=args.anchor_every,
             gui=args.gui,
             support_reflex=args.support_reflex,
+            reflex_gain=args.reflex_gain,
         )
         mode = choose_mode(
             session,

@@ -71,7 +71,8 @@ class RealSideChild:
     The perception watchdog: ``expect_estimates`` (True: an estimator is part of the run,
     from the start; None: from its first ESTIMATE; False: none), ``perception_timeout_ms``
     (the bound on the newest estimate's age, 100 ms), ``allow_perception_loss`` (exit 0
-    even when the safe stop happened)."""
+    even when the safe stop happened).  ``reflex_gain``: the velocity reflex's speed as a
+    multiple of the motion it reverses (None: the multiplexer's default)."""
 
     connect: str
     token: str = ""
@@ -91,12 +92,14 @@ class RealSideChild:
     allow_perception_loss: bool = False
     gui: bool = False
     support_reflex: bool = False
+    reflex_gain: float | None = None
 
     def __post_init__(self) -> None:
         _times(self)
         positive(self, "duration_s", optional=True)
         positive(self, "loop_period_ms", optional=True)
         positive(self, "perception_timeout_ms")
+        positive(self, "reflex_gain", optional=True)
 
 
 @dataclass(frozen=True, kw_only=True)

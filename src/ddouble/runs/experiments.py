@@ -119,6 +119,8 @@ class SuiteConfig:
             estimator (flat ground, one run each).
         support_reflex: also run every experiment with the full reflex (the support-loss
             reflex in the real robot's controller, under the velocity reflex).
+        reflex_gain: the velocity reflex's speed as a multiple of the motion it reverses
+            (None: the multiplexer's default).
         real_loop_ms: wall-clock loop period of the simulated real robot (None: the
             nominal 2 ms).  On a machine that cannot keep the 2 ms pace with five
             processes, the estimates come late and the perception watchdog stops the robot
@@ -134,12 +136,14 @@ class SuiteConfig:
     estimator_effect: bool = True
     real_loop_ms: float | None = None
     support_reflex: bool = False
+    reflex_gain: float | None = None
 
     def __post_init__(self) -> None:
         if isinstance(self.only, list):
             object.__setattr__(self, "only", tuple(self.only))
         positive_int(self, "repeats")
         positive(self, "real_loop_ms", optional=True)
+        positive(self, "reflex_gain", optional=True)
         check(bool(self.reals), self, "reals", "at least one backend", self.reals)
 
 
@@ -173,6 +177,7 @@ def run_suite(
                 seed=seed,
                 real_loop_period_ms=cfg.real_loop_ms,
                 support_reflex=condition == "full",
+                reflex_gain=cfg.reflex_gain,
             )
         )
         try:
@@ -196,7 +201,13 @@ def run_suite(
             }
         )
     table = results_table(runs, exps, cfg.reals)
-    summary = {"runs": runs, "table": table, "repeats": cfg.repeats, "reals": list(cfg.reals)}
+    summary = {
+        "runs": runs,
+        "table": table,
+        "repeats": cfg.repeats,
+        "reals": list(cfg.reals),
+        "reflex_gain": cfg.reflex_gain,
+    }
     if cfg.estimator_effect:
         if on_run is not None:
             on_run("estimator_effect (flat, with and without the estimator)", len(plan), len(plan))

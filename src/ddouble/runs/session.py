@@ -78,6 +78,8 @@ class SessionConfig:
             a killed run keeps all but its last second (None: the log stays in memory).
         gui: each simulated side (the real robot, the double) opens its engine's viewer,
             paced to the wall clock (needs a display).
+        reflex_gain: the velocity reflex's speed as a multiple of the motion it reverses
+            (None: the multiplexer's default, 2.5: the paper's "2–3 times").
         support_reflex: the real robot's controller runs the support-loss reflex
             (experimental), fed the estimator's Ĉ.
 
@@ -103,9 +105,11 @@ class SessionConfig:
     partial_log_dir: str | None = None
     gui: bool = False
     support_reflex: bool = False
+    reflex_gain: float | None = None
 
     def __post_init__(self) -> None:
         freeze_tuple(self, "overrides", "snapshots_s")
+        positive(self, "reflex_gain", optional=True)
         check(
             isinstance(self.scenario, str) and bool(self.scenario),
             self,
@@ -485,6 +489,7 @@ def _run_session(
             snapshot_dir=snapshot_dir,
             gui=cfg.gui,
             support_reflex=cfg.support_reflex,
+            reflex_gain=cfg.reflex_gain,
         )
         procs["real"] = start("real", real)
         while procs["real"].poll() is None:
