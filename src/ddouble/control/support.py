@@ -18,10 +18,10 @@ simulator):
   (:attr:`SupportMonitor.handed`, counted in ``handoffs``).  The velocity reflex, in the
   command multiplexer, acts on the same Ĉ (at 0.2) and backs the robot out while it keeps
   trotting.  Measured (``docs/withstand.md``, "Fourth round"): catching such a foot
-  puts it down behind the tile's edge, where the body's momentum tips the robot over its
-  front feet (8 of 8 falls), while the trot backing out survives collapsible tiles of
-  150–600 N/m in both engines (0 of 8).  Whether a late foot's ground is there at all is
-  left to its search (a step down is found within ``reach_m``).
+  put the feet down behind the tile's edge, where the body's momentum tipped the robot
+  over its front feet; on a 400 N/m tile the full reflex went from 3 of 3 runs down to 0
+  of 3 in each engine when the catch was dropped.  Whether a late foot's ground is there
+  at all is left to its search (a step down is found within ``reach_m``).
 
 **Reflex** (:class:`SupportReflex`), in phases:
 
