@@ -65,7 +65,9 @@ class MuxConfig:
             (s, by the estimates' times; 0: the first estimate at or above it fires).
         reflex_gain: reflex speed as a multiple of the current motion's.
         reflex_min_speed_m_s: reflex speed when the robot was (almost) still.
-        reflex_hold_s: how long the reflex keeps control.
+        reflex_hold_s: no second reflex fires within this long of one.  The reflex's
+            command itself is executed for at most ``timeouts_s["reflex"]`` (1.0 s by
+            default), after which the next source (operator, script) drives again.
         reflex_cooldown_s: minimum time between two reflexes.
         perception_timeout_s: the oldest the newest estimate may be (s, by the steps'
             times) before the safe stop; None: no watchdog (a run without an estimator).
