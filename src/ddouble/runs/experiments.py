@@ -69,6 +69,7 @@ WITHSTAND_EXPERIMENTS: tuple[Experiment, ...] = (
     Experiment("tile_soft", "collapsible_fr_soft", "collapsible tile, 150 N/m (FR)", True),
     _PAPER["flat_collapsible"],  # 400 N/m
     Experiment("tile_firm", "collapsible_fr_firm", "collapsible tile, 600 N/m (FR)", True),
+    Experiment("pit_10cm", "pitfall_grass_10cm", "hollow under grass, 10 cm, 0.5 m/s", True),
     Experiment("pit_20cm", "pitfall_grass_20cm", "pit under grass, 20 cm, 0.5 m/s", True),
     _PAPER["pitfall_deep"],  # 30 cm, 0.5 m/s
     Experiment("pit_40cm_slow", "pitfall_grass_40cm_slow", "pit under grass, 40 cm, 0.3 m/s", True),
