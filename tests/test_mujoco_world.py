@@ -149,7 +149,8 @@ def _ray_height(world: MuJoCoA1, x: float, y: float) -> float:
 @pytest.mark.parametrize("name", sorted(p.stem for p in scenario_dir().glob("*.toml")))
 def test_terrain_surfaces_are_where_the_terrain_says(name):
     """Rays cast down onto every shipped scenario's MuJoCo world (and its ideal twin) hit the
-    nominal surface; an open pit's floor is at −depth (grass has no collision)."""
+    nominal surface; an open pit's floor is at −depth (grass has no collision), unless
+    another element stands in it there (a stepping stone)."""
     terrain = load_scenario(name).terrain
     for t in (terrain, ideal_terrain(terrain)):
         world = MuJoCoA1(terrain=t)
@@ -161,8 +162,22 @@ def test_terrain_surfaces_are_where_the_terrain_says(name):
                 for x, y in points:
                     expected = t.nominal_height(x, y)
                     if isinstance(e, Pit) and e.cover is None:
-                        expected = -e.depth_m
+                        inside = [o.surface_height(x, y) for o in t.elements if o is not e]
+                        inside = [h for h in inside if h is not None]
+                        expected = max(inside) if inside else -e.depth_m
                     assert _ray_height(world, x, y) == pytest.approx(expected, abs=1e-6), (e, x, y)
+        finally:
+            world.close()
+
+
+def test_the_missing_stepping_stone_is_a_hole_in_the_real_world_and_ground_in_the_doubles():
+    terrain = load_scenario("stepping_stone_missing").terrain
+    for t, missing, stone in ((terrain, -0.3, 0.0), (ideal_terrain(terrain), 0.0, 0.0)):
+        world = MuJoCoA1(terrain=t)
+        world.reset()
+        try:
+            assert _ray_height(world, 1.05, -0.15) == pytest.approx(missing, abs=1e-6)
+            assert _ray_height(world, 1.05, 0.15) == pytest.approx(stone, abs=1e-6)
         finally:
             world.close()
 
