@@ -62,7 +62,14 @@ DATA_rigid_wide := data/randomized data/paper data/rigid data/rigid_wide
 # rigid_wide_cal: rigid_wide's data with the standing calibration (0.2-0.5 s, before walking).
 DATA_rigid_wide_cal := $(DATA_rigid_wide)
 OPTS_rigid_wide_cal := --calibrate 0.2 0.5
-GAP_RECIPES    := base rigid dyn rigid_dyn rigid_wide rigid_wide_cal
+# rigid_wide_force / rigid_wide_fc: rigid_wide's data, the window also carrying the foot's
+# force discrepancy (and the real foot's contact flag): a step down lands hard, soft ground
+# gives way under a rising load.
+DATA_rigid_wide_force := $(DATA_rigid_wide)
+OPTS_rigid_wide_force := --extras force
+DATA_rigid_wide_fc := $(DATA_rigid_wide)
+OPTS_rigid_wide_fc := --extras force contact
+GAP_RECIPES    := base rigid dyn rigid_dyn rigid_wide rigid_wide_cal rigid_wide_force rigid_wide_fc
 SHIPPED_RECIPE ?= rigid_wide
 TRAIN_RECIPE := --epochs 24 --lr 1e-4 --seed 0 --patience 6 --threads 1 --loss l1 --json
 TRAIN_MIXED  := --data data/randomized data/paper --epochs 12 --lr 1e-4 --seed 0 --patience 3 --threads 1 --json

@@ -274,3 +274,21 @@ def test_rigid_trials_in_which_the_robot_fell_are_left_out_of_training(tmp_path)
     assert set(card["fell_rigid_trials_left_out"]) <= set(fell)
     # A collapse that ends in a fall is what perception is for: it stays.
     assert "syn_collapsible_0" not in card["fell_rigid_trials_left_out"]
+
+
+@pytest.mark.slow
+def test_train_extras_widen_the_window_and_the_card_reproduces_them(data_dir, tmp_path, capsys):
+    from ddouble.cli import main
+
+    out = tmp_path / "force.safetensors"
+    argv = ["train", "--data", str(data_dir), "--epochs", "1", "--json", "--out", str(out)]
+    assert main([*argv, "--extras", "force", "contact"]) == 0
+    est = load_model(out)
+    assert est.spec.extras == ("force", "contact")
+    assert est.spec.channels[-2:] == ("foot_force", "contact")
+    assert est.card["model_args"]["in_channels"] == 11  # the paper's 9 and the two extras
+    assert "--extras force contact" in out.with_suffix(".md").read_text()
+    capsys.readouterr()
+    assert main([*argv, "--extras", "forces"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "unknown extras ['forces']" in err[0]

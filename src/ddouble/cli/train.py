@@ -68,8 +68,26 @@ def add_parser(sub) -> argparse.ArgumentParser:
         "discrepancy over START_S ≤ t < END_S, while the robot stands before walking "
         "(e.g. 0.2 0.5; must end by the first window, 0.5 s)",
     )
+    trn.add_argument(
+        "--extras",
+        nargs="+",
+        metavar="NAME",
+        help="extra input channels of the window (foot layout: force = the foot's force "
+        "discrepancy, contact = the real foot's contact flag, other_legs; robot layout: "
+        "contact, real_force)",
+    )
     trn.add_argument("--json", action="store_true", help="no progress bar; print JSON")
     return trn
+
+
+def _window(args: argparse.Namespace) -> dict:
+    """The window overrides of the command line (``WindowSpec`` fields)."""
+    window: dict = {}
+    if args.calibrate:
+        window["calibration_s"] = tuple(args.calibrate)
+    if args.extras:
+        window["extras"] = tuple(args.extras)
+    return window
 
 
 def run(args: argparse.Namespace) -> int:
@@ -97,7 +115,7 @@ def run(args: argparse.Namespace) -> int:
             val_fraction=args.val_fraction,
             threads=args.threads,
             loss=args.loss,
-            window={"calibration_s": tuple(args.calibrate)} if args.calibrate else {},
+            window=_window(args),
         )
         est, path = train_with_progress(cfg, quiet=args.json)
     except (DatasetError, WindowError, ValueError) as exc:

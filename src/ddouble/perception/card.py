@@ -50,6 +50,9 @@ def train_command(cfg: TrainConfig) -> str:
     calibration = window.pop("calibration_s", None)
     if calibration is not None:
         parts += ["--calibrate", *(f"{float(t):g}" for t in calibration)]
+    extras = window.pop("extras", None)
+    if extras:
+        parts += ["--extras", *extras]
     parts += ["--out", str(cfg.out)]
     default = type(cfg)()
     extra = {
