@@ -15,6 +15,7 @@ from ddouble.perception.online import OnlineEstimator, default_model_path
 from ddouble.perception.streaming import (
     StreamingPaperCNN,
     foot_feature_index,
+    foot_sample_features,
     streaming_applicable,
 )
 from ddouble.perception.windows import Normalizer, Trial, WindowSpec, features
@@ -95,6 +96,10 @@ ESTIMATORS = {
     "random_f32_norm": lambda: random_cnn(WindowSpec(), seed=1, f32_norm=True),
     "random_odd_length": lambda: random_cnn(WindowSpec(length=27, first_index=26), seed=2),
     "random_late_first": lambda: random_cnn(WindowSpec(first_index=30), seed=4),
+    "random_force_contact": lambda: random_cnn(WindowSpec(extras=("force", "contact")), seed=5),
+    "random_all_extras": lambda: random_cnn(
+        WindowSpec(extras=("contact", "other_legs", "force")), seed=6
+    ),
 }
 
 
@@ -105,7 +110,7 @@ def test_streaming_equals_the_batch_model_sample_by_sample(which):
     trial = make_trial()
     ref = est.estimate_trial(trial)
     stream = StreamingPaperCNN(est)
-    feats = features(trial, est.spec)  # (T, 4, 9)
+    feats = features(trial, est.spec)  # (T, 4, C)
     got = np.full_like(ref, np.nan)
     for i in range(len(trial)):
         c = stream.push(feats[i])
@@ -122,7 +127,9 @@ def test_streaming_equals_the_batch_model_sample_by_sample(which):
         assert inside.mean() > 0.5
 
 
-@pytest.mark.parametrize("which", ["shipped", "random", "random_late_first"])
+@pytest.mark.parametrize(
+    "which", ["shipped", "random", "random_late_first", "random_force_contact"]
+)
 def test_online_streaming_equals_batch_path_with_a_gap_and_a_nan_sample(which):
     est = ESTIMATORS[which]()
     trial = make_trial(n=110)
@@ -154,14 +161,25 @@ def test_the_online_estimator_streams_the_shipped_model_and_falls_back_otherwise
     extra = WindowSpec(extras=("force",))
     cnn = build_model("cnn", extra.n_channels, extra.length, extra.n_outputs)
     norm = Normalizer(np.zeros(extra.n_channels), np.ones(extra.n_channels))
-    assert OnlineEstimator(Estimator("cnn", cnn, extra, norm)).streaming is None
+    assert OnlineEstimator(Estimator("cnn", cnn, extra, norm)).streaming is not None
+    # A CNN built for other channels than its spec's is not streamed.
+    narrow = build_model("cnn", 9, extra.length, extra.n_outputs)
+    assert not streaming_applicable(Estimator("cnn", narrow, extra, norm))
     padded = random_cnn(WindowSpec(length=30))  # first window repeats sample 0: batch path
     assert OnlineEstimator(padded).streaming is None
     with pytest.raises(ValueError):
-        StreamingPaperCNN(Estimator("cnn", cnn, extra, norm))
+        StreamingPaperCNN(padded)
 
 
-def test_foot_feature_index_matches_the_window_features():
+@pytest.mark.parametrize(
+    "extras", [(), ("force",), ("contact",), ("other_legs", "force", "contact")]
+)
+def test_one_sample_s_foot_features_match_the_window_features(extras):
     trial = make_trial(n=5)
-    feats = features(trial, WindowSpec())
-    np.testing.assert_array_equal(trial.disc[:, foot_feature_index()].astype(np.float32), feats)
+    spec = WindowSpec(extras=extras)
+    feats = features(trial, spec)
+    index = foot_feature_index(spec.extras)
+    for i in range(len(trial)):
+        got = foot_sample_features(trial.disc[i], trial.contact[i], index, "contact" in extras)
+        assert got.dtype == np.float32 and got.shape == (4, spec.n_channels)
+        np.testing.assert_array_equal(got, feats[i])

@@ -95,7 +95,7 @@ def _stats_ms(ts: np.ndarray) -> dict[str, float]:
 def streaming_latency_ms(est: Estimator, repeats: int = 3000, seed: int = 0) -> dict[str, float]:
     """Median and p99 wall time (ms) of one :meth:`StreamingPaperCNN.push` (window full).
 
-    Each push gets a fresh random (4, 9) raw sample; the stream is primed with a full
+    Each push gets a fresh random (4, C) raw sample; the stream is primed with a full
     window first, so every timed push returns an estimate.
     """
     rng = np.random.default_rng(seed)

@@ -30,6 +30,7 @@ from ddouble.double.discrepancy import STATE_NAMES, discrepancy
 from ddouble.perception.streaming import (
     StreamingPaperCNN,
     foot_feature_index,
+    foot_sample_features,
     streaming_applicable,
 )
 from ddouble.perception.windows import Trial, features
@@ -66,7 +67,8 @@ def default_model_path() -> Path:
 class OnlineEstimator:
     """Ĉ per foot from a stream of paired samples (one call per 50 Hz sample).
 
-    For the paper's CNN on its foot layout (the shipped model) the estimate is computed
+    For the paper's CNN on its foot layout (the shipped model; with or without the foot
+    layout's extra channels) the estimate is computed
     incrementally by :class:`~ddouble.perception.streaming.StreamingPaperCNN` from the new
     sample only (same numbers to float32 rounding); any other model runs on the buffered
     window (the batch path).
@@ -93,7 +95,8 @@ class OnlineEstimator:
         self.streaming: StreamingPaperCNN | None = (
             StreamingPaperCNN(estimator) if streaming and streaming_applicable(estimator) else None
         )
-        self._feat_index = foot_feature_index()
+        self._feat_index = foot_feature_index(spec.extras)
+        self._with_contact = "contact" in spec.extras
         #: The batch path's spec: its samples are calibrated as they come.
         self._feature_spec = replace(spec, calibration_s=None)
         self.calibration_s = spec.calibration_s
@@ -217,8 +220,9 @@ class OnlineEstimator:
             self.reset()
         if self.streaming is not None:
             self._count += 1
-            # The newest sample's (4, 9) foot features, as features() gives them.
-            c_hat = self.streaming.push(disc[self._feat_index].astype(np.float32))
+            # The newest sample's (4, C) foot features, as features() gives them.
+            feats = foot_sample_features(disc, contact, self._feat_index, self._with_contact)
+            c_hat = self.streaming.push(feats)
             if self._count < self.min_samples or c_hat is None:
                 return None
             return c_hat.astype(float)

@@ -34,9 +34,9 @@ from typing import Any
 
 import numpy as np
 
-from ddouble.double.discrepancy import FOOT_CHANNELS
+from ddouble.double.discrepancy import FOOT_CHANNELS, STATE_NAMES
 from ddouble.perception.models import PaperCNN
-from ddouble.perception.windows import leg_columns
+from ddouble.perception.windows import FOOT_EXTRAS, leg_columns
 from ddouble.robot import a1_constants as a1
 
 _F32 = np.float32
@@ -46,9 +46,10 @@ def streaming_applicable(estimator: Any) -> bool:
     """Whether :class:`StreamingPaperCNN` can stand in for ``estimator`` online.
 
     It can for a :class:`PaperCNN` (1 output, conv1 k=5, MaxPool(2), conv2 k=3, as built by
-    the registry) on the paper's foot layout without extra channels, whose first estimate
-    comes with a full window (``spec.first_index + 1 ≥ spec.length``: no padding by
-    repetition of the first sample).
+    the registry) on the paper's foot layout, with or without the foot layout's extra
+    channels (:data:`~ddouble.perception.windows.FOOT_EXTRAS`), whose first estimate comes
+    with a full window (``spec.first_index + 1 ≥ spec.length``: no padding by repetition of
+    the first sample).
     """
     model = getattr(estimator, "model", None)
     spec = getattr(estimator, "spec", None)
@@ -57,10 +58,10 @@ def streaming_applicable(estimator: Any) -> bool:
     try:
         ok = (
             spec.layout == "foot"
-            and not spec.extras
-            and spec.channels == FOOT_CHANNELS
+            and set(spec.extras) <= set(FOOT_EXTRAS)
+            and spec.channels[: len(FOOT_CHANNELS)] == FOOT_CHANNELS
             and spec.first_index + 1 >= spec.length
-            and model.conv1.in_channels == len(FOOT_CHANNELS)
+            and model.conv1.in_channels == spec.n_channels
             and model.conv1.kernel_size == (5,)
             and model.conv1.stride == (1,)
             and model.conv1.padding == (0,)
@@ -89,18 +90,45 @@ def _n_conv2(length: int) -> int:
     return (length - 4) // 2 - 2
 
 
-def foot_feature_index() -> np.ndarray:
-    """(4, 9) indices into the discrepancy vector s_n of each foot's paper channels.
+def foot_feature_index(extras: tuple[str, ...] = ()) -> np.ndarray:
+    """(4, C) indices into the discrepancy vector s_n of each foot's channels.
 
     Row ``leg`` is roll, pitch, yaw, the leg's 3 joint position and 3 joint velocity
-    discrepancies (code leg order), as :func:`ddouble.perception.windows.features` builds
-    them for ``layout="foot"`` without extras.
+    discrepancies (code leg order), then, with ``extras``, the foot's force discrepancy
+    (``force``) and the other legs' joint discrepancies (``other_legs``), as
+    :func:`ddouble.perception.windows.features` builds them for ``layout="foot"``.  The
+    ``contact`` extra is not a discrepancy: :func:`foot_sample_features` appends it.
     """
     rows = []
     for leg in range(a1.N_LEGS):
         q, dq = leg_columns(leg)
-        rows.append([0, 1, 2, *q, *dq])
+        row = [0, 1, 2, *q, *dq]
+        if "force" in extras:
+            row.append(STATE_NAMES.index(f"foot_force_{a1.LEGS[leg]}_n"))
+        if "other_legs" in extras:
+            for other in (leg ^ 1, leg ^ 2, leg ^ 3):
+                oq, odq = leg_columns(other)
+                row += [*oq, *odq]
+        rows.append(row)
     return np.asarray(rows, dtype=np.intp)
+
+
+def foot_sample_features(
+    disc: np.ndarray, contact: np.ndarray, index: np.ndarray, with_contact: bool
+) -> np.ndarray:
+    """One sample's (4, C) float32 foot features, as
+    :func:`~ddouble.perception.windows.features` gives them for that sample.
+
+    Args:
+        disc: (31,) discrepancy s_n.
+        contact: (4,) the real feet's contact flags.
+        index: :func:`foot_feature_index` of the spec's extras.
+        with_contact: whether the spec has the ``contact`` extra (appended last).
+    """
+    x = disc[index]
+    if with_contact:
+        x = np.concatenate((x, np.asarray(contact, float).reshape(-1, 1)), axis=1)
+    return x.astype(_F32)
 
 
 class StreamingPaperCNN:
@@ -118,7 +146,7 @@ class StreamingPaperCNN:
 
     def __init__(self, estimator: Any) -> None:
         if not streaming_applicable(estimator):
-            raise ValueError("streaming needs a PaperCNN on the foot layout without extras")
+            raise ValueError("streaming needs a PaperCNN on the foot layout, first window full")
         model: PaperCNN = estimator.model
         spec = estimator.spec
         self.length: int = int(spec.length)
@@ -187,9 +215,10 @@ class StreamingPaperCNN:
         """Add the newest sample; Ĉ (4,) of the window ending at it, or None while filling.
 
         Args:
-            feats: (4, 9) raw per-foot features of the new sample (roll, pitch, yaw rad; the
-                leg's q discrepancies rad and q̇ discrepancies rad/s), code leg order, as
-                :func:`~ddouble.perception.windows.features` gives them for one sample.
+            feats: (4, C) raw per-foot features of the new sample (roll, pitch, yaw rad; the
+                leg's q discrepancies rad and q̇ discrepancies rad/s; the spec's extras),
+                code leg order, as :func:`~ddouble.perception.windows.features` gives them
+                for one sample (:func:`foot_sample_features`).
         Returns:
             (4,) float32 Ĉ clamped to [0, 1], or None before ``length`` samples.
         """
