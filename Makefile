@@ -69,8 +69,11 @@ DATA_rigid_wide_force := $(DATA_rigid_wide)
 OPTS_rigid_wide_force := --extras force
 DATA_rigid_wide_fc := $(DATA_rigid_wide)
 OPTS_rigid_wide_fc := --extras force contact
-GAP_RECIPES    := base rigid dyn rigid_dyn rigid_wide rigid_wide_cal rigid_wide_force rigid_wide_fc
-SHIPPED_RECIPE ?= rigid_wide
+# rigid_wide_more: rigid_wide's data and 160 more randomized trials (their own seed, 2).
+DATA_rigid_wide_more := data/randomized data/randomized_b data/paper data/rigid data/rigid_wide
+GAP_RECIPES    := base rigid dyn rigid_dyn rigid_wide rigid_wide_cal rigid_wide_force rigid_wide_fc \
+                  rigid_wide_more
+SHIPPED_RECIPE ?= rigid_wide_more
 TRAIN_RECIPE := --epochs 24 --lr 1e-4 --seed 0 --patience 6 --threads 1 --loss l1 --json
 TRAIN_MIXED  := --data data/randomized data/paper --epochs 12 --lr 1e-4 --seed 0 --patience 3 --threads 1 --json
 TRAIN_SHIPPED := --data $(DATA_$(SHIPPED_RECIPE)) $(TRAIN_RECIPE) $(OPTS_$(SHIPPED_RECIPE))
@@ -81,7 +84,7 @@ SELECT := data/select/randomized data/select/randomized_dyn data/select/rigid da
 
 datasets: data/paper/manifest.json data/randomized/manifest.json \
           data/rigid/manifest.json data/randomized_dyn/manifest.json \
-          data/rigid_wide/manifest.json
+          data/rigid_wide/manifest.json data/randomized_b/manifest.json
 selection-sets: $(addsuffix /manifest.json,$(SELECT))
 
 # (re-run `ddouble collect` by hand to resume an interrupted collection)
@@ -96,6 +99,9 @@ data/rigid/manifest.json: | $(STAMP)
 
 data/rigid_wide/manifest.json: | $(STAMP)
 	$(BIN)/ddouble collect --protocol rigid_wide --trials $(RIGID_TRIALS) --seed 0 --out data/rigid_wide --json
+
+data/randomized_b/manifest.json: | $(STAMP)
+	$(BIN)/ddouble collect --protocol randomized --trials $(RAND_TRIALS) --seed 2 --out data/randomized_b --json
 
 data/randomized_dyn/manifest.json: | $(STAMP)
 	$(BIN)/ddouble collect --protocol randomized --randomize-dynamics --trials $(DYN_TRIALS) --seed 1 --out data/randomized_dyn --json
