@@ -67,6 +67,7 @@ def test_shipped_model_is_sane_on_a_fresh_collapsible_trial(fresh_trial) -> None
     # on this one trial it gives 10.4 % (BR foot 30.8 %) and 3.1 % false alarms, against
     # 8.1 % (BR 23.2 %) and 1.9 % for the recipe before it, which it beat on the selection
     # sets by the fixed rule (fewer safety errors) and on the benchmark's false alarms.
+    # (The bounds were kept when rigid_wide_more was shipped after it.)
     assert mae < 12.0
     onset = int(np.flatnonzero(fresh_trial.c_gt[:, 1] > 0.02)[0])
     hits = np.flatnonzero(c_hat[onset:, 1] >= 0.2)

@@ -72,8 +72,9 @@ def add_parser(sub) -> argparse.ArgumentParser:
         "--extras",
         nargs="+",
         metavar="NAME",
-        help="extra input channels of the window (foot layout: force = the foot's force "
-        "discrepancy, contact = the real foot's contact flag, other_legs; robot layout: "
+        help="the window's extra input channels, in place of the model's default ones (foot "
+        "layout: force = the foot's force discrepancy, contact = the real foot's contact "
+        "flag, other_legs = the other three legs' joint discrepancies; robot layout: "
         "contact, real_force)",
     )
     trn.add_argument("--json", action="store_true", help="no progress bar; print JSON")

@@ -50,9 +50,9 @@ def train_command(cfg: TrainConfig) -> str:
     calibration = window.pop("calibration_s", None)
     if calibration is not None:
         parts += ["--calibrate", *(f"{float(t):g}" for t in calibration)]
-    extras = window.pop("extras", None)
-    if extras:
-        parts += ["--extras", *extras]
+    # An empty extras tuple has no command-line spelling: it stays an API setting.
+    if window.get("extras"):
+        parts += ["--extras", *window.pop("extras")]
     parts += ["--out", str(cfg.out)]
     default = type(cfg)()
     extra = {
