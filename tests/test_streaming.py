@@ -14,11 +14,10 @@ from ddouble.perception.models import build_model
 from ddouble.perception.online import OnlineEstimator, default_model_path
 from ddouble.perception.streaming import (
     StreamingPaperCNN,
-    foot_feature_index,
     foot_sample_features,
     streaming_applicable,
 )
-from ddouble.perception.windows import Normalizer, Trial, WindowSpec, features
+from ddouble.perception.windows import Normalizer, Trial, WindowSpec, features, foot_feature_index
 
 TOL = 1e-5  # float32 rounding (the paths sum in different orders)
 

@@ -29,11 +29,10 @@ import numpy as np
 from ddouble.double.discrepancy import STATE_NAMES, discrepancy
 from ddouble.perception.streaming import (
     StreamingPaperCNN,
-    foot_feature_index,
     foot_sample_features,
     streaming_applicable,
 )
-from ddouble.perception.windows import Trial, features
+from ddouble.perception.windows import Trial, features, foot_feature_index
 from ddouble.robot import a1_constants as a1
 from ddouble.sync import protocol as P
 

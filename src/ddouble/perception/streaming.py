@@ -34,9 +34,8 @@ from typing import Any
 
 import numpy as np
 
-from ddouble.double.discrepancy import FOOT_CHANNELS, STATE_NAMES
+from ddouble.double.discrepancy import FOOT_CHANNELS
 from ddouble.perception.models import PaperCNN
-from ddouble.perception.windows import FOOT_EXTRAS, leg_columns
 from ddouble.robot import a1_constants as a1
 
 _F32 = np.float32
@@ -47,7 +46,8 @@ def streaming_applicable(estimator: Any) -> bool:
 
     It can for a :class:`PaperCNN` (1 output, conv1 k=5, MaxPool(2), conv2 k=3, as built by
     the registry) on the paper's foot layout, with or without the foot layout's extra
-    channels (:data:`~ddouble.perception.windows.FOOT_EXTRAS`), whose first estimate comes
+    channels (:data:`~ddouble.perception.windows.FOOT_EXTRAS`; ``WindowSpec`` refuses any
+    other), whose first estimate comes
     with a full window (``spec.first_index + 1 ≥ spec.length``: no padding by repetition of
     the first sample).
     """
@@ -58,7 +58,6 @@ def streaming_applicable(estimator: Any) -> bool:
     try:
         ok = (
             spec.layout == "foot"
-            and set(spec.extras) <= set(FOOT_EXTRAS)
             and spec.channels[: len(FOOT_CHANNELS)] == FOOT_CHANNELS
             and spec.first_index + 1 >= spec.length
             and model.conv1.in_channels == spec.n_channels
@@ -90,29 +89,6 @@ def _n_conv2(length: int) -> int:
     return (length - 4) // 2 - 2
 
 
-def foot_feature_index(extras: tuple[str, ...] = ()) -> np.ndarray:
-    """(4, C) indices into the discrepancy vector s_n of each foot's channels.
-
-    Row ``leg`` is roll, pitch, yaw, the leg's 3 joint position and 3 joint velocity
-    discrepancies (code leg order), then, with ``extras``, the foot's force discrepancy
-    (``force``) and the other legs' joint discrepancies (``other_legs``), as
-    :func:`ddouble.perception.windows.features` builds them for ``layout="foot"``.  The
-    ``contact`` extra is not a discrepancy: :func:`foot_sample_features` appends it.
-    """
-    rows = []
-    for leg in range(a1.N_LEGS):
-        q, dq = leg_columns(leg)
-        row = [0, 1, 2, *q, *dq]
-        if "force" in extras:
-            row.append(STATE_NAMES.index(f"foot_force_{a1.LEGS[leg]}_n"))
-        if "other_legs" in extras:
-            for other in (leg ^ 1, leg ^ 2, leg ^ 3):
-                oq, odq = leg_columns(other)
-                row += [*oq, *odq]
-        rows.append(row)
-    return np.asarray(rows, dtype=np.intp)
-
-
 def foot_sample_features(
     disc: np.ndarray, contact: np.ndarray, index: np.ndarray, with_contact: bool
 ) -> np.ndarray:
@@ -122,7 +98,7 @@ def foot_sample_features(
     Args:
         disc: (31,) discrepancy s_n.
         contact: (4,) the real feet's contact flags.
-        index: :func:`foot_feature_index` of the spec's extras.
+        index: :func:`~ddouble.perception.windows.foot_feature_index` of the spec's extras.
         with_contact: whether the spec has the ``contact`` extra (appended last).
     """
     x = disc[index]

@@ -228,6 +228,30 @@ def leg_columns(leg: int) -> tuple[list[int], list[int]]:
     return q, dq
 
 
+def foot_feature_index(extras: tuple[str, ...] = ()) -> np.ndarray:
+    """(4, C) indices into the discrepancy vector s_n of each foot's channels.
+
+    Row ``leg`` is roll, pitch, yaw, the leg's 3 joint position and 3 joint velocity
+    discrepancies (code leg order), then, with ``extras``, the foot's force discrepancy
+    (``force``) and the other legs' joint discrepancies (``other_legs``: lateral, fore-aft,
+    diagonal partner).  The ``contact`` extra is not a discrepancy: it comes last, from the
+    real robot's contact flags.  One definition for :func:`features` and the streaming
+    estimator.
+    """
+    rows = []
+    for leg in range(a1.N_LEGS):
+        q, dq = leg_columns(leg)
+        row = [0, 1, 2, *q, *dq]
+        if "force" in extras:
+            row.append(STATE_NAMES.index(f"foot_force_{a1.LEGS[leg]}_n"))
+        if "other_legs" in extras:
+            for other in (leg ^ 1, leg ^ 2, leg ^ 3):
+                oq, odq = leg_columns(other)
+                row += [*oq, *odq]
+        rows.append(row)
+    return np.asarray(rows, dtype=np.intp)
+
+
 def calibration_offset(trial: Trial, spec: WindowSpec) -> np.ndarray | None:
     """(31,) mean discrepancy over the trial's standing calibration span, or None when the
     spec has none.
@@ -260,21 +284,10 @@ def features(trial: Trial, spec: WindowSpec) -> np.ndarray:
         if "real_force" in spec.extras:
             parts.append(trial.real_force)
         return np.concatenate(parts, axis=1).astype(np.float32)
-    out = []
-    for leg in range(a1.N_LEGS):
-        q, dq = leg_columns(leg)
-        parts = [s[:, 0:3], s[:, q], s[:, dq]]
-        if "force" in spec.extras:
-            f = STATE_NAMES.index(f"foot_force_{a1.LEGS[leg]}_n")
-            parts.append(s[:, f : f + 1])
-        if "other_legs" in spec.extras:
-            for other in (leg ^ 1, leg ^ 2, leg ^ 3):  # lateral, fore-aft, diagonal partner
-                oq, odq = leg_columns(other)
-                parts += [s[:, oq], s[:, odq]]
-        if "contact" in spec.extras:
-            parts.append(trial.contact[:, leg : leg + 1])
-        out.append(np.concatenate(parts, axis=1))
-    return np.stack(out, axis=1).astype(np.float32)
+    feats = s[:, foot_feature_index(spec.extras)]  # (T, 4, C): the discrepancy channels
+    if "contact" in spec.extras:
+        feats = np.concatenate((feats, trial.contact[:, :, None]), axis=2)
+    return feats.astype(np.float32)
 
 
 def window_ends(n_samples: int, spec: WindowSpec, stride: int | None = None) -> np.ndarray:
