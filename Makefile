@@ -71,8 +71,13 @@ DATA_rigid_wide_fc := $(DATA_rigid_wide)
 OPTS_rigid_wide_fc := --extras force contact
 # rigid_wide_more: rigid_wide's data and 160 more randomized trials (their own seed, 2).
 DATA_rigid_wide_more := data/randomized data/randomized_b data/paper data/rigid data/rigid_wide
+# rigid_wide_more_dyn: rigid_wide_more with 120 more rigid negatives (60 of each rigid
+# protocol, seed 2) walked with randomized dynamics of the real robot (contact compliance,
+# friction, motors, delay, noise): rigid ground whose contact differs from the double's,
+# and rigid ground again 40 % of the trials, as in rigid_wide.
+DATA_rigid_wide_more_dyn := $(DATA_rigid_wide_more) data/rigid_rdyn data/rigid_wide_rdyn
 GAP_RECIPES    := base rigid dyn rigid_dyn rigid_wide rigid_wide_cal rigid_wide_force rigid_wide_fc \
-                  rigid_wide_more
+                  rigid_wide_more rigid_wide_more_dyn
 SHIPPED_RECIPE ?= rigid_wide_more
 TRAIN_RECIPE := --epochs 24 --lr 1e-4 --seed 0 --patience 6 --threads 1 --loss l1 --json
 TRAIN_MIXED  := --data data/randomized data/paper --epochs 12 --lr 1e-4 --seed 0 --patience 3 --threads 1 --json
@@ -84,7 +89,8 @@ SELECT := data/select/randomized data/select/randomized_dyn data/select/rigid da
 
 datasets: data/paper/manifest.json data/randomized/manifest.json \
           data/rigid/manifest.json data/randomized_dyn/manifest.json \
-          data/rigid_wide/manifest.json data/randomized_b/manifest.json
+          data/rigid_wide/manifest.json data/randomized_b/manifest.json \
+          data/rigid_rdyn/manifest.json data/rigid_wide_rdyn/manifest.json
 selection-sets: $(addsuffix /manifest.json,$(SELECT))
 
 # (re-run `ddouble collect` by hand to resume an interrupted collection)
@@ -102,6 +108,12 @@ data/rigid_wide/manifest.json: | $(STAMP)
 
 data/randomized_b/manifest.json: | $(STAMP)
 	$(BIN)/ddouble collect --protocol randomized --trials $(RAND_TRIALS) --seed 2 --out data/randomized_b --json
+
+data/rigid_rdyn/manifest.json: | $(STAMP)
+	$(BIN)/ddouble collect --protocol rigid --randomize-dynamics --trials $(RIGID_TRIALS) --seed 2 --out data/rigid_rdyn --json
+
+data/rigid_wide_rdyn/manifest.json: | $(STAMP)
+	$(BIN)/ddouble collect --protocol rigid_wide --randomize-dynamics --trials $(RIGID_TRIALS) --seed 2 --out data/rigid_wide_rdyn --json
 
 data/randomized_dyn/manifest.json: | $(STAMP)
 	$(BIN)/ddouble collect --protocol randomized --randomize-dynamics --trials $(DYN_TRIALS) --seed 1 --out data/randomized_dyn --json

@@ -139,7 +139,11 @@ def test_controller_stands_and_trots_the_emulated_a1_over_udp():
 
 def test_stopping_the_emulator_mid_run_puts_the_link_in_damping():
     emu = A1Emulator(EmulatorConfig(port=0)).start()
-    robot = _link(emu, ramp_duration_s=0.2, reply_timeout_s=0.002, guard_thread=False)
+    # A state timeout well above a loaded machine's stalls (a CI run once saw 33 ms during
+    # the start-up ramp against the default 20 ms); 500 silent steps last over 1 s.
+    robot = _link(
+        emu, ramp_duration_s=0.2, reply_timeout_s=0.002, state_timeout_s=0.25, guard_thread=False
+    )
     try:
         robot.reset()
         for _ in range(20):
