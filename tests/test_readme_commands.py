@@ -8,6 +8,7 @@ the Makefile.
 
 from __future__ import annotations
 
+import json
 import re
 import shlex
 from pathlib import Path
@@ -60,14 +61,25 @@ def test_every_readme_make_command_names_a_target() -> None:
 
 
 @pytest.mark.slow
-def test_the_readme_picture_is_the_one_its_command_makes_byte_for_byte(tmp_path):
+def test_the_readme_picture_is_the_one_its_command_makes(tmp_path):
+    """Byte for byte on a CPU of the kind (and with the kernels) its sidecar records; on
+    another kind, where the pins are expected but not yet seen to give the same bits, the
+    same picture to within a few grey levels in a few pixels."""
+    import numpy as np
+    from PIL import Image
+
+    from ddouble import numerics
     from ddouble.cli import main
 
+    side = json.loads((REPO / "docs" / "images" / "demo_walk.json").read_text())
     out = tmp_path / "picture"
-    code = main(
-        ["walk", "--scenario", "demo", "--snapshots", "3.6", "--duration", "4", "--out", str(out)]
-    )
-    assert code == 0
-    made = (out / "snapshot_03.60s.png").read_bytes()
-    shipped = (REPO / "docs" / "images" / "demo_walk.png").read_bytes()
-    assert made == shipped
+    assert main([*shlex.split(side["command"])[1:-2], "--out", str(out)]) == 0
+    made_file, shipped_file = out / side["file"], REPO / "docs" / "images" / "demo_walk.png"
+    if (numerics.fingerprint(), numerics.cpu_level()) == (side["numerics"], side["cpu_level"]):
+        assert made_file.read_bytes() == shipped_file.read_bytes()
+    else:
+        made = np.asarray(Image.open(made_file), dtype=np.int16)
+        shipped = np.asarray(Image.open(shipped_file), dtype=np.int16)
+        assert made.shape == shipped.shape
+        diff = np.abs(made - shipped)
+        assert diff.max() <= 8 and np.count_nonzero(diff) <= 1e-4 * diff.size

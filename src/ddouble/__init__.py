@@ -19,6 +19,12 @@ from __future__ import annotations
 import importlib
 from typing import TYPE_CHECKING, Any
 
+from ddouble import numerics as _numerics
+
+# Before numpy or torch load: the kernels they pick must not depend on the CPU (see
+# ddouble.numerics), or trials, models and pictures differ in their bits between machines.
+_numerics.pin()
+
 __version__ = "0.1.0"
 
 #: Public name → (module, attribute), imported on first use.

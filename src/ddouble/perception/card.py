@@ -21,6 +21,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import torch
 
+from ddouble import numerics
 from ddouble.perception.models import MODELS
 from ddouble.perception.windows import Normalizer, WindowSpec
 
@@ -134,6 +135,8 @@ def model_card(
             "python": platform.python_version(),
             "torch": torch.__version__,
             "numpy": np.__version__,
+            # (the kernels' settings, not the machine: the card goes into the weights file)
+            "numerics": numerics.fingerprint(),
         },
         "created_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
     }

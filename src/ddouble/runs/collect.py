@@ -28,6 +28,7 @@ from importlib import metadata
 from pathlib import Path
 from typing import Any
 
+from ddouble import numerics
 from ddouble.data.benchmark_suite import (
     benchmark_protocol,
     engine_of,
@@ -55,6 +56,8 @@ def _versions() -> dict[str, str]:
             out[pkg] = metadata.version(pkg)
         except metadata.PackageNotFoundError:
             out[pkg] = "absent"
+    out["numerics"] = numerics.fingerprint()
+    out["cpu"] = numerics.cpu_model()
     return out
 
 
