@@ -5,11 +5,11 @@ OpenBLAS, numpy, PyTorch, oneDNN and MKL each pick their kernels by the CPU they
 Kernels of different widths add in different orders, so their results differ in the last
 bits; the controller runs closed loop, so those bits grow into a different trajectory.
 Measured on the benchmark suite: re-collected on an AMD EPYC (AVX2), the PyBullet and
-MuJoCo trials no longer had the checksums of the same trials collected on an AVX-512 Xeon
-(the shipped model's scores agreed to about 1e-7 on PyBullet; one MuJoCo trial's FR MAE
-moved from 21.6 to 21.0 %), and the README's picture differed by 1–2 grey levels in a few
-pixels.  On one machine, forcing OpenBLAS from its Haswell to its Sandybridge kernels
-changed 50 of a walk log's 80 columns.
+MuJoCo trials no longer had the checksums of the same trials collected on another machine
+in an earlier session (the shipped model's scores agreed to about 1e-7 on PyBullet; in
+MuJoCo the turning tiles' FR MAE moved from 21.6 to 21.0 %), and the README's picture
+differed by 1–2 grey levels in a few pixels.  On one machine, forcing OpenBLAS from its
+Haswell to its Sandybridge kernels changed 50 of a walk log's 80 columns.
 
 :func:`pin` therefore chooses the kernels for them: the AVX2 + FMA level (x86-64-v3),
 which every x86-64 CPU of the last decade has, by setting, unless already set,
