@@ -72,14 +72,17 @@ def test_the_readme_picture_is_the_one_its_command_makes(tmp_path):
     from ddouble.cli import main
 
     side = json.loads((REPO / "docs" / "images" / "demo_walk.json").read_text())
+    readme = " ".join((REPO / "README.md").read_text().split())
+    assert side["command"] in readme  # the command the README gives
+    assert shlex.split(side["command"])[-2] == "--out"
     out = tmp_path / "picture"
     assert main([*shlex.split(side["command"])[1:-2], "--out", str(out)]) == 0
     made_file, shipped_file = out / side["file"], REPO / "docs" / "images" / "demo_walk.png"
     if (numerics.fingerprint(), numerics.cpu_level()) == (side["numerics"], side["cpu_level"]):
         assert made_file.read_bytes() == shipped_file.read_bytes()
     else:
-        made = np.asarray(Image.open(made_file), dtype=np.int16)
-        shipped = np.asarray(Image.open(shipped_file), dtype=np.int16)
+        made = np.asarray(Image.open(made_file).convert("RGB"), dtype=np.int16)
+        shipped = np.asarray(Image.open(shipped_file).convert("RGB"), dtype=np.int16)
         assert made.shape == shipped.shape
         diff = np.abs(made - shipped)
         assert diff.max() <= 8 and np.count_nonzero(diff) <= 1e-4 * diff.size

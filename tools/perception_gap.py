@@ -20,6 +20,8 @@ Writes ``<out>/summary.json`` (both stages, the choice and the rule) and prints 
 
 from __future__ import annotations
 
+import ddouble.numerics  # noqa: F401  (first: it pins the numerical kernels)
+
 import argparse
 import dataclasses
 import math

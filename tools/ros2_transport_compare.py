@@ -16,6 +16,8 @@ its liveliness tokens and key layout are not reproduced here).  Prints a table, 
 
 from __future__ import annotations
 
+import ddouble.numerics  # noqa: F401  (first: it pins the numerical kernels)
+
 import argparse
 import multiprocessing as mp
 import time

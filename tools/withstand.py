@@ -31,6 +31,8 @@ with the reflex on (its experimental levers, e.g. ``hold_liftoff_s``); ``--depth
 
 from __future__ import annotations
 
+import ddouble.numerics  # noqa: F401  (first: it pins the numerical kernels)
+
 import argparse
 import json
 import sys

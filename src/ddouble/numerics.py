@@ -1,29 +1,36 @@
-"""Pinned numerical code paths: the same bits from one x86-64 CPU to the next.
+"""Pinned numerical kernels: the libraries' code paths chosen by ddouble, not by the CPU.
 
-OpenBLAS, numpy, PyTorch, oneDNN and MKL each pick their kernels by the CPU they find
+OpenBLAS, numpy, PyTorch and oneDNN each pick their kernels by the CPU they find
 (OpenBLAS: its Haswell kernels on an AMD EPYC, its SkylakeX kernels on an AVX-512 Xeon).
 Kernels of different widths add in different orders, so their results differ in the last
-bits; the controller runs closed loop, so those bits grow into a different trajectory.
-Measured on the benchmark suite: re-collected on an AMD EPYC (AVX2), the PyBullet and
-MuJoCo trials no longer had the checksums of the same trials collected on another machine
-in an earlier session (the shipped model's scores agreed to about 1e-7 on PyBullet; in
-MuJoCo the turning tiles' FR MAE moved from 21.6 to 21.0 %), and the README's picture
-differed by 1–2 grey levels in a few pixels.  On one machine, forcing OpenBLAS from its
-Haswell to its Sandybridge kernels changed 50 of a walk log's 80 columns.
+bits, and the controller runs closed loop, so those bits grow into a different trajectory.
+Measured:
 
-:func:`pin` therefore chooses the kernels for them: the AVX2 + FMA level (x86-64-v3),
-which every x86-64 CPU of the last decade has, by setting, unless already set,
+* on one AMD EPYC, forcing OpenBLAS from its Haswell to its Sandybridge kernels changed 50
+  of a walk log's 80 columns;
+* the benchmark suite re-collected on that EPYC no longer had the checksums of the same
+  trials collected on another machine in an earlier session, with the same locked library
+  versions (the shipped model's PyBullet scores agreed to about 1e-7; in MuJoCo the turning
+  tiles' FR MAE moved from 21.6 to 21.0 %), and the README's picture differed by 1–2 grey
+  levels in five values.  That machine's CPU was not recorded, so that its kernels were
+  the cause is likely, not shown.
+
+:func:`pin` therefore chooses the kernels at the x86-64-v3 level (AVX2 and FMA, no
+AVX-512), by setting, unless already set,
 
 * ``OPENBLAS_CORETYPE=Haswell`` (numpy's and scipy's OpenBLAS),
-* ``NPY_DISABLE_CPU_FEATURES=X86_V4 AVX512_ICL AVX512_SPR`` (numpy's own SIMD loops),
-* ``ATEN_CPU_CAPABILITY=avx2``, ``ONEDNN_MAX_CPU_ISA=AVX2`` and ``MKL_CBWR=AVX2``
-  (PyTorch's kernels, its oneDNN convolutions and its MKL).
+* ``NPY_DISABLE_CPU_FEATURES=X86_V4 AVX512_ICL AVX512_SPR`` (numpy ≥ 2.4's own SIMD loops),
+* ``ATEN_CPU_CAPABILITY=avx2`` and ``ONEDNN_MAX_CPU_ISA=AVX2`` (PyTorch's kernels and its
+  oneDNN convolutions),
+* ``MKL_CBWR=AVX2`` (PyTorch's MKL; on CPUs other than Intel's, MKL ignores it).
 
-They are read when those libraries load, so :func:`pin` runs when ``ddouble`` is first
-imported and has no effect on a library already imported by then (:func:`fingerprint`
-says so).  On other CPUs (no AVX2 or FMA, or not x86-64) nothing is set.  A variable the
-user set is left as it is.  What remains CPU-dependent is not known to be: oneDNN's and
-MKL's blocking may still follow the cache sizes, which this project cannot pin.
+The libraries read them when they load, so :func:`pin` runs when ``ddouble`` is first
+imported and cannot act on a numpy or torch imported before (:func:`fingerprint` says so).
+It does nothing where it does not apply (a CPU without AVX2 and FMA, a platform whose CPU
+flags it cannot read, not x86-64) or when ``DDOUBLE_NO_PIN=1``.  A variable the user set
+is left as it is.  Still free to differ: oneDNN's and MKL's blocking, which may follow the
+cache sizes, and multi-threaded BLAS (the controller's matrices are small enough to run on
+one thread).
 """
 
 from __future__ import annotations
@@ -31,6 +38,7 @@ from __future__ import annotations
 import os
 import platform
 import sys
+from dataclasses import dataclass, field
 from functools import cache
 
 #: The variables :func:`pin` sets, and their values.
@@ -41,12 +49,21 @@ PINS = {
     "ONEDNN_MAX_CPU_ISA": "AVX2",
     "MKL_CBWR": "AVX2",
 }
-#: The libraries the pins act on, by the module whose import loads them.
-_LOADED_BY = {
-    "numpy": ("OPENBLAS_CORETYPE", "NPY_DISABLE_CPU_FEATURES"),
-    "torch": ("ATEN_CPU_CAPABILITY", "ONEDNN_MAX_CPU_ISA", "MKL_CBWR"),
-}
-_state: dict[str, object] = {}
+#: Set to 1 to leave the kernels to the libraries.
+OPT_OUT = "DDOUBLE_NO_PIN"
+#: The modules whose import reads the pins.
+_READ_BY = ("numpy", "torch")
+
+
+@dataclass(frozen=True)
+class Pinning:
+    """What :func:`pin` did: ``values`` (the variables as they stand, the user's included),
+    ``late`` (modules already imported, on which the pins had no effect) and ``reason``
+    (why nothing was pinned, or "")."""
+
+    values: dict[str, str] = field(default_factory=dict)
+    late: tuple[str, ...] = ()
+    reason: str = ""
 
 
 @cache
@@ -75,43 +92,40 @@ def cpu_model() -> str:
 
 
 def cpu_level() -> str:
-    """The CPU's x86-64 level as the pins see it: ``x86-64-v4`` (AVX-512), ``x86-64-v3``
-    (AVX2 and FMA), or ``other`` (older, or not x86-64)."""
+    """The CPU's level as the pins see it: ``x86-64-v4`` (AVX-512), ``x86-64-v3`` (AVX2 and
+    FMA), ``x86-64 (flags unknown)`` where they cannot be read, or ``other``."""
     if platform.machine().lower() not in ("x86_64", "amd64"):
         return "other"
     flags = _cpu_flags()
+    if not flags:
+        return "x86-64 (flags unknown)"
     if not {"avx2", "fma"} <= flags:
         return "other"
     return "x86-64-v4" if "avx512f" in flags else "x86-64-v3"
 
 
-def applies() -> bool:
-    """Whether the pins apply here: an x86-64 CPU with AVX2 and FMA."""
-    return cpu_level() != "other"
-
-
-def pin() -> None:
+@cache
+def pin() -> Pinning:
     """Set :data:`PINS` in the environment (each only if unset), once, where they apply."""
-    if _state:
-        return
-    late = sorted(m for m in _LOADED_BY if m in sys.modules)
-    chosen: dict[str, str] = {}
-    if applies():
-        for name, value in PINS.items():
-            chosen[name] = os.environ.setdefault(name, value)
-    _state.update(applied=bool(chosen), values=chosen, late=late)
+    late = tuple(m for m in _READ_BY if m in sys.modules)
+    if os.environ.get(OPT_OUT, "") not in ("", "0"):
+        return Pinning(late=late, reason=f"{OPT_OUT} is set")
+    level = cpu_level()
+    if level not in ("x86-64-v3", "x86-64-v4"):
+        return Pinning(late=late, reason=f"CPU {level}: not x86-64 with AVX2 and FMA")
+    values = {name: os.environ.setdefault(name, value) for name, value in PINS.items()}
+    return Pinning(values=values, late=late)
 
 
 def fingerprint() -> str:
-    """One line saying which numerical code paths this process runs: ``pinned x86-64-v3``
-    when every pin took effect with its default value, otherwise what differs (unpinned,
-    a library loaded before ``ddouble``, a variable set to another value).  It depends on
-    the settings only, not on the machine's name, so it can go into reproducible files."""
-    pin()
-    if not _state["applied"]:
-        return "unpinned (not an x86-64 CPU with AVX2 and FMA)"
-    values: dict[str, str] = _state["values"]  # type: ignore[assignment]
-    notes = [f"{k}={v}" for k, v in values.items() if v != PINS[k]]
-    for module in _state["late"]:  # type: ignore[union-attr]
-        notes.append(f"{module} loaded before ddouble (its pins did not apply)")
-    return "pinned x86-64-v3" + (f" ({'; '.join(notes)})" if notes else "")
+    """One line saying which kernels this process runs: ``pinned x86-64-v3`` when every pin
+    took effect with its value; ``partly pinned x86-64-v3 (…)`` naming what did not (a
+    variable set to another value, a library loaded before ``ddouble``); ``unpinned (…)``.
+    It names settings, not the machine, so it can go into files compared byte for byte.
+    It reports what was set, not what the libraries made of it."""
+    done = pin()
+    if not done.values:
+        return f"unpinned ({done.reason})"
+    notes = [f"{k}={v}" for k, v in done.values.items() if v != PINS[k]]
+    notes += [f"{m} loaded before ddouble" for m in done.late]
+    return ("partly pinned x86-64-v3 (" + "; ".join(notes) + ")") if notes else "pinned x86-64-v3"

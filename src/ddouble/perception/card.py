@@ -135,8 +135,7 @@ def model_card(
             "python": platform.python_version(),
             "torch": torch.__version__,
             "numpy": np.__version__,
-            # (the kernels' settings, not the machine: the card goes into the weights file)
-            "numerics": numerics.fingerprint(),
+            "numerics": numerics.fingerprint(),  # the kernels' settings (ddouble.numerics)
         },
         "created_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
     }

@@ -18,6 +18,7 @@ from __future__ import annotations
 import hashlib
 import json
 import multiprocessing as mp
+import os
 import platform
 import tempfile
 import time
@@ -328,7 +329,13 @@ def _execute_ray(
             options |= {"address": "local", "num_cpus": cfg.workers or mp.cpu_count()}
         else:
             package_dir = str(Path(ddouble.__file__).resolve().parent)
-            options |= {"address": cfg.ray_address, "runtime_env": {"py_modules": [package_dir]}}
+            # Remote workers get the driver's kernel pins (ddouble.numerics): they may run
+            # on other CPUs.
+            pins = {k: os.environ[k] for k in numerics.PINS if k in os.environ}
+            options |= {
+                "address": cfg.ray_address,
+                "runtime_env": {"py_modules": [package_dir], "env_vars": pins},
+            }
         try:
             ray.init(**options)
         except (ConnectionError, RuntimeError) as exc:
