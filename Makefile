@@ -78,7 +78,7 @@ DATA_rigid_wide_more := data/randomized data/randomized_b data/paper data/rigid 
 DATA_rigid_wide_more_dyn := $(DATA_rigid_wide_more) data/rigid_rdyn data/rigid_wide_rdyn
 GAP_RECIPES    := base rigid dyn rigid_dyn rigid_wide rigid_wide_cal rigid_wide_force rigid_wide_fc \
                   rigid_wide_more rigid_wide_more_dyn
-SHIPPED_RECIPE ?= rigid_wide_more
+SHIPPED_RECIPE ?= rigid_wide_more_dyn
 TRAIN_RECIPE := --epochs 24 --lr 1e-4 --seed 0 --patience 6 --threads 1 --loss l1 --json
 TRAIN_MIXED  := --data data/randomized data/paper --epochs 12 --lr 1e-4 --seed 0 --patience 3 --threads 1 --json
 TRAIN_SHIPPED := --data $(DATA_$(SHIPPED_RECIPE)) $(TRAIN_RECIPE) $(OPTS_$(SHIPPED_RECIPE))

@@ -52,7 +52,7 @@ def test_reflex_reverses_the_motion_for_its_hold_time_then_hands_back() -> None:
 
 
 def test_sideways_reflex_steps_back_sideways() -> None:
-    mux = CommandMux()  # the default confirmation: 20 ms of estimates at or above 0.2
+    mux = CommandMux(MuxConfig(reflex_confirm_s=0.02))  # 20 ms at or above 0.2 to confirm
     mux.submit("operator", Command(0.0, -0.3), 0.0)
     mux.select(0.0)
     assert not mux.observe_collapsibility(np.array([0.0, 0.3, 0.0, 0.3]), 0.08)
@@ -81,7 +81,7 @@ def test_a_low_body_height_command_is_clamped_to_the_safe_range() -> None:
 
 
 def test_every_commanded_field_is_clamped_whatever_the_source() -> None:
-    mux = CommandMux()
+    mux = CommandMux(MuxConfig(reflex_confirm_s=0.02))
     mux.submit("script", Command(-9.0, 9.0, -9.0, 0.0), 0.0)
     out = mux.select(0.0).command
     cfg = mux.config
@@ -146,7 +146,7 @@ def test_fresh_estimates_keep_the_normal_command() -> None:
 
 
 def test_the_safe_command_is_zero_velocity_at_nominal_height_and_outranks_operator_and_reflex():
-    mux = _watched()
+    mux = _watched(reflex_confirm_s=0.02)
     mux.submit("operator", Command(0.8, 0.2, 0.5, 0.30), 0.69)
     assert not mux.observe_collapsibility(np.array([0.0, 0.9, 0.0, 0.0]), 0.67)
     assert mux.observe_collapsibility(np.array([0.0, 0.9, 0.0, 0.0]), 0.69)

@@ -90,7 +90,7 @@ class MuxConfig:
     min_body_height_m: float = 0.18
     max_body_height_m: float = 0.34
     reflex_threshold: float = 0.2
-    reflex_confirm_s: float = 0.02
+    reflex_confirm_s: float = 0.04  # chosen with the shipped model on the selection sets
     reflex_gain: float = 2.5
     reflex_min_speed_m_s: float = 0.3
     reflex_hold_s: float = 1.2
