@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from ddouble.control.command_mux import MuxConfig
 from ddouble.robot.types import Command
 
 TOOL = Path(__file__).resolve().parents[1] / "tools" / "withstand.py"
@@ -27,13 +28,14 @@ def test_the_oracle_reflex_is_the_multiplexers_fed_the_ground_truth_at_every_tic
     walk = Command(vx_m_s=0.3, vy_m_s=-0.4)
     cmd, c_hat = reflex.step(1.0, walk, [0.0, 0.19, 0.0, 0.0])
     assert cmd == walk and c_hat.tolist() == [0.0, 0.19, 0.0, 0.0] and reflex.fired_s is None
-    # The multiplexer's trigger: Ĉ ≥ 0.2 held for its 20 ms confirmation.
+    # The multiplexer's trigger: Ĉ ≥ 0.2 held for its confirmation (MuxConfig's default).
+    confirm_s = MuxConfig().reflex_confirm_s
     t = 1.002
     while reflex.fired_s is None:
         cmd, _ = reflex.step(t, walk, np.array([0.0, 0.2, 0.0, 0.0]))
         t += 0.002
         assert t < 1.1, "the reflex never fired"
-    assert reflex.fired_s == pytest.approx(1.022)
+    assert reflex.fired_s == pytest.approx(1.002 + confirm_s)
     # It reverses the motion (0.5 m/s along (0.6, -0.8)) at 2.5 times its speed, clamped
     # (vy to the multiplexer's 0.8 m/s).
     assert (cmd.vx_m_s, cmd.vy_m_s) == pytest.approx((-0.75, 0.8))
