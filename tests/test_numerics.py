@@ -29,21 +29,23 @@ def _python(code: str, **env: str) -> str:
     return out.stdout.strip()
 
 
-def test_importing_ddouble_sets_every_pin_before_numpy_loads():
-    shown = _python(
-        "import ddouble, os, sys; from ddouble import numerics;"
-        "print(numerics.fingerprint()); print([os.environ[k] for k in numerics.PINS])"
+def _fingerprint_and(expression: str, **env: str) -> list[str]:
+    """In a fresh process that imports ddouble first: its fingerprint, then ``expression``."""
+    return _python(
+        "import ddouble, os; from ddouble import numerics;"
+        f"print(numerics.fingerprint()); print({expression})",
+        **env,
     ).splitlines()
+
+
+def test_importing_ddouble_sets_every_pin_before_numpy_loads():
+    shown = _fingerprint_and("[os.environ[k] for k in numerics.PINS]")
     assert shown[0] == "pinned x86-64-v3"
     assert shown[1] == str(list(numerics.PINS.values()))
 
 
 def test_a_variable_the_user_set_is_kept_and_named_in_the_fingerprint():
-    shown = _python(
-        "import ddouble, os; from ddouble import numerics;"
-        "print(numerics.fingerprint()); print(os.environ['OPENBLAS_CORETYPE'])",
-        OPENBLAS_CORETYPE="Sandybridge",
-    ).splitlines()
+    shown = _fingerprint_and("os.environ['OPENBLAS_CORETYPE']", OPENBLAS_CORETYPE="Sandybridge")
     assert shown == ["partly pinned x86-64-v3 (OPENBLAS_CORETYPE=Sandybridge)", "Sandybridge"]
 
 
@@ -53,11 +55,7 @@ def test_numpy_loaded_before_ddouble_is_reported_as_partly_pinned():
 
 
 def test_ddouble_no_pin_leaves_the_kernels_to_the_libraries():
-    shown = _python(
-        "import ddouble, os; from ddouble import numerics;"
-        "print(numerics.fingerprint()); print(sorted(set(os.environ) & set(numerics.PINS)))",
-        DDOUBLE_NO_PIN="1",
-    ).splitlines()
+    shown = _fingerprint_and("sorted(set(os.environ) & set(numerics.PINS))", DDOUBLE_NO_PIN="1")
     assert shown == ["unpinned (DDOUBLE_NO_PIN is set)", "[]"]
 
 
