@@ -149,15 +149,57 @@ DEFAULT_WINDOWS: dict[str, dict[str, Any]] = {
 }
 
 
+class MeanEnsemble(nn.Module):
+    """Several trained members of one model (one recipe, trained with several seeds): Ĉ is
+    the mean of the members' Ĉ, each clamped to [0, 1] first.
+
+    Built from trained checkpoints by :func:`ddouble.perception.ensemble.combine`
+    (``ddouble ensemble``), never trained as a whole.  A single member's quirks (a spike on
+    rigid ground one seed learned and another did not) are averaged out; the members' state
+    dicts live under ``members.<i>.``.
+
+    Args:
+        member: the members' registered model name (:data:`MODELS`).
+        members: how many (≥ 2).
+        member_kwargs: the members' own model arguments.
+    """
+
+    def __init__(
+        self,
+        in_channels: int,
+        length: int,
+        n_outputs: int,
+        member: str = "cnn",
+        members: int = 2,
+        **member_kwargs: Any,
+    ) -> None:
+        super().__init__()
+        if member not in MODELS:
+            raise ValueError(f"unknown member model {member!r} (choose from {', '.join(MODELS)})")
+        if not isinstance(members, int) or members < 2:
+            raise ValueError(f"an ensemble needs at least 2 members, got {members!r}")
+        self.members = nn.ModuleList(
+            build_model(member, in_channels, length, n_outputs, **member_kwargs)
+            for _ in range(members)
+        )
+        self.default_layout = MODELS[member].default_layout
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return torch.stack([to_collapsibility(m(x)) for m in self.members]).mean(0)
+
+
+#: Models combined from trained ones (not trainable on their own): name → class.
+COMBINED: dict[str, type[nn.Module]] = {"ensemble": MeanEnsemble}
+
+
 def build_model(name: str, in_channels: int, length: int, n_outputs: int, **kwargs) -> nn.Module:
-    """Instantiate a registered model."""
+    """Instantiate a registered model (:data:`MODELS`, or a :data:`COMBINED` one)."""
+    known = {**MODELS, **COMBINED}
     try:
-        cls = MODELS[name]
+        cls = known[name]
     except KeyError:
-        hint = did_you_mean(name, MODELS)
-        raise ValueError(
-            f"unknown model {name!r}{hint} (choose from {', '.join(MODELS)})"
-        ) from None
+        hint = did_you_mean(name, known)
+        raise ValueError(f"unknown model {name!r}{hint} (choose from {', '.join(known)})") from None
     return cls(in_channels=in_channels, length=length, n_outputs=n_outputs, **kwargs)
 
 

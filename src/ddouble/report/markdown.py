@@ -39,7 +39,7 @@ def write_table1_markdown(summary: dict[str, Any], out: str | Path) -> Path:
 
 def model_card_markdown(card: dict[str, Any]) -> str:
     """The Markdown model card."""
-    m, w, t = card["metrics"], card["window"], card["training"]
+    w, t = card["window"], card["training"]
     norm = card["normalization"]
     lines = [
         f"# Model card — `{card['model']}` ({card['model_class']})",
@@ -110,7 +110,47 @@ def model_card_markdown(card: dict[str, Any]) -> str:
             f"Data checksum (SHA-256 over the manifest checksums above, in this order, one per "
             f"line): `{card['data_checksum']}`.",
         ]
+    lines += _ensemble_lines(card) if "members" in card else _training_lines(card)
     lines += [
+        "",
+        "## Reproduce",
+        "",
+        f"`{card.get('command', '(command not recorded)')}`",
+        "",
+        "Table-1 figures (per trial kind and foot, false alarms, detection latency, inference",
+        "time) come from `ddouble evaluate`.",
+        "",
+        f"Created {card['created_utc']} with torch {card['versions']['torch']}.",
+        "",
+    ]
+    return "\n".join(lines)
+
+
+def _ensemble_lines(card: dict[str, Any]) -> list[str]:
+    """The members of an ensemble card (:mod:`ddouble.perception.ensemble`)."""
+    lines = [
+        "",
+        "## Members",
+        "",
+        f"Ĉ is the mean of {len(card['members'])} members' Ĉ: one recipe trained with several "
+        "seeds (same data, trial split and settings).",
+        "",
+        "| seed | epochs run | weights of epoch | validation MAE % | reproduce |",
+        "|---:|---:|---:|---:|---|",
+    ]
+    for m in card["members"]:
+        mm = m["metrics"]
+        lines.append(
+            f"| {m['seed']} | {mm.get('epochs_run', '')} | {mm.get('weights_from_epoch', '')} "
+            f"| {mm.get('val_window_mae_pct', float('nan')):.3f} | `{m.get('command', '')}` |"
+        )
+    return lines
+
+
+def _training_lines(card: dict[str, Any]) -> list[str]:
+    """The training section of a trained model's card."""
+    m, t = card["metrics"], card["training"]
+    return [
         "",
         "## Training",
         "",
@@ -142,18 +182,7 @@ def model_card_markdown(card: dict[str, Any]) -> str:
             else f"- validation MAE {m.get('val_window_mae_pct', float('nan')):.3f} % "
             "(training never scores the test split; `ddouble evaluate` does)"
         ),
-        "",
-        "## Reproduce",
-        "",
-        f"`{card.get('command', '(command not recorded)')}`",
-        "",
-        "Table-1 figures (per trial kind and foot, false alarms, detection latency, inference",
-        "time) come from `ddouble evaluate`.",
-        "",
-        f"Created {card['created_utc']} with torch {card['versions']['torch']}.",
-        "",
     ]
-    return "\n".join(lines)
 
 
 def table1_markdown(summary: dict[str, Any]) -> str:
