@@ -4,6 +4,7 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 export OPENBLAS_NUM_THREADS=1 OMP_NUM_THREADS=1
 .venv/bin/ddouble bench controller --out runs/bench/controller
+.venv/bin/ddouble bench controller --load 1 --out runs/bench/controller_shared
 .venv/bin/ddouble bench qp --out runs/bench/qp
 .venv/bin/ddouble bench perception --out runs/bench/perception
 .venv/bin/ddouble bench sync --out runs/bench/sync

@@ -27,3 +27,37 @@ def test_summary_reports_figures_against_targets() -> None:
     assert s["meets_step_median"] == (s["controller_step_median_ms"] <= 0.25)
     assert s["meets_step_p99"] == (s["controller_step_p99_ms"] <= 0.6)
     assert s["meets_real_time_factor"] == (s["real_time_factor"] >= 5.0)
+
+
+def test_a_competing_load_reports_the_loaded_and_unloaded_runs_and_cleans_up() -> None:
+    import os
+
+    before = os.sched_getaffinity(0)
+    cpu = max(before)
+    s = run_controller_bench(ControllerBenchConfig(duration_s=1.2, competing_load=1))
+    assert (s["cpu"], s["competing_load"]) == (cpu, 1)
+    assert not s["fell"] and s["steps_measured"] == 100
+    for key in ("controller_step_median_ms", "controller_step_p99_ms", "real_time_factor"):
+        assert s[f"unloaded_{key}"] > 0.0
+        assert s[f"ratio_{key}_vs_unloaded"] == s[key] / s[f"unloaded_{key}"]
+    assert 0.0 <= s["steps_over_period_pct"] <= 100.0
+    # The run's own affinity is given back, and no busy process outlives it.
+    assert os.sched_getaffinity(0) == before
+    import subprocess
+
+    ps = subprocess.run(["ps", "-eo", "args"], capture_output=True, text=True).stdout
+    assert f"os.sched_setaffinity(0, {{{cpu}}})" not in ps
+
+
+def test_a_cpu_the_process_may_not_use_is_named() -> None:
+    import os
+
+    import pytest
+
+    from ddouble.io.config import ConfigError
+
+    bad = max(os.sched_getaffinity(0)) + 64
+    with pytest.raises(ConfigError, match=r"ControllerBenchConfig\.cpu must be one of the CPUs"):
+        ControllerBenchConfig(cpu=bad)
+    with pytest.raises(ConfigError, match="competing_load"):
+        ControllerBenchConfig(competing_load=-1)

@@ -3,11 +3,21 @@
 One run of the A1 trotting in PyBullet (one process, one core).  Reference figures: the
 paper's real-robot loop took 2.5 ms and the double's 2.0 ms (2.3 ms with the synchronizer);
 the public Python MPC anchors take ~10 ms per MPC solve.
+
+The robot's own computer is slower than a workstation and shares its core with other
+work.  ``competing_load`` stands in for it: the run is pinned to one CPU with that many
+busy processes pinned beside it (the scheduler gives the controller 1/(n+1) of the core,
+in slices of milliseconds), after an unloaded run on the same CPU; the figures of both and
+their ratios are reported.  A shared core is not a slower core: the median step barely
+moves, while steps that straddle a slice given to the load wait for it (the p99 and the
+share of steps over the control period).
 """
 
 from __future__ import annotations
 
 import os
+import subprocess
+import sys
 import time
 from dataclasses import dataclass
 from typing import Any
@@ -15,7 +25,7 @@ from typing import Any
 import numpy as np
 
 from ddouble.control.controller import Controller, ControllerConfig
-from ddouble.io.config import positive
+from ddouble.io.config import check, positive
 from ddouble.robot.types import Command
 from ddouble.sim.pybullet_world import PyBulletA1, SimConfig
 
@@ -39,17 +49,27 @@ class ControllerBenchConfig:
             excluded from the statistics).
         vx_m_s: trotting speed.
         physics_rate_hz, control_rate_hz: rates.
+        cpu: pin the run to this CPU (None: wherever the OS puts it; with a competing load,
+            the last CPU this process may use).
+        competing_load: busy processes pinned to the run's CPU beside it (0: none).
     """
 
     duration_s: float = 8.0
     vx_m_s: float = 1.0
     physics_rate_hz: float = 1000.0
     control_rate_hz: float = 500.0
+    cpu: int | None = None
+    competing_load: int = 0
 
     def __post_init__(self) -> None:
         positive(self, "duration_s")
         positive(self, "physics_rate_hz")
         positive(self, "control_rate_hz")
+        allowed = sorted(os.sched_getaffinity(0))
+        ok = self.cpu is None or self.cpu in allowed
+        check(ok, self, "cpu", f"one of the CPUs this process may use {allowed}", self.cpu)
+        ok = type(self.competing_load) is int and 0 <= self.competing_load <= 8
+        check(ok, self, "competing_load", "an integer from 0 to 8", self.competing_load)
 
 
 def _stats(x: np.ndarray) -> dict[str, float]:
@@ -58,7 +78,67 @@ def _stats(x: np.ndarray) -> dict[str, float]:
 
 
 def run_controller_bench(cfg: ControllerBenchConfig) -> dict[str, Any]:
-    """Measure and return the figures (times in ms, ratios against targets/references)."""
+    """Measure and return the figures (times in ms, ratios against targets/references).
+
+    With a competing load: the loaded run's figures, the unloaded run's as ``unloaded_*``
+    and ``ratio_*_vs_unloaded`` (loaded / unloaded)."""
+    if cfg.competing_load == 0:
+        if cfg.cpu is None:
+            return _measure(cfg)
+        with _pinned(cfg.cpu):
+            return {**_measure(cfg), "cpu": cfg.cpu, "competing_load": 0}
+    cpu = cfg.cpu if cfg.cpu is not None else max(os.sched_getaffinity(0))
+    with _pinned(cpu):
+        alone = _measure(cfg)
+        with _busy(cpu, cfg.competing_load):
+            loaded = _measure(cfg)
+    out: dict[str, Any] = {**loaded, "cpu": cpu, "competing_load": cfg.competing_load}
+    for key in (*_RATIO_KEYS, "steps_over_period_pct", "physics_step_median_ms"):
+        out[f"unloaded_{key}"] = alone[key]
+    for key in _RATIO_KEYS:
+        out[f"ratio_{key}_vs_unloaded"] = loaded[key] / alone[key]
+    return out
+
+
+#: Figures given as loaded / unloaded ratios (all positive in a finished run).
+_RATIO_KEYS = ("controller_step_median_ms", "controller_step_p99_ms", "real_time_factor")
+
+
+class _pinned:
+    """Context: this process runs on ``cpu`` only (its affinity restored on exit)."""
+
+    def __init__(self, cpu: int) -> None:
+        self.cpu = cpu
+
+    def __enter__(self) -> None:
+        self._before = os.sched_getaffinity(0)
+        os.sched_setaffinity(0, {self.cpu})
+
+    def __exit__(self, *exc: object) -> None:
+        os.sched_setaffinity(0, self._before)
+
+
+class _busy:
+    """Context: ``n`` processes spinning on ``cpu`` (killed on exit, whatever happens)."""
+
+    def __init__(self, cpu: int, n: int) -> None:
+        self.cpu, self.n = cpu, n
+        self._procs: list[subprocess.Popen] = []
+
+    def __enter__(self) -> None:
+        code = f"import os\nos.sched_setaffinity(0, {{{self.cpu}}})\nwhile True:\n    pass\n"
+        for _ in range(self.n):
+            self._procs.append(subprocess.Popen([sys.executable, "-c", code]))
+        time.sleep(0.2)  # let them start spinning before the run
+
+    def __exit__(self, *exc: object) -> None:
+        for proc in self._procs:
+            proc.kill()
+        for proc in self._procs:
+            proc.wait()
+
+
+def _measure(cfg: ControllerBenchConfig) -> dict[str, Any]:
     sim = PyBulletA1(
         SimConfig(physics_rate_hz=cfg.physics_rate_hz, control_rate_hz=cfg.control_rate_hz)
     )
@@ -105,6 +185,7 @@ def run_controller_bench(cfg: ControllerBenchConfig) -> dict[str, Any]:
         "physics_step_median_ms": _stats(phys)["median_ms"],
         "loop_median_ms": _stats(loop)["median_ms"],
         "real_time_factor": rtf,
+        "steps_over_period_pct": float(100.0 * np.mean(ctrl > period)),
         "steps_measured": int(loop.size),
         "fell": fell,
         "control_rate_hz": cfg.control_rate_hz,

@@ -30,6 +30,20 @@ def add_parser(sub) -> argparse.ArgumentParser:
         metavar="S",
         help="simulated seconds for `controller` and each run of `faults` (default 8)",
     )
+    bench.add_argument(
+        "--cpu",
+        type=int,
+        metavar="K",
+        help="`controller`: pin the run to CPU K (default: unpinned; with --load, the last CPU)",
+    )
+    bench.add_argument(
+        "--load",
+        type=int,
+        default=0,
+        metavar="N",
+        help="`controller`: N busy processes share the run's CPU (a stand-in for the robot's "
+        "own computer); an unloaded run on that CPU comes first, for the ratios (default 0)",
+    )
     bench.add_argument("--out", type=out_dir, metavar="DIR", help="write summary.json")
     add_real_loop_arg(bench)
     bench.add_argument("--json", action="store_true", help="print the summary as JSON")
@@ -87,9 +101,21 @@ def run(args: argparse.Namespace) -> int:
         return 0 if ok else 1
     if args.what == "controller":
         from ddouble.bench.controller_bench import ControllerBenchConfig, run_controller_bench
+        from ddouble.io.config import ConfigError
 
-        summary = run_controller_bench(ControllerBenchConfig(duration_s=args.duration))
+        try:
+            cfg = ControllerBenchConfig(
+                duration_s=args.duration, cpu=args.cpu, competing_load=args.load
+            )
+        except ConfigError as exc:
+            raise CliError(exc) from None
+        summary = run_controller_bench(cfg)
         title = "ddouble bench controller (one run, one core)"
+        if args.load:
+            title = (
+                f"ddouble bench controller (CPU {summary['cpu']} shared with {args.load} busy "
+                "process(es); unloaded_*: the same CPU alone)"
+            )
     elif args.what == "sync":
         from ddouble.bench.sync_bench import run_sync_bench
 
