@@ -113,3 +113,27 @@ def test_the_ensemble_command_writes_a_card_and_refuses_a_bad_member_in_one_line
     )
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "not found" in err[0]
+
+
+def test_the_online_estimator_streams_an_ensemble_of_paper_cnns_as_its_batch_path(
+    members, data_dir, tmp_path
+) -> None:
+    from ddouble.perception.online import OnlineEstimator
+    from ddouble.perception.streaming import StreamingMean
+
+    ens = load_model(combine(members, tmp_path / "ens.safetensors"))
+    streaming, batch = OnlineEstimator(ens), OnlineEstimator(ens, streaming=False)
+    assert isinstance(streaming.streaming, StreamingMean) and batch.streaming is None
+    trial = load_trials(load_dataset(data_dir))[0]
+    got, want = [], []
+    for i in range(len(trial)):
+        args = (trial.disc[i], trial.contact[i], trial.real_force[i])
+        a, b = streaming.push(*args), batch.push(*args)
+        assert (a is None) == (b is None)
+        if a is not None:
+            got.append(a)
+            want.append(b)
+    assert len(got) > 20
+    np.testing.assert_allclose(np.array(got), np.array(want), rtol=0, atol=1e-5)
+    # Not all clamped: the members' mean lies inside (0, 1) somewhere.
+    assert ((np.array(got) > 0) & (np.array(got) < 1)).any()

@@ -32,7 +32,7 @@ from ddouble.perception.estimator import Estimator
 from ddouble.perception.evaluate import estimate_times_s
 from ddouble.perception.models import DEFAULT_WINDOWS, MODELS, build_model
 from ddouble.perception.online import OnlineEstimator
-from ddouble.perception.streaming import StreamingPaperCNN, streaming_applicable
+from ddouble.perception.streaming import streaming_applicable, streaming_evaluator
 from ddouble.perception.train import deterministic
 from ddouble.perception.windows import Normalizer, WindowSpec
 
@@ -93,13 +93,14 @@ def _stats_ms(ts: np.ndarray) -> dict[str, float]:
 
 
 def streaming_latency_ms(est: Estimator, repeats: int = 3000, seed: int = 0) -> dict[str, float]:
-    """Median and p99 wall time (ms) of one :meth:`StreamingPaperCNN.push` (window full).
+    """Median and p99 wall time (ms) of one streaming push (:func:`streaming_evaluator`:
+    a paper CNN's or a mean ensemble's), window full.
 
     Each push gets a fresh random (4, C) raw sample; the stream is primed with a full
     window first, so every timed push returns an estimate.
     """
     rng = np.random.default_rng(seed)
-    stream = StreamingPaperCNN(est)
+    stream = streaming_evaluator(est)
     n_warm = max(50, repeats // 10, est.spec.length)
     samples = rng.standard_normal((n_warm + repeats, 4, est.spec.n_channels)).astype(np.float32)
     with _one_thread():

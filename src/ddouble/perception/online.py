@@ -28,9 +28,10 @@ import numpy as np
 
 from ddouble.double.discrepancy import STATE_NAMES, discrepancy
 from ddouble.perception.streaming import (
+    StreamingMean,
     StreamingPaperCNN,
     foot_sample_features,
-    streaming_applicable,
+    streaming_evaluator,
 )
 from ddouble.perception.windows import Trial, features, foot_feature_index
 from ddouble.robot import a1_constants as a1
@@ -91,8 +92,8 @@ class OnlineEstimator:
         #: Samples needed before the first estimate (the offline first window end + 1).
         self.min_samples = max(spec.first_index + 1, 1)
         #: The incremental evaluator, or None (batch path).
-        self.streaming: StreamingPaperCNN | None = (
-            StreamingPaperCNN(estimator) if streaming and streaming_applicable(estimator) else None
+        self.streaming: StreamingPaperCNN | StreamingMean | None = (
+            streaming_evaluator(estimator) if streaming else None
         )
         self._feat_index = foot_feature_index(spec.extras)
         self._with_contact = "contact" in spec.extras

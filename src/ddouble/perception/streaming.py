@@ -30,18 +30,44 @@ small BLAS calls.
 
 from __future__ import annotations
 
+from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
 
 from ddouble.double.discrepancy import FOOT_CHANNELS
-from ddouble.perception.models import PaperCNN
+from ddouble.perception.models import MeanEnsemble, PaperCNN
 from ddouble.robot import a1_constants as a1
 
 _F32 = np.float32
 
 
 def streaming_applicable(estimator: Any) -> bool:
+    """Whether :func:`streaming_evaluator` has an incremental path for ``estimator``: a
+    paper CNN as :func:`cnn_streaming_applicable` says, or a mean ensemble
+    (:class:`~ddouble.perception.models.MeanEnsemble`) of such CNNs."""
+    model = getattr(estimator, "model", None)
+    if isinstance(model, MeanEnsemble):
+        return all(cnn_streaming_applicable(_member_view(estimator, m)) for m in model.members)
+    return cnn_streaming_applicable(estimator)
+
+
+def streaming_evaluator(estimator: Any) -> StreamingPaperCNN | StreamingMean | None:
+    """The incremental evaluator of ``estimator`` (None when it has none)."""
+    if not streaming_applicable(estimator):
+        return None
+    if isinstance(estimator.model, MeanEnsemble):
+        return StreamingMean(estimator)
+    return StreamingPaperCNN(estimator)
+
+
+def _member_view(estimator: Any, member: Any) -> Any:
+    """An estimator-like view of one ensemble member (its model, the ensemble's window
+    spec and normaliser, which every member shares)."""
+    return SimpleNamespace(model=member, spec=estimator.spec, normalizer=estimator.normalizer)
+
+
+def cnn_streaming_applicable(estimator: Any) -> bool:
     """Whether :class:`StreamingPaperCNN` can stand in for ``estimator`` online.
 
     It can for a :class:`PaperCNN` (1 output, conv1 k=5, MaxPool(2), conv2 k=3, as built by
@@ -121,7 +147,7 @@ class StreamingPaperCNN:
     """
 
     def __init__(self, estimator: Any) -> None:
-        if not streaming_applicable(estimator):
+        if not cnn_streaming_applicable(estimator):
             raise ValueError("streaming needs a PaperCNN on the foot layout, first window full")
         model: PaperCNN = estimator.model
         spec = estimator.spec
@@ -236,3 +262,41 @@ class StreamingPaperCNN:
         y = self._g[rows, :, self._cols].sum(axis=0)  # (4,)
         y += self._bias
         return np.clip(y, 0.0, 1.0, out=y)
+
+
+class StreamingMean:
+    """A mean ensemble of paper CNNs evaluated incrementally: one :class:`StreamingPaperCNN`
+    per member, Ĉ the mean of their clamped Ĉ (as
+    :class:`~ddouble.perception.models.MeanEnsemble` computes it, to float32 rounding).
+
+    Args:
+        estimator: an estimator of a :class:`~ddouble.perception.models.MeanEnsemble` for
+            which :func:`streaming_applicable` holds.
+    """
+
+    def __init__(self, estimator: Any) -> None:
+        if not isinstance(getattr(estimator, "model", None), MeanEnsemble) or not (
+            streaming_applicable(estimator)
+        ):
+            raise ValueError("StreamingMean needs a mean ensemble of streamable paper CNNs")
+        self.members = [
+            StreamingPaperCNN(_member_view(estimator, m)) for m in estimator.model.members
+        ]
+        self.length = self.members[0].length
+
+    @property
+    def samples(self) -> int:
+        """Samples pushed since the last :meth:`reset`."""
+        return self.members[0].samples
+
+    def reset(self) -> None:
+        """Forget every sample."""
+        for m in self.members:
+            m.reset()
+
+    def push(self, feats: np.ndarray) -> np.ndarray | None:
+        """As :meth:`StreamingPaperCNN.push`: the members' mean Ĉ (4,), or None while filling."""
+        outs = [m.push(feats) for m in self.members]
+        if outs[0] is None:
+            return None
+        return np.mean(outs, axis=0, dtype=_F32)
