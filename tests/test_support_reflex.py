@@ -88,6 +88,61 @@ def test_a_late_foot_is_reported_late_whatever_the_collapsibility_under_it():
     assert [(r.leg, r.kind) for r in reports] == [(1, "late")] and mon.handed == []
 
 
+def _unload(mon, t_s, force_fr_n, plan_n=60.0):
+    """One tick of four felt stance feet, the front-right one (leg 1) at ``force_fr_n``."""
+    force = np.array([60.0, force_fr_n, 60.0, 60.0])
+    return mon.update(
+        t_s, DOWN, DOWN, DOWN, None, force_n=force, planned_force_n=np.full(4, plan_n)
+    )
+
+
+def test_a_felt_foot_whose_load_stays_far_below_the_plan_is_counted_unloaded_once_per_stance():
+    mon = _monitor(unloaded_fraction=0.2, unloaded_after_s=0.06, unloaded_for_s=0.02)
+    mon.update(-DT, _planned(1, 0, 1, 1), _planned(1, 0, 1, 1), DOWN, None)
+    seen = None
+    for k in range(100):
+        t = k * DT
+        # Loaded at first, then its load goes (5 N of 60 N planned) from 40 ms on.
+        reports = _unload(mon, t, 60.0 if t < 0.04 else 5.0)
+        assert reports == []  # counted, not reported: act_on_unloaded is off by default
+        if mon.unloaded and seen is None:
+            seen = t
+    # Past the load-up (60 ms after touchdown), and then 20 ms without a break.
+    assert seen == pytest.approx(0.08, abs=DT / 2)
+    assert mon.unloaded_stances == 1
+    # A load back above the fraction breaks it; a new stance counts again.
+    assert _unload(mon, 0.2, 20.0) == [] and mon.unloaded == []
+    mon.update(0.21, _planned(1, 0, 1, 1), _planned(1, 0, 1, 1), DOWN, None)
+    for k in range(60):
+        _unload(mon, 0.22 + k * DT, 5.0)
+    assert mon.unloaded == [1] and mon.unloaded_stances == 2
+
+
+def test_a_foot_loaded_as_planned_or_with_little_planned_on_it_is_never_unloaded():
+    mon = _monitor(unloaded_fraction=0.2, unloaded_min_plan_n=40.0)
+    for k in range(100):
+        _unload(mon, k * DT, 13.0)  # above 0.2 × 60 N
+    assert mon.unloaded_stances == 0
+    mon = _monitor(unloaded_fraction=0.2, unloaded_min_plan_n=40.0)
+    for k in range(100):
+        _unload(mon, k * DT, 1.0, plan_n=30.0)  # the plan puts little on it
+    assert mon.unloaded_stances == 0
+    # Without force readings there is no such evidence at all.
+    mon = _monitor()
+    for k in range(100):
+        mon.update(k * DT, DOWN, DOWN, DOWN, None)
+    assert mon.unloaded_stances == 0
+
+
+def test_with_act_on_unloaded_an_unloaded_foot_is_reported_with_its_load():
+    mon = _monitor(act_on_unloaded=True, unloaded_after_s=0.0, unloaded_for_s=0.01)
+    reports = []
+    for k in range(20):
+        reports = _unload(mon, k * DT, 4.0) or reports
+    assert [(r.leg, r.kind) for r in reports] == [(1, "unloaded")]
+    assert "load 4 N of 60 N planned" in reports[0].why
+
+
 def test_support_config_names_the_bad_field():
     with pytest.raises(ValueError, match="brace_after_s"):
         SupportConfig(brace_after_s=0.0)
@@ -97,6 +152,10 @@ def test_support_config_names_the_bad_field():
         SupportConfig(lost_collapsibility=1.5)
     with pytest.raises(ValueError, match="hold_mpc_weights"):
         SupportConfig(hold_mpc_weights=(1.0, 2.0))
+    with pytest.raises(ValueError, match="unloaded_fraction"):
+        SupportConfig(unloaded_fraction=1.5)
+    with pytest.raises(ValueError, match="act_on_unloaded"):
+        SupportConfig(act_on_unloaded=1)
 
 
 def test_with_hold_liftoff_s_the_feet_due_up_stay_down_while_a_foot_due_down_feels_nothing():
@@ -339,6 +398,7 @@ def test_the_reflex_never_engages_on_flat_ground_at_speed_and_is_off_by_default(
     on = ControllerConfig(support=SupportConfig(enabled=True))
     ctl, ticks = _walk(flat, on, 3.0)
     assert ctl.support_reflex.braces == 0 and {p for _, p, _, _ in ticks} == {"idle"}
+    assert ctl.support_figures()["support_unloaded"] == 0
     assert ControllerConfig().support.enabled is False
     off, ticks = _walk(_pit_scenario(0.3), ControllerConfig(), 2.9)
     assert off.support_reflex.braces == 0 and {p for _, p, _, _ in ticks} == {"idle"}
@@ -358,6 +418,8 @@ def test_a_felt_foot_on_ground_that_gives_way_stays_in_stance_and_the_layer_stay
     assert {p for _, p, _, _ in ticks} == {"idle"}
     figures = ctl.support_figures()
     assert figures["support_braces"] == 0 and figures["support_losses"] == 0
+    # Rigid ground bears every foot as planned: no stance lost its load.
+    assert figures["support_unloaded"] == 0
     # One handoff per planned stance of leg 1 (standing counts as one).
     stances = 1 + sum(
         1 for (_, _, a, _), (_, _, b, _) in itertools.pairwise(ticks) if b[1] and not a[1]

@@ -252,6 +252,7 @@ def run_one(engine: str, depth_m: float, speed_m_s: float, reflex: bool) -> dict
         "fall_time_s": fell_s,
         "braces": ctl.support_reflex.braces,
         "losses": ctl.support_reflex.losses,
+        "unloaded": ctl.support_monitor.unloaded_stances,
         "first_reflex_s": first[0] if first else None,
         "final_x_m": x,
         "ended_before_pit": fell_s is None and x < PIT_CENTER_X_M - PIT_LENGTH_M / 2,
@@ -285,6 +286,7 @@ def rigid_one(spec, reflex: bool) -> dict:
         "fell": fell_s is not None,
         "braces": ctl.support_reflex.braces,
         "losses": ctl.support_reflex.losses,
+        "unloaded": ctl.support_monitor.unloaded_stances,
         "max_touchdown_wait_ms": max(waits) * 1e3 if waits else None,
     }
 
@@ -299,7 +301,7 @@ def rigid_main(out: Path, n: int) -> int:
             r = rows[-1]
             print(
                 f"{r['trial']} reflex {'on' if reflex else 'off'}: fell {r['fell']}, "
-                f"braced {r['braces']}, lost {r['losses']}, "
+                f"braced {r['braces']}, lost {r['losses']}, unloaded {r['unloaded']}, "
                 f"longest wait {r['max_touchdown_wait_ms']:.0f} ms",
                 file=sys.stderr,
                 flush=True,
@@ -311,6 +313,7 @@ def rigid_main(out: Path, n: int) -> int:
         summary[f"rigid_{key}_falls"] = sum(r["fell"] for r in sel)
         summary[f"rigid_{key}_braced_trials"] = sum(r["braces"] > 0 for r in sel)
         summary[f"rigid_{key}_lost_trials"] = sum(r["losses"] > 0 for r in sel)
+        summary[f"rigid_{key}_unloaded_trials"] = sum(r["unloaded"] > 0 for r in sel)
         summary[f"rigid_{key}_max_touchdown_wait_ms"] = max(
             r["max_touchdown_wait_ms"] or 0.0 for r in sel
         )

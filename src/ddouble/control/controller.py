@@ -182,6 +182,8 @@ class ControllerTelemetry:
         support_losses: feet so far found without support (the reflex caught the robot).
         support_handoffs: stances so far in which a felt foot's Ĉ reached
             ``lost_collapsibility`` (left to the velocity reflex, not caught).
+        support_unloaded: stances so far in which a felt foot lost its load (its force far
+            below the MPC's plan; caught only with ``act_on_unloaded``).
     """
 
     estimate: BaseEstimate
@@ -201,6 +203,7 @@ class ControllerTelemetry:
     support_braces: int = 0
     support_losses: int = 0
     support_handoffs: int = 0
+    support_unloaded: int = 0
 
 
 class Controller:
@@ -287,11 +290,13 @@ class Controller:
     def support_figures(self) -> dict[str, int]:
         """The support-loss layer's run figures (:data:`~ddouble.control.support.SUPPORT_FIGURES`):
         braces for a late foot, feet caught as lost, stances handed to the velocity reflex
-        (a felt foot whose ground gave way under it)."""
+        (a felt foot whose ground gave way under it), stances in which a felt foot lost its
+        load (its force far below the MPC's plan)."""
         return {
             "support_braces": self.support_reflex.braces,
             "support_losses": self.support_reflex.losses,
             "support_handoffs": self.support_monitor.handoffs,
+            "support_unloaded": self.support_monitor.unloaded_stances,
         }
 
     # -- helpers -------------------------------------------------------------------------
@@ -397,8 +402,17 @@ class Controller:
         if cfg.support.enabled:
             if reflex.phase != "idle":
                 reflex.update_landings(t_s, state.foot_contact)
+            # The MPC's plan in force now (world z: the normal on the controller's flat
+            # ground), against the feet's measured normal forces.
             reports = self.support_monitor.update(
-                t_s, phase.stance, state.foot_contact, stance, collapsibility, set(reflex.moves)
+                t_s,
+                phase.stance,
+                state.foot_contact,
+                stance,
+                collapsibility,
+                set(reflex.moves),
+                force_n=state.foot_force_n,
+                planned_force_n=self._forces[:, 2],
             )
             held = self.support_monitor.held
             if reflex.active or reports or held:
@@ -673,6 +687,7 @@ class Controller:
             support_braces=reflex.braces,
             support_losses=reflex.losses,
             support_handoffs=self.support_monitor.handoffs,
+            support_unloaded=self.support_monitor.unloaded_stances,
         )
         self._ticks += 1
         return joint_cmd

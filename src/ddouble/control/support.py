@@ -12,6 +12,14 @@ simulator):
 
 * *late* — a foot planned in stance that has felt nothing ``brace_after_s`` after its
   planned touchdown (a step down, or a hole);
+* *unloaded* — a felt stance foot, ``unloaded_after_s`` past its planned touchdown, whose
+  measured normal force has stayed below ``unloaded_fraction`` of the force the MPC plans
+  on it (the plan at least ``unloaded_min_plan_n``) for ``unloaded_for_s``: the ground
+  under it gave way after it was felt (a foot on a pit's lip sliding in, grass that bore it
+  for an instant).  It is always counted (:attr:`SupportMonitor.unloaded_stances`,
+  ``support_unloaded``); with ``act_on_unloaded`` it is reported like a late foot (the
+  robot braces and the foot searches downwards), off by default until it is measured to
+  help (``docs/withstand.md``);
 * *soft but bearing* — a felt stance foot whose estimated collapsibility Ĉ (an optional
   input from the estimator) reaches ``lost_collapsibility`` (a collapsible tile, mud) is
   not this layer's: it stays in stance, and this layer only records it
@@ -64,8 +72,9 @@ from ddouble.io.config import (
 from ddouble.robot.types import Command
 
 #: Run figures of the support-loss layer (see :meth:`Controller.support_figures`): braces
-#: for a late foot, feet caught as lost, and stances handed to the velocity reflex.
-SUPPORT_FIGURES = ("support_braces", "support_losses", "support_handoffs")
+#: for a late foot, feet caught as lost, stances handed to the velocity reflex, and stances
+#: in which a felt foot lost its load.
+SUPPORT_FIGURES = ("support_braces", "support_losses", "support_handoffs", "support_unloaded")
 #: Phases of the reflex, in order (``idle`` when it is not engaged).
 PHASES = ("idle", "brace", "catch", "settle", "back_out", "hold")
 #: A returned or retreated foot not felt at the end of its move keeps descending at this
@@ -111,6 +120,14 @@ class SupportConfig:
         crouch_m: experimental, 0 (off) by default, at most 0.15.  The body is lowered by
             this much, in one step (not ramped), while the reflex holds it (brace, catch,
             settle), m.
+        unloaded_fraction: a felt stance foot whose measured normal force stays below this
+            fraction of the MPC's planned normal force counts as unloaded (0: never).
+        unloaded_min_plan_n: only while the plan puts at least this much on it, N.
+        unloaded_after_s: only this long after its planned touchdown (the foot takes
+            its load over the first tens of ms of a stance), s.
+        unloaded_for_s: for this long without a break, s.
+        act_on_unloaded: report an unloaded foot to the reflex like a late one (False:
+            count it only).
         settle_s: standing time on four feet before backing out, s.
         back_out_speed_m_s: speed of the back-out walk.
         back_out_s: duration of the back-out walk, s.
@@ -134,6 +151,11 @@ class SupportConfig:
     edge_margin_m: float = 0.04
     midline_fraction: float = 0.0
     crouch_m: float = 0.0
+    unloaded_fraction: float = 0.2
+    unloaded_min_plan_n: float = 40.0
+    unloaded_after_s: float = 0.06
+    unloaded_for_s: float = 0.02
+    act_on_unloaded: bool = False
     settle_s: float = 0.3
     back_out_speed_m_s: float = 0.3
     back_out_s: float = 1.0
@@ -155,6 +177,8 @@ class SupportConfig:
 
     def __post_init__(self) -> None:
         check(isinstance(self.enabled, bool), self, "enabled", "a bool", self.enabled)
+        ok = isinstance(self.act_on_unloaded, bool)
+        check(ok, self, "act_on_unloaded", "a bool", self.act_on_unloaded)
         for name in (
             "brace_after_s",
             "search_speed_m_s",
@@ -173,9 +197,13 @@ class SupportConfig:
             "back_out_speed_m_s",
             "back_out_s",
             "release_speed_m_s",
+            "unloaded_min_plan_n",
+            "unloaded_after_s",
+            "unloaded_for_s",
         ):
             non_negative(self, name)
         within(self, "lost_collapsibility", 0.0, 1.0)
+        within(self, "unloaded_fraction", 0.0, 1.0)
         within(self, "midline_fraction", 0.0, 1.0)
         # A crouch deeper than 0.15 m would drive the A1's 0.28 m body towards the ground; a
         # lift-off held for more than 0.3 s (a trot's half cycle) stops the gait itself.
@@ -189,7 +217,8 @@ class SupportConfig:
 
 @dataclass(frozen=True)
 class SupportReport:
-    """One foot's support evidence: ``kind`` is ``late`` (planned down, nothing felt)."""
+    """One foot's support evidence: ``kind`` is ``late`` (planned down, nothing felt) or
+    ``unloaded`` (felt, then its load went; see :class:`SupportConfig`)."""
 
     leg: int
     kind: str
@@ -217,6 +246,12 @@ class SupportMonitor:
         #: Stances in which a foot was handed to the velocity reflex, so far.
         self.handoffs = 0
         self._handed_this_stance = [False] * self._n
+        #: Felt stance feet that lost their load this tick (see :class:`SupportConfig`).
+        self.unloaded: list[int] = []
+        #: Stances in which a felt foot lost its load, so far.
+        self.unloaded_stances = 0
+        self._unloaded_since_s = [math.inf] * self._n
+        self._unloaded_this_stance = [False] * self._n
 
     def update(
         self,
@@ -226,6 +261,8 @@ class SupportMonitor:
         stance: np.ndarray,
         collapsibility: np.ndarray | None,
         ignore: frozenset[int] | set[int] = frozenset(),
+        force_n: np.ndarray | None = None,
+        planned_force_n: np.ndarray | None = None,
     ) -> list[SupportReport]:
         """The feet whose support is in doubt at ``t_s``, with the evidence.
 
@@ -236,8 +273,12 @@ class SupportMonitor:
             stance: (n_legs,) feet the contact logic treats as supporting.
             collapsibility: (n_legs,) Ĉ per foot, or None when no estimate is available.
             ignore: legs not to judge (the ones the reflex is already moving).
+            force_n: (n_legs,) measured normal force per foot, N, or None (no unloaded
+                evidence).
+            planned_force_n: (n_legs,) normal force the MPC plans on each foot now, N.
 
-        Felt stance feet on ground that gives way are in :attr:`handed`, not reported.
+        Felt stance feet on ground that gives way are in :attr:`handed`, not reported;
+        unloaded feet are in :attr:`unloaded`, and reported only with ``act_on_unloaded``.
         """
         cfg = self.config
         felt, prev, touchdown = self._felt, self._prev_planned, self._touchdown_s
@@ -246,22 +287,43 @@ class SupportMonitor:
         touch = np.asarray(sensed).tolist()
         supporting = np.asarray(stance).tolist()
         self.handed = []
+        self.unloaded = []
+        weak = self._weak(force_n, planned_force_n)
         for i in range(self._n):
             down = planned_l[i]
             if down and not prev[i]:
                 felt[i], touchdown[i] = False, t_s  # a new planned stance: nothing felt yet
                 self._handed_this_stance[i] = False
+                self._unloaded_this_stance[i] = False
             elif prev[i] and not down:
                 self._liftoff_s[i] = t_s
             if touch[i]:
                 felt[i] = True
             prev[i] = down
             if i in ignore:
+                self._unloaded_since_s[i] = math.inf
                 continue
             waited = t_s - touchdown[i]
+            # Unloaded: felt, planned down and loaded by the plan, past the load-up, and
+            # its measured force far below the plan without a break.
+            if down and felt[i] and waited >= cfg.unloaded_after_s and weak[i]:
+                self._unloaded_since_s[i] = min(self._unloaded_since_s[i], t_s)
+            else:
+                self._unloaded_since_s[i] = math.inf
             if down and not felt[i] and waited >= cfg.brace_after_s:
                 why = f"nothing felt {waited * 1e3:.0f} ms after touchdown"
                 out.append(SupportReport(i, "late", why))
+            elif t_s - self._unloaded_since_s[i] >= cfg.unloaded_for_s:
+                self.unloaded.append(i)
+                if not self._unloaded_this_stance[i]:
+                    self._unloaded_this_stance[i] = True
+                    self.unloaded_stances += 1
+                if cfg.act_on_unloaded:
+                    why = (
+                        f"load {float(force_n[i]):.0f} N of {float(planned_force_n[i]):.0f} N "
+                        f"planned, {waited * 1e3:.0f} ms after touchdown"
+                    )
+                    out.append(SupportReport(i, "unloaded", why))
             elif (
                 collapsibility is not None
                 and supporting[i]
@@ -284,6 +346,20 @@ class SupportMonitor:
                     if not planned_l[i] and t_s - self._liftoff_s[i] < cfg.hold_liftoff_s
                 ]
         return out
+
+    def _weak(self, force_n: np.ndarray | None, planned_force_n: np.ndarray | None) -> list[bool]:
+        """Per leg, whether its measured force is far below a substantial plan this tick."""
+        cfg = self.config
+        if force_n is None or planned_force_n is None or cfg.unloaded_fraction <= 0.0:
+            return [False] * self._n
+        return [
+            plan >= cfg.unloaded_min_plan_n and f < cfg.unloaded_fraction * plan
+            for f, plan in zip(
+                np.asarray(force_n, float).tolist(),
+                np.asarray(planned_force_n, float).tolist(),
+                strict=True,
+            )
+        ]
 
     def felt(self) -> list[bool]:
         """Per leg, whether the foot has been felt since its planned touchdown (a foot in
