@@ -41,12 +41,42 @@ def test_a_competing_load_reports_the_loaded_and_unloaded_runs_and_cleans_up() -
         assert s[f"unloaded_{key}"] > 0.0
         assert s[f"ratio_{key}_vs_unloaded"] == s[key] / s[f"unloaded_{key}"]
     assert 0.0 <= s["steps_over_period_pct"] <= 100.0
-    # The run's own affinity is given back, and no busy process outlives it.
+    assert s["unloaded_fell"] is False and s["unloaded_steps_measured"] == 100
+    # The run's own affinity is given back.
     assert os.sched_getaffinity(0) == before
+
+
+def test_the_busy_processes_end_with_the_run_even_when_it_is_interrupted(monkeypatch) -> None:
+    import os
     import subprocess
 
-    ps = subprocess.run(["ps", "-eo", "args"], capture_output=True, text=True).stdout
-    assert f"os.sched_setaffinity(0, {{{cpu}}})" not in ps
+    import pytest
+
+    import ddouble.bench.controller_bench as cb
+
+    started: list[subprocess.Popen] = []
+
+    class Recording(subprocess.Popen):
+        def __init__(self, *args, **kwargs) -> None:
+            super().__init__(*args, **kwargs)
+            started.append(self)
+
+    calls = []
+
+    def measure(cfg):
+        calls.append(cfg)
+        if len(calls) == 2:  # the loaded run
+            assert all(p.poll() is None for p in started)  # spinning while it runs
+            raise KeyboardInterrupt
+        return {}
+
+    monkeypatch.setattr(cb.subprocess, "Popen", Recording)
+    monkeypatch.setattr(cb, "_measure", measure)
+    before = os.sched_getaffinity(0)
+    with pytest.raises(KeyboardInterrupt):
+        cb.run_controller_bench(cb.ControllerBenchConfig(competing_load=2))
+    assert len(started) == 2 and all(p.poll() is not None for p in started)
+    assert os.sched_getaffinity(0) == before
 
 
 def test_a_cpu_the_process_may_not_use_is_named() -> None:

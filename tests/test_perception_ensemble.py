@@ -121,7 +121,13 @@ def test_the_online_estimator_streams_an_ensemble_of_paper_cnns_as_its_batch_pat
     from ddouble.perception.online import OnlineEstimator
     from ddouble.perception.streaming import StreamingMean
 
+    import torch
+
     ens = load_model(combine(members, tmp_path / "ens.safetensors"))
+    # One member pushed above 1 (clamped before the mean: a mean of the raw outputs,
+    # clamped afterwards, would differ).
+    with torch.no_grad():
+        ens.model.members[0].fc2.bias += 2.0
     streaming, batch = OnlineEstimator(ens), OnlineEstimator(ens, streaming=False)
     assert isinstance(streaming.streaming, StreamingMean) and batch.streaming is None
     trial = load_trials(load_dataset(data_dir))[0]
@@ -135,5 +141,7 @@ def test_the_online_estimator_streams_an_ensemble_of_paper_cnns_as_its_batch_pat
             want.append(b)
     assert len(got) > 20
     np.testing.assert_allclose(np.array(got), np.array(want), rtol=0, atol=1e-5)
-    # Not all clamped: the members' mean lies inside (0, 1) somewhere.
-    assert ((np.array(got) > 0) & (np.array(got) < 1)).any()
+    # Not all clamped: the members' mean lies inside (0, 1) somewhere, and at least 0.5
+    # (the raised member counts 1).
+    got = np.array(got)
+    assert ((got > 0.5) & (got < 1)).any() and (got >= 0.5 - 1e-6).all()

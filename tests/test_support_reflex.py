@@ -143,6 +143,19 @@ def test_with_act_on_unloaded_an_unloaded_foot_is_reported_with_its_load():
     assert "load 4 N of 60 N planned" in reports[0].why
 
 
+def test_an_unloaded_foot_on_soft_ground_is_still_handed_over_unless_the_reflex_acts_on_it():
+    c_hat = np.array([0.0, 0.9, 0.0, 0.0])
+    for act, handed in ((False, [1]), (True, [])):
+        mon = _monitor(act_on_unloaded=act, unloaded_after_s=0.0, unloaded_for_s=0.01)
+        force, plan = np.array([60.0, 4.0, 60.0, 60.0]), np.full(4, 60.0)
+        for k in range(20):
+            reports = mon.update(
+                k * DT, DOWN, DOWN, DOWN, c_hat, force_n=force, planned_force_n=plan
+            )
+        assert mon.unloaded == [1] and mon.handed == handed
+        assert [r.kind for r in reports] == (["unloaded"] if act else [])
+
+
 def test_support_config_names_the_bad_field():
     with pytest.raises(ValueError, match="brace_after_s"):
         SupportConfig(brace_after_s=0.0)

@@ -65,11 +65,15 @@ class ControllerBenchConfig:
         positive(self, "duration_s")
         positive(self, "physics_rate_hz")
         positive(self, "control_rate_hz")
-        allowed = sorted(os.sched_getaffinity(0))
-        ok = self.cpu is None or self.cpu in allowed
-        check(ok, self, "cpu", f"one of the CPUs this process may use {allowed}", self.cpu)
         ok = type(self.competing_load) is int and 0 <= self.competing_load <= 8
         check(ok, self, "competing_load", "an integer from 0 to 8", self.competing_load)
+        if self.cpu is None and self.competing_load == 0:
+            return
+        pinnable = hasattr(os, "sched_getaffinity")
+        check(pinnable, self, "cpu", "unset on a platform without CPU affinity", self.cpu)
+        allowed = sorted(os.sched_getaffinity(0))
+        ok = self.cpu is None or (type(self.cpu) is int and self.cpu in allowed)
+        check(ok, self, "cpu", f"one of the CPUs this process may use {allowed}", self.cpu)
 
 
 def _stats(x: np.ndarray) -> dict[str, float]:
@@ -93,7 +97,13 @@ def run_controller_bench(cfg: ControllerBenchConfig) -> dict[str, Any]:
         with _busy(cpu, cfg.competing_load):
             loaded = _measure(cfg)
     out: dict[str, Any] = {**loaded, "cpu": cpu, "competing_load": cfg.competing_load}
-    for key in (*_RATIO_KEYS, "steps_over_period_pct", "physics_step_median_ms"):
+    for key in (
+        *_RATIO_KEYS,
+        "steps_over_period_pct",
+        "physics_step_median_ms",
+        "fell",
+        "steps_measured",
+    ):
         out[f"unloaded_{key}"] = alone[key]
     for key in _RATIO_KEYS:
         out[f"ratio_{key}_vs_unloaded"] = loaded[key] / alone[key]
@@ -126,16 +136,25 @@ class _busy:
         self._procs: list[subprocess.Popen] = []
 
     def __enter__(self) -> None:
-        code = f"import os\nos.sched_setaffinity(0, {{{self.cpu}}})\nwhile True:\n    pass\n"
-        for _ in range(self.n):
-            self._procs.append(subprocess.Popen([sys.executable, "-c", code]))
-        time.sleep(0.2)  # let them start spinning before the run
+        # Each spins only while its parent lives (a killed benchmark leaves none behind).
+        code = (
+            f"import os\nos.sched_setaffinity(0, {{{self.cpu}}})\nparent = os.getppid()\n"
+            "while os.getppid() == parent:\n    pass\n"
+        )
+        try:
+            for _ in range(self.n):
+                self._procs.append(subprocess.Popen([sys.executable, "-c", code]))
+            time.sleep(0.2)  # let them start spinning before the run
+        except BaseException:
+            self.__exit__()
+            raise
 
     def __exit__(self, *exc: object) -> None:
         for proc in self._procs:
             proc.kill()
         for proc in self._procs:
             proc.wait()
+        self._procs = []
 
 
 def _measure(cfg: ControllerBenchConfig) -> dict[str, Any]:

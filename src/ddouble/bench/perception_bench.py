@@ -204,7 +204,8 @@ def run_perception_bench(cfg: PerceptionBenchConfig | None = None) -> dict[str, 
                 push = online_push_latency_ms(est, flag, cfg.repeats)
                 summary[f"{key}_online_push_{path}_median_ms"] = push["median_ms"]
                 summary[f"{key}_online_push_{path}_p99_ms"] = push["p99_ms"]
-        if cfg.train_steps:
+        # (A combined model is never trained as a whole: its members' figure is theirs.)
+        if cfg.train_steps and est.name in MODELS:
             summary[f"{key}_train_windows_per_s"] = training_throughput(
                 est, cfg.train_steps, cfg.batch_size
             )

@@ -108,7 +108,7 @@ def run(args: argparse.Namespace) -> int:
                 duration_s=args.duration, cpu=args.cpu, competing_load=args.load
             )
         except ConfigError as exc:
-            raise CliError(exc) from None
+            raise CliError(f"{exc} (set by --cpu K and --load N)") from None
         summary = run_controller_bench(cfg)
         title = "ddouble bench controller (one run, one core)"
         if args.load:

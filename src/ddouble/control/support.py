@@ -226,7 +226,8 @@ class SupportReport:
 
 
 class SupportMonitor:
-    """Per-foot support evidence from the planned phase and the sensed contacts."""
+    """Per-foot support evidence from the planned phase, the sensed contacts, the
+    estimated collapsibility and the feet's measured and planned normal forces."""
 
     def __init__(self, n_legs: int, config: SupportConfig) -> None:
         self.config = config
@@ -313,18 +314,22 @@ class SupportMonitor:
             if down and not felt[i] and waited >= cfg.brace_after_s:
                 why = f"nothing felt {waited * 1e3:.0f} ms after touchdown"
                 out.append(SupportReport(i, "late", why))
-            elif t_s - self._unloaded_since_s[i] >= cfg.unloaded_for_s:
+                continue
+            # (A felt foot: the late branch above never holds with the ones below.)
+            if t_s - self._unloaded_since_s[i] >= cfg.unloaded_for_s:
                 self.unloaded.append(i)
                 if not self._unloaded_this_stance[i]:
                     self._unloaded_this_stance[i] = True
                     self.unloaded_stances += 1
                 if cfg.act_on_unloaded:
+                    # Reported, so caught like a late foot: not also handed over.
                     why = (
                         f"load {float(force_n[i]):.0f} N of {float(planned_force_n[i]):.0f} N "
                         f"planned, {waited * 1e3:.0f} ms after touchdown"
                     )
                     out.append(SupportReport(i, "unloaded", why))
-            elif (
+                    continue
+            if (
                 collapsibility is not None
                 and supporting[i]
                 and felt[i]

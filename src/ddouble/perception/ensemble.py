@@ -70,6 +70,12 @@ def ensemble_card(cards: list[dict[str, Any]], paths: list[str], out: str) -> di
     shas = [c.get("weights_sha256") for c in cards]
     if len(set(shas)) < len(shas):
         raise EnsembleError("the same weights are listed twice (give each seed once)")
+    seeds = [c["training"].get("seed") for c in cards]
+    if len(set(map(repr, seeds))) < len(seeds):
+        raise EnsembleError(
+            f"members trained with the same seed ({', '.join(map(str, seeds))}): "
+            "an ensemble's members differ in their seed"
+        )
     card = copy.deepcopy(first)
     for key in ("weights_file", "weights_sha256", "tensors", "config", "history"):
         card.pop(key, None)

@@ -70,8 +70,9 @@ class OnlineEstimator:
     For the paper's CNN on its foot layout (the shipped model; with or without the foot
     layout's extra channels) the estimate is computed
     incrementally by :class:`~ddouble.perception.streaming.StreamingPaperCNN` from the new
-    sample only (same numbers to float32 rounding); any other model runs on the buffered
-    window (the batch path).
+    sample only (same numbers to float32 rounding), and for a mean ensemble of such CNNs by
+    :class:`~ddouble.perception.streaming.StreamingMean`; any other model runs on the
+    buffered window (the batch path).
 
     A model with a standing calibration (``spec.calibration_s``) holds the session's first
     samples until the span has passed, subtracts their mean over the span from every sample

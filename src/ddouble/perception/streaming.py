@@ -138,7 +138,7 @@ class StreamingPaperCNN:
 
     Args:
         estimator: an :class:`~ddouble.perception.estimator.Estimator` for which
-            :func:`streaming_applicable` holds (its weights and normaliser are copied; later
+            :func:`cnn_streaming_applicable` holds (its weights and normaliser are copied; later
             changes to the estimator are not seen).
 
     :meth:`push` takes the raw (not normalised) features of the newest sample and returns
