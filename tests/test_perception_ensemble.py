@@ -118,16 +118,16 @@ def test_the_ensemble_command_writes_a_card_and_refuses_a_bad_member_in_one_line
 def test_the_online_estimator_streams_an_ensemble_of_paper_cnns_as_its_batch_path(
     members, data_dir, tmp_path
 ) -> None:
+    import torch
+
     from ddouble.perception.online import OnlineEstimator
     from ddouble.perception.streaming import StreamingMean
-
-    import torch
 
     ens = load_model(combine(members, tmp_path / "ens.safetensors"))
     # One member pushed above 1 (clamped before the mean: a mean of the raw outputs,
     # clamped afterwards, would differ).
     with torch.no_grad():
-        ens.model.members[0].fc2.bias += 2.0
+        ens.model.members[1].fc2.bias += 2.0
     streaming, batch = OnlineEstimator(ens), OnlineEstimator(ens, streaming=False)
     assert isinstance(streaming.streaming, StreamingMean) and batch.streaming is None
     trial = load_trials(load_dataset(data_dir))[0]
