@@ -18,7 +18,8 @@ selection seed: no training set uses it) in PyBullet with their imperfections, r
 and off, and reports falls, reflex engagements and the longest time from a planned
 touchdown to the first felt contact.
 
-``--oracle SCENARIO ...`` walks shipped scenarios instead, seeds 0..N-1 with their
+``--oracle SCENARIO ...`` walks shipped scenarios instead, seeds 0..N-1 (from
+``--first-seed``) with their
 imperfections, giving the controller the ground truth C as its Ĉ, in three conditions:
 ``none``; ``velocity`` (the multiplexer's velocity reflex acting on the ground truth at every tick:
 :class:`OracleReflex`); ``full`` (that and the support-loss layer).  It separates what the
@@ -180,14 +181,18 @@ def oracle_one(scenario: str, engine: str, seed: int, condition: str) -> dict:
 
 
 def oracle_main(
-    out: Path, scenarios: list[str], engines: list[str], seeds: int, conditions: list[str]
+    out: Path,
+    scenarios: list[str],
+    engines: list[str],
+    seeds: range,
+    conditions: list[str],
 ) -> int:
     plan = [
         (s, e, seed, c)
         for s in scenarios
         for e in engines
         for c in conditions
-        for seed in range(seeds)
+        for seed in seeds
     ]
     rows, t0 = [], time.monotonic()
     for i, (s, e, seed, c) in enumerate(plan):
@@ -343,6 +348,9 @@ def main(argv: list[str] | None = None) -> int:
     )
     ap.add_argument("--seeds", type=int, default=3, help="with --oracle: seeds (default 3)")
     ap.add_argument(
+        "--first-seed", type=int, default=0, help="with --oracle: the first seed (default 0)"
+    )
+    ap.add_argument(
         "--conditions",
         default="full,velocity,none",
         help="with --oracle: which of full, velocity, none (default all three)",
@@ -396,7 +404,8 @@ def main(argv: list[str] | None = None) -> int:
         if why:
             print(f"tools/withstand.py: error: {why}", file=sys.stderr)
             return 2
-        return oracle_main(Path(args.out), args.oracle, engines, args.seeds, conditions)
+        seeds = range(args.first_seed, args.first_seed + args.seeds)
+        return oracle_main(Path(args.out), args.oracle, engines, seeds, conditions)
     depths = [float(x) for x in args.depths.split(",") if x]
     speeds = [float(x) for x in args.speeds.split(",") if x]
     plan = [(e, d, v, r) for e in engines for d in depths for v in speeds for r in (True, False)]
