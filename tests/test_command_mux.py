@@ -52,7 +52,8 @@ def test_reflex_reverses_the_motion_for_its_hold_time_then_hands_back() -> None:
 
 
 def test_sideways_reflex_steps_back_sideways() -> None:
-    mux = CommandMux(MuxConfig(reflex_confirm_s=0.02))  # 20 ms at or above 0.2 to confirm
+    # 20 ms at or above 0.2 to confirm; the paper's 2.5 times the speed.
+    mux = CommandMux(MuxConfig(reflex_confirm_s=0.02, reflex_gain=2.5))
     mux.submit("operator", Command(0.0, -0.3), 0.0)
     mux.select(0.0)
     assert not mux.observe_collapsibility(np.array([0.0, 0.3, 0.0, 0.3]), 0.08)

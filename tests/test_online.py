@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 import torch
 
+from ddouble.control.command_mux import MuxConfig
 from ddouble.double.discrepancy import STATE_NAMES
 from ddouble.double.runtime import RealSideConfig, run_real_side
 from ddouble.double.sides import SideSpec
@@ -237,7 +238,7 @@ def test_the_real_side_reflex_reverses_the_motion_on_a_high_estimate():
             pass
     finally:
         srv.stop()
-    assert reflex.vx_m_s == pytest.approx(-2.5 * 0.5)
+    assert reflex.vx_m_s == pytest.approx(-MuxConfig().reflex_gain * 0.5)
     assert reflex.step > forward.step
     figures = box["figures"]
     assert figures["estimates_received"] == k >= 2

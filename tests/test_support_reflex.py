@@ -9,6 +9,7 @@ import json
 import numpy as np
 import pytest
 
+from ddouble.control.command_mux import MuxConfig
 from ddouble.control.controller import Controller, ControllerConfig
 from ddouble.control.support import (
     SupportConfig,
@@ -480,13 +481,14 @@ def test_reflex_gain_sets_the_speed_the_real_side_backs_out_at(tmp_path):
 
     out = tmp_path / "run"
     args = ["run", "--scenario", "collapsible_fr", "--model", "default", "--duration", "3.2"]
-    main([*args, "--reflex-gain", "1.0", "--real-loop-ms", "5", "--out", str(out)])
+    main([*args, "--reflex-gain", "1.6", "--real-loop-ms", "5", "--out", str(out)])
     log = pq.read_table(out / "log.parquet").to_pydict()
     reflex = [
         vx
         for vx, src in zip(log["cmd_vx_m_s"], log["cmd_source"], strict=True)
         if src == CommandSource.REFLEX
     ]
-    # The walk at 0.5 m/s is reversed at 1.0 times its speed (the default backs out at 2.5).
-    assert reflex and max(abs(v) for v in reflex) <= 0.5 + 1e-6
-    assert min(reflex) == pytest.approx(-0.5, abs=0.05)
+    # The walk at 0.5 m/s is reversed at 1.6 times its speed (the default backs out at 1.0).
+    assert MuxConfig().reflex_gain != 1.6
+    assert reflex and max(abs(v) for v in reflex) <= 0.8 + 1e-6
+    assert min(reflex) == pytest.approx(-0.8, abs=0.05)

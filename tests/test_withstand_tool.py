@@ -36,11 +36,13 @@ def test_the_oracle_reflex_is_the_multiplexers_fed_the_ground_truth_at_every_tic
         t += 0.002
         assert t < 1.1, "the reflex never fired"
     assert reflex.fired_s == pytest.approx(1.002 + confirm_s)
-    # It reverses the motion (0.5 m/s along (0.6, -0.8)) at 2.5 times its speed, clamped
-    # (vy to the multiplexer's 0.8 m/s).
-    assert (cmd.vx_m_s, cmd.vy_m_s) == pytest.approx((-0.75, 0.8))
+    # It reverses the motion (0.5 m/s along (0.6, -0.8)) at the default gain times its
+    # speed, clamped (vy to the multiplexer's 0.8 m/s).
+    gain, max_vy = MuxConfig().reflex_gain, MuxConfig().max_vy_m_s
+    back = (-0.3 * gain, min(0.4 * gain, max_vy))
+    assert (cmd.vx_m_s, cmd.vy_m_s) == pytest.approx(back)
     # ... and hands control back to the script once its hold is over.
-    assert reflex.step(1.5, walk, [0.0] * 4)[0].vx_m_s == pytest.approx(-0.75)
+    assert reflex.step(1.5, walk, [0.0] * 4)[0].vx_m_s == pytest.approx(back[0])
     assert reflex.step(2.2, walk, [0.0] * 4)[0] == walk
     # Without the velocity reflex the command passes and the ground truth is still Ĉ.
     off = _tool().OracleReflex(velocity=False)

@@ -128,7 +128,7 @@ class OracleReflex:
     """The velocity reflex with a perfect estimate: the ground truth C of every foot is its
     Ĉ, at every control tick, fed to the multiplexer the networked runs use
     (:class:`~ddouble.control.command_mux.CommandMux`, its default reflex: Ĉ ≥ 0.2 held for
-    20 ms, back out at 2.5 times the speed for 1 s, 0.5 s cooldown; the scenario's commands
+    40 ms, back out at the speed it had for its hold, 0.5 s cooldown; the scenario's commands
     are its script).  ``velocity`` False: the script alone (Ĉ is still the ground truth).
 
     Attributes:
@@ -188,11 +188,7 @@ def oracle_main(
     conditions: list[str],
 ) -> int:
     plan = [
-        (s, e, seed, c)
-        for s in scenarios
-        for e in engines
-        for c in conditions
-        for seed in seeds
+        (s, e, seed, c) for s in scenarios for e in engines for c in conditions for seed in seeds
     ]
     rows, t0 = [], time.monotonic()
     for i, (s, e, seed, c) in enumerate(plan):

@@ -520,8 +520,8 @@ def add_reflex_gain_arg(parser: argparse.ArgumentParser) -> None:
         type=positive_float,
         default=None,
         metavar="X",
-        help="the velocity reflex backs out at X times the speed it had (default 2.5, the "
-        "paper's 2-3 times; at least 0.3 m/s; clamped like every command)",
+        help="the velocity reflex backs out at X times the speed it had (default 1.0; the "
+        "paper's 2-3 times is 2.5; at least 0.3 m/s; clamped like every command)",
     )
 
 

@@ -4,9 +4,10 @@ Sources by priority: ``safe`` > ``reflex`` > ``operator`` (joystick) > ``script`
 command counts only while fresh (its timeout); the highest-priority fresh source wins; the result is
 clamped to safe limits (every field: speeds, yaw rate, body height).  The reflex fires
 when the estimated collapsibility of any foot reaches the threshold: it commands the
-velocity opposite to the current motion, scaled (2–3×, configurable), for a hold time, then
-hands control back.  With a confirmation time (``reflex_confirm_s``, :class:`ReflexTrigger`)
-it fires only once one foot's estimate has stayed at or above the threshold that long.
+velocity opposite to the current motion, scaled (1× by default; the paper's 2–3× is a
+setting), for a hold time, then hands control back.  With a confirmation time
+(``reflex_confirm_s``, :class:`ReflexTrigger`) it fires only once one foot's estimate has
+stayed at or above the threshold that long.
 
 The perception watchdog: once a run expects estimates (:meth:`CommandMux.expect_perception`,
 or the first estimate seen), every :meth:`CommandMux.select` checks the age of the newest
@@ -91,7 +92,9 @@ class MuxConfig:
     max_body_height_m: float = 0.34
     reflex_threshold: float = 0.2
     reflex_confirm_s: float = 0.04  # chosen with the shipped model on the selection sets
-    reflex_gain: float = 2.5
+    # 1.0 (the paper's 2-3x is --reflex-gain 2.5): chosen with a perfect estimate on
+    # seeds no check uses, the paper's suite unchanged by it (docs/withstand.md).
+    reflex_gain: float = 1.0
     reflex_min_speed_m_s: float = 0.3
     reflex_hold_s: float = 1.2
     reflex_cooldown_s: float = 0.5
