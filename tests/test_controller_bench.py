@@ -91,3 +91,67 @@ def test_a_cpu_the_process_may_not_use_is_named() -> None:
         ControllerBenchConfig(cpu=bad)
     with pytest.raises(ConfigError, match="competing_load"):
         ControllerBenchConfig(competing_load=-1)
+
+
+def test_a_paced_run_waits_for_every_tick_and_reports_when_commands_were_ready() -> None:
+    import time
+
+    cfg = ControllerBenchConfig(duration_s=1.2, paced=True)
+    t0 = time.monotonic()
+    s = run_controller_bench(cfg)
+    wall_s = time.monotonic() - t0
+    # 600 ticks of 2 ms cannot be over before the last one was due.
+    assert wall_s >= 599 * 0.002
+    assert s["paced"] is True and s["realtime_priority"] is None
+    assert not s["fell"] and s["steps_measured"] == 100
+    assert 0.0 <= s["tick_wake_late_median_ms"] <= s["tick_wake_late_p99_ms"]
+    assert s["tick_wake_late_p99_ms"] <= s["tick_wake_late_max_ms"]
+    # A command is ready a controller step after its tick woke, at the earliest.
+    assert s["command_latency_median_ms"] >= s["controller_step_median_ms"]
+    assert s["command_latency_p99_ms"] >= s["command_latency_median_ms"]
+    assert 0.0 <= s["ticks_missed_pct"] <= 100.0
+    # Unpaced runs carry none of these figures.
+    assert "command_latency_median_ms" not in run_controller_bench(
+        ControllerBenchConfig(duration_s=1.1)
+    )
+
+
+def test_a_real_time_priority_is_for_paced_runs_and_a_refusal_is_one_line(monkeypatch) -> None:
+    import os
+
+    import pytest
+
+    import ddouble.bench.controller_bench as cb
+    from ddouble.io.config import ConfigError
+
+    with pytest.raises(ConfigError, match="realtime_priority must be set on a paced run only"):
+        ControllerBenchConfig(realtime_priority=10)
+    with pytest.raises(ConfigError, match="realtime_priority must be an integer from 1 to 99"):
+        ControllerBenchConfig(paced=True, realtime_priority=0)
+
+    def refuse(*args) -> None:
+        raise PermissionError(1, "Operation not permitted")
+
+    monkeypatch.setattr(cb.os, "sched_setscheduler", refuse)
+    before = os.sched_getscheduler(0)
+    with pytest.raises(cb.RealtimeUnavailable, match="needs root or CAP_SYS_NICE"):
+        run_controller_bench(ControllerBenchConfig(duration_s=1.1, paced=True, realtime_priority=5))
+    assert os.sched_getscheduler(0) == before
+
+
+def test_a_real_time_run_gives_its_scheduling_class_back() -> None:
+    import os
+
+    import pytest
+
+    from ddouble.bench.controller_bench import RealtimeUnavailable
+
+    before = (os.sched_getscheduler(0), os.sched_getparam(0).sched_priority)
+    try:
+        s = run_controller_bench(
+            ControllerBenchConfig(duration_s=1.1, paced=True, realtime_priority=5)
+        )
+    except RealtimeUnavailable as exc:  # a machine that refuses the class
+        pytest.skip(str(exc))
+    assert s["realtime_priority"] == 5 and not s["fell"]
+    assert (os.sched_getscheduler(0), os.sched_getparam(0).sched_priority) == before

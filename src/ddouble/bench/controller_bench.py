@@ -11,6 +11,15 @@ in slices of milliseconds), after an unloaded run on the same CPU; the figures o
 their ratios are reported.  A shared core is not a slower core: the median step barely
 moves, while steps that straddle a slice given to the load wait for it (the p99 and the
 share of steps over the control period).
+
+The benchmark loop never sleeps by default (it measures cost).  ``paced`` runs it as the
+robot's loop does instead: each tick waits for its time (every 2 ms), so the scheduler
+sees a process that sleeps and wakes; the figures are then how late each tick woke and
+how long after its due time the joint command was ready (``command_latency_*``), and the
+share of ticks whose command came after the next tick was due.  ``realtime_priority``
+runs the measured loop in the ``SCHED_FIFO`` class at that priority (Linux; root or
+``CAP_SYS_NICE``), the busy processes staying in the normal class: what a real-time
+control loop on a shared core would get.
 """
 
 from __future__ import annotations
@@ -52,6 +61,11 @@ class ControllerBenchConfig:
         cpu: pin the run to this CPU (None: wherever the OS puts it; with a competing load,
             the last CPU this process may use).
         competing_load: busy processes pinned to the run's CPU beside it (0: none).
+        paced: wait for each tick's time (every 1 / control_rate_hz s) instead of running
+            the ticks back to back.
+        realtime_priority: run the measured loop as ``SCHED_FIFO`` at this priority
+            (1-99; None: the normal class).  Paced runs only: a real-time loop that never
+            sleeps would take its CPU from everything else.
     """
 
     duration_s: float = 8.0
@@ -60,6 +74,8 @@ class ControllerBenchConfig:
     control_rate_hz: float = 500.0
     cpu: int | None = None
     competing_load: int = 0
+    paced: bool = False
+    realtime_priority: int | None = None
 
     def __post_init__(self) -> None:
         positive(self, "duration_s")
@@ -67,6 +83,13 @@ class ControllerBenchConfig:
         positive(self, "control_rate_hz")
         ok = type(self.competing_load) is int and 0 <= self.competing_load <= 8
         check(ok, self, "competing_load", "an integer from 0 to 8", self.competing_load)
+        prio = self.realtime_priority
+        if prio is not None:
+            ok = type(prio) is int and 1 <= prio <= 99
+            check(ok, self, "realtime_priority", "an integer from 1 to 99", prio)
+            check(self.paced, self, "realtime_priority", "set on a paced run only", prio)
+            ok = hasattr(os, "sched_setscheduler")
+            check(ok, self, "realtime_priority", "unset on a platform without it", prio)
         if self.cpu is None and self.competing_load == 0:
             return
         pinnable = hasattr(os, "sched_getaffinity")
@@ -97,21 +120,56 @@ def run_controller_bench(cfg: ControllerBenchConfig) -> dict[str, Any]:
         with _busy(cpu, cfg.competing_load):
             loaded = _measure(cfg)
     out: dict[str, Any] = {**loaded, "cpu": cpu, "competing_load": cfg.competing_load}
+    ratio_keys = _RATIO_KEYS + (_PACED_RATIO_KEYS if cfg.paced else ())
     for key in (
-        *_RATIO_KEYS,
+        *ratio_keys,
         "steps_over_period_pct",
         "physics_step_median_ms",
         "fell",
         "steps_measured",
+        *(("ticks_missed_pct",) if cfg.paced else ()),
     ):
         out[f"unloaded_{key}"] = alone[key]
-    for key in _RATIO_KEYS:
+    for key in ratio_keys:
         out[f"ratio_{key}_vs_unloaded"] = loaded[key] / alone[key]
     return out
 
 
 #: Figures given as loaded / unloaded ratios (all positive in a finished run).
 _RATIO_KEYS = ("controller_step_median_ms", "controller_step_p99_ms", "real_time_factor")
+#: The same for a paced run.
+_PACED_RATIO_KEYS = ("command_latency_median_ms", "command_latency_p99_ms")
+
+
+class _realtime:
+    """Context: this process in ``SCHED_FIFO`` at ``priority`` (its policy restored on exit;
+    processes it starts meanwhile do not inherit it).  None: nothing changes."""
+
+    def __init__(self, priority: int | None) -> None:
+        self.priority = priority
+
+    def __enter__(self) -> None:
+        if self.priority is None:
+            return
+        self._before = (os.sched_getscheduler(0), os.sched_getparam(0))
+        policy = os.SCHED_FIFO | getattr(os, "SCHED_RESET_ON_FORK", 0)
+        try:
+            os.sched_setscheduler(0, policy, os.sched_param(self.priority))
+        except PermissionError:
+            raise RealtimeUnavailable(
+                f"a real-time priority ({self.priority}) needs root or CAP_SYS_NICE "
+                "(or drop --rt-priority)"
+            ) from None
+
+    def __exit__(self, *exc: object) -> None:
+        if self.priority is None:
+            return
+        policy, param = self._before
+        os.sched_setscheduler(0, policy, param)
+
+
+class RealtimeUnavailable(RuntimeError):
+    """The OS refused the real-time scheduling class (one line for the user)."""
 
 
 class _pinned:
@@ -168,30 +226,41 @@ def _measure(cfg: ControllerBenchConfig) -> dict[str, Any]:
     parts: dict[str, list[float]] = {"estimator": [], "mpc": [], "swing": [], "wbc": []}
     mpc_solve_t: list[float] = []
     fell = False
+    period = 1.0 / cfg.control_rate_hz
+    # Paced: when each tick woke and when its command was ready, after its due time.
+    wake_late, cmd_latency = np.zeros(n), np.zeros(n)
     try:
         state = sim.reset()
-        for k in range(n):
-            t = k / cfg.control_rate_hz
-            command = Command() if t < 0.3 else Command(vx_m_s=cfg.vx_m_s)
-            a = time.perf_counter()
-            joint_cmd = ctl.step(state, command, t)
-            b = time.perf_counter()
-            state = sim.step(joint_cmd)
-            c = time.perf_counter()
-            ctrl_t[k], phys_t[k] = b - a, c - b
-            tel = ctl.telemetry
-            if k >= skip:
-                for name in parts:
-                    parts[name].append(tel.timings_s[name])
-                if tel.mpc_solved:
-                    mpc_solve_t.append(tel.timings_s["mpc"])
-            if sim.true_base_state().position_world_m[2] < 0.15:
-                fell = True
-                break
+        with _realtime(cfg.realtime_priority):
+            t_start = time.perf_counter()
+            for k in range(n):
+                t = k / cfg.control_rate_hz
+                if cfg.paced:
+                    due = t_start + k * period
+                    wait = due - time.perf_counter()
+                    if wait > 0.0:
+                        time.sleep(wait)
+                command = Command() if t < 0.3 else Command(vx_m_s=cfg.vx_m_s)
+                a = time.perf_counter()
+                joint_cmd = ctl.step(state, command, t)
+                b = time.perf_counter()
+                state = sim.step(joint_cmd)
+                c = time.perf_counter()
+                ctrl_t[k], phys_t[k] = b - a, c - b
+                if cfg.paced:
+                    wake_late[k], cmd_latency[k] = a - due, b - due
+                tel = ctl.telemetry
+                if k >= skip:
+                    for name in parts:
+                        parts[name].append(tel.timings_s[name])
+                    if tel.mpc_solved:
+                        mpc_solve_t.append(tel.timings_s["mpc"])
+                if sim.true_base_state().position_world_m[2] < 0.15:
+                    fell = True
+                    break
     finally:
         sim.close()
     ctrl, phys = ctrl_t[skip : k + 1], phys_t[skip : k + 1]
-    period = 1.0 / cfg.control_rate_hz
     loop = ctrl + phys
     rtf = period * loop.size / float(loop.sum())
     step = _stats(ctrl)
@@ -211,6 +280,19 @@ def _measure(cfg: ControllerBenchConfig) -> dict[str, Any]:
         "physics_rate_hz": cfg.physics_rate_hz,
         "blas_threads": os.environ.get("OPENBLAS_NUM_THREADS", "default"),
     }
+    if cfg.paced:
+        late, latency = wake_late[skip : k + 1], cmd_latency[skip : k + 1]
+        result.update(
+            paced=True,
+            realtime_priority=cfg.realtime_priority,
+            tick_wake_late_median_ms=_stats(late)["median_ms"],
+            tick_wake_late_p99_ms=_stats(late)["p99_ms"],
+            tick_wake_late_max_ms=float(late.max() * 1e3),
+            command_latency_median_ms=_stats(latency)["median_ms"],
+            command_latency_p99_ms=_stats(latency)["p99_ms"],
+            # A command ready after the next tick was due missed its tick.
+            ticks_missed_pct=float(100.0 * np.mean(latency > period)),
+        )
     result["target_step_median_ms"] = TARGETS["step_median_ms"]
     result["target_step_p99_ms"] = TARGETS["step_p99_ms"]
     result["target_real_time_factor"] = TARGETS["real_time_factor"]

@@ -44,6 +44,19 @@ def add_parser(sub) -> argparse.ArgumentParser:
         help="`controller`: N busy processes share the run's CPU (a stand-in for the robot's "
         "own computer); an unloaded run on that CPU comes first, for the ratios (default 0)",
     )
+    bench.add_argument(
+        "--paced",
+        action="store_true",
+        help="`controller`: each tick waits for its time (500 Hz), as on the robot; reports "
+        "how late ticks woke and when their commands were ready",
+    )
+    bench.add_argument(
+        "--rt-priority",
+        type=int,
+        metavar="P",
+        help="`controller --paced`: run the loop as SCHED_FIFO at priority P (1-99; Linux, "
+        "root or CAP_SYS_NICE)",
+    )
     bench.add_argument("--out", type=out_dir, metavar="DIR", help="write summary.json")
     add_real_loop_arg(bench)
     bench.add_argument("--json", action="store_true", help="print the summary as JSON")
@@ -100,21 +113,37 @@ def run(args: argparse.Namespace) -> int:
         ok = summary["all_stopped_within_bound"] and summary["no_orphans"]
         return 0 if ok else 1
     if args.what == "controller":
-        from ddouble.bench.controller_bench import ControllerBenchConfig, run_controller_bench
+        from ddouble.bench.controller_bench import (
+            ControllerBenchConfig,
+            RealtimeUnavailable,
+            run_controller_bench,
+        )
         from ddouble.io.config import ConfigError
 
         try:
             cfg = ControllerBenchConfig(
-                duration_s=args.duration, cpu=args.cpu, competing_load=args.load
+                duration_s=args.duration,
+                cpu=args.cpu,
+                competing_load=args.load,
+                paced=args.paced,
+                realtime_priority=args.rt_priority,
             )
         except ConfigError as exc:
-            raise CliError(f"{exc} (set by --cpu K and --load N)") from None
-        summary = run_controller_bench(cfg)
+            raise CliError(f"{exc} (set by --cpu, --load, --paced and --rt-priority)") from None
+        try:
+            summary = run_controller_bench(cfg)
+        except RealtimeUnavailable as exc:
+            raise CliError(exc) from None
         title = "ddouble bench controller (one run, one core)"
+        if args.paced:
+            rt = f", SCHED_FIFO {args.rt_priority}" if args.rt_priority else ""
+            title = f"ddouble bench controller (paced at 500 Hz{rt})"
         if args.load:
             title = (
                 f"ddouble bench controller (CPU {summary['cpu']} shared with {args.load} busy "
-                "process(es); unloaded_*: the same CPU alone)"
+                f"process(es){'; paced' if args.paced else ''}"
+                f"{f', SCHED_FIFO {args.rt_priority}' if args.rt_priority else ''}; "
+                "unloaded_*: the same CPU alone)"
             )
     elif args.what == "sync":
         from ddouble.bench.sync_bench import run_sync_bench
