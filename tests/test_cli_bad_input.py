@@ -60,7 +60,8 @@ CASES = [
     # --- bench ---
     ("bench nosuch", "argument what: invalid choice: 'nosuch'"),
     ("bench controller --duration -1", "argument --duration: expected a positive number"),
-    ("bench controller --rt-priority 5", "realtime_priority must be set on a paced run only"),
+    ("bench controller --rt-priority 5", "--rt-priority needs --paced"),
+    ("bench controller --duration 0.5", "duration_s must be longer than the 1 s the statistics"),
     ("bench perception --model {d}/missing.safetensors", "{d}/missing.safetensors"),
     ("bench perception --model {d}/ck_garbage", "{d}/ck_garbage/model.safetensors: corrupt"),
     ("bench qp --out {d}/garbage.parquet", "argument --out: {d}/garbage.parquet is a file"),

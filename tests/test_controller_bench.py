@@ -94,15 +94,12 @@ def test_a_cpu_the_process_may_not_use_is_named() -> None:
 
 
 def test_a_paced_run_waits_for_every_tick_and_reports_when_commands_were_ready() -> None:
-    import time
-
-    cfg = ControllerBenchConfig(duration_s=1.2, paced=True)
-    t0 = time.monotonic()
-    s = run_controller_bench(cfg)
-    wall_s = time.monotonic() - t0
-    # 600 ticks of 2 ms cannot be over before the last one was due.
-    assert wall_s >= 599 * 0.002
+    s = run_controller_bench(ControllerBenchConfig(duration_s=1.2, paced=True))
+    # 600 ticks of 2 ms: the loop cannot be over before its last tick was due (back to
+    # back, this controller and engine take under half of that).
+    assert s["loop_wall_s"] >= 599 * 0.002
     assert s["paced"] is True and s["realtime_priority"] is None
+    assert s["stalls"] >= 0
     assert not s["fell"] and s["steps_measured"] == 100
     assert 0.0 <= s["tick_wake_late_median_ms"] <= s["tick_wake_late_p99_ms"]
     assert s["tick_wake_late_p99_ms"] <= s["tick_wake_late_max_ms"]
@@ -110,14 +107,48 @@ def test_a_paced_run_waits_for_every_tick_and_reports_when_commands_were_ready()
     assert s["command_latency_median_ms"] >= s["controller_step_median_ms"]
     assert s["command_latency_p99_ms"] >= s["command_latency_median_ms"]
     assert 0.0 <= s["ticks_missed_pct"] <= 100.0
-    # Unpaced runs carry none of these figures.
-    assert "command_latency_median_ms" not in run_controller_bench(
-        ControllerBenchConfig(duration_s=1.1)
+    # Unpaced runs say so and carry none of these figures.
+    unpaced = run_controller_bench(ControllerBenchConfig(duration_s=1.1))
+    assert unpaced["paced"] is False and unpaced["realtime_priority"] is None
+    assert "command_latency_median_ms" not in unpaced and "loop_wall_s" not in unpaced
+
+
+def test_a_paced_run_on_a_shared_cpu_reports_its_ticks_against_the_unloaded_run(
+    monkeypatch,
+) -> None:
+    import ddouble.bench.controller_bench as cb
+
+    figures = iter(
+        [
+            {"command_latency_median_ms": 0.5, "command_latency_p99_ms": 1.0, "x": 1},
+            {"command_latency_median_ms": 0.6, "command_latency_p99_ms": 4.0, "x": 2},
+        ]
     )
+    common = {
+        "controller_step_median_ms": 0.4,
+        "controller_step_p99_ms": 1.0,
+        "real_time_factor": 2.0,
+        "steps_over_period_pct": 0.0,
+        "physics_step_median_ms": 0.2,
+        "fell": False,
+        "steps_measured": 10,
+    }
+
+    missed = iter([2.0, 3.0])
+
+    def measure(cfg):
+        return {**common, "ticks_missed_pct": next(missed), **next(figures)}
+
+    monkeypatch.setattr(cb, "_measure", measure)
+    s = cb.run_controller_bench(cb.ControllerBenchConfig(paced=True, competing_load=1))
+    assert s["x"] == 2  # the loaded run's own figures
+    assert s["unloaded_ticks_missed_pct"] == 2.0 and s["ticks_missed_pct"] == 3.0
+    assert s["unloaded_command_latency_p99_ms"] == 1.0
+    assert s["ratio_command_latency_p99_ms_vs_unloaded"] == 4.0
+    assert s["ratio_command_latency_median_ms_vs_unloaded"] == 0.6 / 0.5
 
 
-def test_a_real_time_priority_is_for_paced_runs_and_a_refusal_is_one_line(monkeypatch) -> None:
-    import os
+def test_a_real_time_priority_is_for_paced_runs_and_is_refused_before_any_run(monkeypatch) -> None:
 
     import pytest
 
@@ -132,11 +163,25 @@ def test_a_real_time_priority_is_for_paced_runs_and_a_refusal_is_one_line(monkey
     def refuse(*args) -> None:
         raise PermissionError(1, "Operation not permitted")
 
+    measured = []
     monkeypatch.setattr(cb.os, "sched_setscheduler", refuse)
-    before = os.sched_getscheduler(0)
-    with pytest.raises(cb.RealtimeUnavailable, match="needs root or CAP_SYS_NICE"):
+    monkeypatch.setattr(cb, "_measure", lambda cfg: measured.append(cfg) or {})
+    with pytest.raises(cb.RealtimeUnavailable, match="needs root, CAP_SYS_NICE or an RLIMIT"):
         run_controller_bench(ControllerBenchConfig(duration_s=1.1, paced=True, realtime_priority=5))
-    assert os.sched_getscheduler(0) == before
+    assert measured == []  # refused before any run
+
+
+def test_the_cli_turns_a_refused_real_time_priority_into_one_line(monkeypatch, capsys) -> None:
+    import ddouble.bench.controller_bench as cb
+    from ddouble.cli import main
+
+    def refuse(*args) -> None:
+        raise PermissionError(1, "Operation not permitted")
+
+    monkeypatch.setattr(cb.os, "sched_setscheduler", refuse)
+    assert main(["bench", "controller", "--paced", "--rt-priority", "5"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "refused SCHED_FIFO at priority 5" in err and len(err.splitlines()) == 1
 
 
 def test_a_real_time_run_gives_its_scheduling_class_back() -> None:

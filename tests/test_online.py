@@ -220,8 +220,8 @@ def test_the_real_side_reflex_reverses_the_motion_on_a_high_estimate():
         double.expect(P.Start, 20.0)
         forward = obs.expect(P.CommandMsg, 10.0, where=lambda m: m.vx_m_s > 0)
         assert forward.source == P.CommandSource.SCRIPT
-        # Estimates every 50 ms until the reflex comes: it waits for 20 ms of them (its
-        # confirmation, by the real side's clock; a loaded machine may read two at once).
+        # Estimates every 50 ms until the reflex comes: it waits for MuxConfig's confirmation
+        # of them (by the real side's clock; a loaded machine may read two at once).
         reflex, k = None, 0
         while reflex is None and k < 200:
             obs.send(P.Estimate(forward.step + 25 * k, np.array([0.0, 0.6, 0.0, 0.0]), 0.01))

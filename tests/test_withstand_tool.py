@@ -36,18 +36,24 @@ def test_the_oracle_reflex_is_the_multiplexers_fed_the_ground_truth_at_every_tic
         t += 0.002
         assert t < 1.1, "the reflex never fired"
     assert reflex.fired_s == pytest.approx(1.002 + confirm_s)
-    # It reverses the motion (0.5 m/s along (0.6, -0.8)) at the default gain times its
-    # speed, clamped (vy to the multiplexer's 0.8 m/s).
-    gain, max_vy = MuxConfig().reflex_gain, MuxConfig().max_vy_m_s
-    back = (-0.3 * gain, min(0.4 * gain, max_vy))
-    assert (cmd.vx_m_s, cmd.vy_m_s) == pytest.approx(back)
-    # ... and hands control back to the script once its hold is over.
-    assert reflex.step(1.5, walk, [0.0] * 4)[0].vx_m_s == pytest.approx(back[0])
+    # It reverses the motion (0.5 m/s along (0.6, -0.8)) at the speed it had (the default
+    # gain, 1.0) ...
+    assert MuxConfig().reflex_gain == 1.0
+    assert (cmd.vx_m_s, cmd.vy_m_s) == pytest.approx((-0.3, 0.4))
+    # ... for the reflex source's 1 s, then hands control back to the script.
+    assert reflex.step(1.5, walk, [0.0] * 4)[0].vx_m_s == pytest.approx(-0.3)
     assert reflex.step(2.2, walk, [0.0] * 4)[0] == walk
     # Without the velocity reflex the command passes and the ground truth is still Ĉ.
     off = _tool().OracleReflex(velocity=False)
     cmd, c_hat = off.step(1.0, walk, [0.0, 0.9, 0.0, 0.0])
     assert cmd == walk and c_hat[1] == 0.9 and off.fired_s is None
+    # At the paper's 2.5 times the speed the sideways part is clamped to the 0.8 m/s limit.
+    fast = _tool().OracleReflex(velocity=True, reflex_gain=2.5)
+    t = 1.0
+    while fast.fired_s is None and t < 1.2:
+        cmd, _ = fast.step(t, walk, np.array([0.0, 0.2, 0.0, 0.0]))
+        t += 0.002
+    assert (cmd.vx_m_s, cmd.vy_m_s) == pytest.approx((-0.75, 0.8))
 
 
 @pytest.mark.parametrize(

@@ -128,7 +128,7 @@ class OracleReflex:
     """The velocity reflex with a perfect estimate: the ground truth C of every foot is its
     Ĉ, at every control tick, fed to the multiplexer the networked runs use
     (:class:`~ddouble.control.command_mux.CommandMux`, its default reflex: Ĉ ≥ 0.2 held for
-    40 ms, back out at the speed it had for its hold, 0.5 s cooldown; the scenario's commands
+    40 ms, back out at the speed it had for 1 s, 0.5 s cooldown; the scenario's commands
     are its script).  ``velocity`` False: the script alone (Ĉ is still the ground truth).
 
     Attributes:

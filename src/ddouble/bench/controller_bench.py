@@ -47,6 +47,8 @@ REFERENCE = {
 #: The project's targets for one run on one core: controller step median and p99, and
 #: simulation + controller at least 5× faster than real time.
 TARGETS = {"step_median_ms": 0.25, "step_p99_ms": 0.6, "real_time_factor": 5.0}
+#: The first second (standing up, accelerating) is left out of the statistics, s.
+_SKIP_S = 1.0
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -79,6 +81,9 @@ class ControllerBenchConfig:
 
     def __post_init__(self) -> None:
         positive(self, "duration_s")
+        ok = self.duration_s > _SKIP_S
+        why = "longer than the 1 s the statistics leave out"
+        check(ok, self, "duration_s", why, self.duration_s)
         positive(self, "physics_rate_hz")
         positive(self, "control_rate_hz")
         ok = type(self.competing_load) is int and 0 <= self.competing_load <= 8
@@ -108,7 +113,13 @@ def run_controller_bench(cfg: ControllerBenchConfig) -> dict[str, Any]:
     """Measure and return the figures (times in ms, ratios against targets/references).
 
     With a competing load: the loaded run's figures, the unloaded run's as ``unloaded_*``
-    and ``ratio_*_vs_unloaded`` (loaded / unloaded)."""
+    and ``ratio_*_vs_unloaded`` (loaded / unloaded).
+
+    Raises:
+        RealtimeUnavailable: the OS refused the real-time class (checked before any run).
+    """
+    with _realtime(cfg.realtime_priority):
+        pass  # refused here, before the engine loads, rather than after it
     if cfg.competing_load == 0:
         if cfg.cpu is None:
             return _measure(cfg)
@@ -142,8 +153,9 @@ _PACED_RATIO_KEYS = ("command_latency_median_ms", "command_latency_p99_ms")
 
 
 class _realtime:
-    """Context: this process in ``SCHED_FIFO`` at ``priority`` (its policy restored on exit;
-    processes it starts meanwhile do not inherit it).  None: nothing changes."""
+    """Context: the calling thread in ``SCHED_FIFO`` at ``priority`` (its policy restored on
+    exit).  None: nothing changes.  (No process is started inside it: the busy processes
+    start before, in the normal class.)"""
 
     def __init__(self, priority: int | None) -> None:
         self.priority = priority
@@ -152,13 +164,13 @@ class _realtime:
         if self.priority is None:
             return
         self._before = (os.sched_getscheduler(0), os.sched_getparam(0))
-        policy = os.SCHED_FIFO | getattr(os, "SCHED_RESET_ON_FORK", 0)
         try:
-            os.sched_setscheduler(0, policy, os.sched_param(self.priority))
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(self.priority))
         except PermissionError:
             raise RealtimeUnavailable(
-                f"a real-time priority ({self.priority}) needs root or CAP_SYS_NICE "
-                "(or drop --rt-priority)"
+                f"the OS refused SCHED_FIFO at priority {self.priority}: it needs root, "
+                "CAP_SYS_NICE or an RLIMIT_RTPRIO at least that high (ulimit -r), and a "
+                "real-time budget where it runs in a container (or drop --rt-priority)"
             ) from None
 
     def __exit__(self, *exc: object) -> None:
@@ -170,6 +182,10 @@ class _realtime:
 
 class RealtimeUnavailable(RuntimeError):
     """The OS refused the real-time scheduling class (one line for the user)."""
+
+
+class BenchFailed(RuntimeError):
+    """The run produced no figures (one line for the user)."""
 
 
 class _pinned:
@@ -221,7 +237,7 @@ def _measure(cfg: ControllerBenchConfig) -> dict[str, Any]:
     )
     ctl = Controller(ControllerConfig(control_rate_hz=cfg.control_rate_hz), timer=time.perf_counter)
     n = int(cfg.duration_s * cfg.control_rate_hz)
-    skip = int(1.0 * cfg.control_rate_hz)
+    skip = int(_SKIP_S * cfg.control_rate_hz)
     ctrl_t, phys_t = np.zeros(n), np.zeros(n)
     parts: dict[str, list[float]] = {"estimator": [], "mpc": [], "swing": [], "wbc": []}
     mpc_solve_t: list[float] = []
@@ -258,8 +274,14 @@ def _measure(cfg: ControllerBenchConfig) -> dict[str, Any]:
                 if sim.true_base_state().position_world_m[2] < 0.15:
                     fell = True
                     break
+            loop_wall_s = time.perf_counter() - t_start
     finally:
         sim.close()
+    if k < skip:
+        raise BenchFailed(
+            f"the robot fell {k / cfg.control_rate_hz:.2f} s into the run, before the "
+            f"statistics start at {_SKIP_S:.0f} s: the controller is not walking"
+        )
     ctrl, phys = ctrl_t[skip : k + 1], phys_t[skip : k + 1]
     loop = ctrl + phys
     rtf = period * loop.size / float(loop.sum())
@@ -280,11 +302,17 @@ def _measure(cfg: ControllerBenchConfig) -> dict[str, Any]:
         "physics_rate_hz": cfg.physics_rate_hz,
         "blas_threads": os.environ.get("OPENBLAS_NUM_THREADS", "default"),
     }
+    result.update(paced=cfg.paced, realtime_priority=cfg.realtime_priority)
     if cfg.paced:
         late, latency = wake_late[skip : k + 1], cmd_latency[skip : k + 1]
+        behind = late > period
         result.update(
-            paced=True,
-            realtime_priority=cfg.realtime_priority,
+            # The whole loop, first tick due to last done: a paced run cannot be shorter
+            # than its ticks.
+            loop_wall_s=loop_wall_s,
+            # Stalls: runs of ticks that woke more than a period after their time (the
+            # loop behind its schedule, catching up tick by tick).
+            stalls=int(behind[0]) + int(np.count_nonzero(behind[1:] & ~behind[:-1])),
             tick_wake_late_median_ms=_stats(late)["median_ms"],
             tick_wake_late_p99_ms=_stats(late)["p99_ms"],
             tick_wake_late_max_ms=float(late.max() * 1e3),

@@ -114,12 +114,18 @@ def run(args: argparse.Namespace) -> int:
         return 0 if ok else 1
     if args.what == "controller":
         from ddouble.bench.controller_bench import (
+            BenchFailed,
             ControllerBenchConfig,
             RealtimeUnavailable,
             run_controller_bench,
         )
         from ddouble.io.config import ConfigError
 
+        if args.rt_priority is not None and not args.paced:
+            raise CliError(
+                "--rt-priority needs --paced (a real-time loop that never sleeps would take "
+                "its CPU from everything else)"
+            )
         try:
             cfg = ControllerBenchConfig(
                 duration_s=args.duration,
@@ -129,10 +135,10 @@ def run(args: argparse.Namespace) -> int:
                 realtime_priority=args.rt_priority,
             )
         except ConfigError as exc:
-            raise CliError(f"{exc} (set by --cpu, --load, --paced and --rt-priority)") from None
+            raise CliError(f"{exc} (set by --duration, --cpu, --load and --rt-priority)") from None
         try:
             summary = run_controller_bench(cfg)
-        except RealtimeUnavailable as exc:
+        except (RealtimeUnavailable, BenchFailed) as exc:
             raise CliError(exc) from None
         title = "ddouble bench controller (one run, one core)"
         if args.paced:

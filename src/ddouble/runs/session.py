@@ -79,7 +79,7 @@ class SessionConfig:
         gui: each simulated side (the real robot, the double) opens its engine's viewer,
             paced to the wall clock (needs a display).
         reflex_gain: the velocity reflex's speed as a multiple of the motion it reverses
-            (None: the multiplexer's default, 2.5: the paper's "2–3 times").
+            (None: the multiplexer's default, 1.0; 2.5 is the paper's "2–3 times").
         support_reflex: the real robot's controller runs the support-loss reflex
             (experimental), fed the estimator's Ĉ.
 
