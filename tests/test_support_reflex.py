@@ -492,3 +492,34 @@ def test_reflex_gain_sets_the_speed_the_real_side_backs_out_at(tmp_path):
     assert MuxConfig().reflex_gain != 1.6
     assert reflex and max(abs(v) for v in reflex) <= 0.8 + 1e-6
     assert min(reflex) == pytest.approx(-0.8, abs=0.05)
+
+
+@pytest.mark.slow
+def test_on_the_doubles_rigid_flat_ground_a_foot_touches_down_within_a_tick_of_the_plan():
+    # The double walks the real robot's gait clock on ideal flat ground: "its double touched
+    # down and the real foot did not" is "the planned touchdown passed and the foot felt
+    # nothing" (the late evidence), without the network hop.
+    sim = PyBulletA1(SimConfig(physics_rate_hz=1000.0, control_rate_hz=500.0))
+    ctl = Controller(ControllerConfig(control_rate_hz=500.0))
+    state, prev_plan, prev_felt = sim.reset(), None, None
+    due: list[float | None] = [None] * 4
+    offsets_s: list[float] = []
+    try:
+        for k in range(1750):
+            t = k / 500.0
+            joint_cmd = ctl.step(state, Command() if t < 0.3 else Command(vx_m_s=1.0), t)
+            plan, felt = ctl.telemetry.phase.stance.tolist(), state.foot_contact.tolist()
+            if prev_plan is not None and t > 1.5:
+                for i in range(4):
+                    if plan[i] and not prev_plan[i]:
+                        due[i] = t
+                    if due[i] is not None and felt[i]:
+                        # (a foot already down when it was due counts as 0)
+                        offsets_s.append(t - due[i] if not prev_felt[i] else 0.0)
+                        due[i] = None
+            prev_plan, prev_felt = plan, felt
+            state = sim.step(joint_cmd)
+    finally:
+        sim.close()
+    assert len(offsets_s) >= 20
+    assert max(offsets_s) <= 0.002 + 1e-9  # felt on the next control tick at the latest
