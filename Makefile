@@ -47,7 +47,7 @@ clean:
 # `make model` reproduces the shipped models/default.* exactly (deterministic CPU training,
 # one thread); `make perception-table` reproduces the four-model comparison in runs/perception.
 # Datasets already collected are used as they are (their checksums are verified on load).
-.PHONY: datasets selection-sets model perception-table perception-gap
+.PHONY: datasets selection-sets model perception-table perception-gap perception-ensemble
 RAND_TRIALS  ?= 160
 RIGID_TRIALS ?= 60
 DYN_TRIALS   ?= 40
@@ -142,6 +142,26 @@ perception-gap: datasets selection-sets
 	$(BIN)/ddouble benchmark perception --out runs/benchmark/perception --json > /dev/null
 	$(BIN)/python tools/perception_gap.py --select $(SELECT) --out runs/perception_gap \
 	  $(foreach r,$(GAP_RECIPES),--model $(r)=runs/perception_gap/$(r).safetensors)
+
+# Seeds and an ensemble (issue 13): the shipped recipe trained again with seeds 1 and 2,
+# the mean ensemble of the shipped model (seed 0) and those two, all four chosen between
+# on the selection sets and judged on the benchmark: runs/perception_ensemble/summary.json.
+# The rule, fixed before any figure: tools/perception_gap.py's (fewest safety errors, then
+# the lowest soft MAE, then the shorter confirmation); the ensemble replaces the shipped
+# model only if it is the one chosen. About 2.5 h on 2 cores (collection ~80 min, each
+# member 40-50 min on one core: `make -j2 perception-ensemble` trains both at once).
+ENS := runs/perception_ensemble
+$(ENS)/seed%.safetensors: $(addsuffix /manifest.json,$(DATA_$(SHIPPED_RECIPE)))
+	$(BIN)/ddouble train --model $(SHIPPED) $(subst --seed 0,--seed $*,$(TRAIN_SHIPPED)) \
+	  --out $@ > /dev/null
+$(ENS)/ens3.safetensors: $(ENS)/seed1.safetensors $(ENS)/seed2.safetensors
+	$(BIN)/ddouble ensemble --member models/default.safetensors \
+	  $(addprefix --member ,$^) --out $@ --json > /dev/null
+perception-ensemble: $(ENS)/ens3.safetensors selection-sets
+	$(BIN)/ddouble benchmark perception --out runs/benchmark/perception --json > /dev/null
+	$(BIN)/python tools/perception_gap.py --select $(SELECT) --out $(ENS) \
+	  --model seed0=models/default.safetensors --model seed1=$(ENS)/seed1.safetensors \
+	  --model seed2=$(ENS)/seed2.safetensors --model ens3=$(ENS)/ens3.safetensors
 
 perception-table: data/paper/manifest.json data/randomized/manifest.json
 	for m in cnn gru rnn tcn; do \
