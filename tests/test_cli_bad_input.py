@@ -89,6 +89,7 @@ CASES = [
     ("double --connect {nowhere} --token-file {d}/missing.token", "{d}/missing.token"),
     # --- real-side ---
     ("real-side --connect 127.0.0.1:70000", "expected HOST:PORT (e.g. 127.0.0.1:7700), got"),
+    ("real-side --connect {nowhere} --rt-priority 0", "realtime_priority must be None or an"),
     ("real-side --connect {nowhere} --real nosuch", "unknown real side 'nosuch'"),
     ("real-side --connect {nowhere} --real replay:", "--real replay needs an argument"),
     ("real-side --connect {nowhere} --real replay:{d}/missing.parquet", "{d}/missing.parquet"),

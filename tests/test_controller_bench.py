@@ -154,6 +154,7 @@ def test_a_real_time_priority_is_for_paced_runs_and_is_refused_before_any_run(mo
 
     import ddouble.bench.controller_bench as cb
     from ddouble.io.config import ConfigError
+    from ddouble.io.realtime import RealtimeUnavailable
 
     with pytest.raises(ConfigError, match="realtime_priority must be set on a paced run only"):
         ControllerBenchConfig(realtime_priority=10)
@@ -166,7 +167,7 @@ def test_a_real_time_priority_is_for_paced_runs_and_is_refused_before_any_run(mo
     measured = []
     monkeypatch.setattr(cb.os, "sched_setscheduler", refuse)
     monkeypatch.setattr(cb, "_measure", lambda cfg: measured.append(cfg) or {})
-    with pytest.raises(cb.RealtimeUnavailable, match="needs root, CAP_SYS_NICE or an RLIMIT"):
+    with pytest.raises(RealtimeUnavailable, match="needs root, CAP_SYS_NICE or an RLIMIT"):
         run_controller_bench(ControllerBenchConfig(duration_s=1.1, paced=True, realtime_priority=5))
     assert measured == []  # refused before any run
 
@@ -189,7 +190,7 @@ def test_a_real_time_run_gives_its_scheduling_class_back() -> None:
 
     import pytest
 
-    from ddouble.bench.controller_bench import RealtimeUnavailable
+    from ddouble.io.realtime import RealtimeUnavailable
 
     before = (os.sched_getscheduler(0), os.sched_getparam(0).sched_priority)
     try:

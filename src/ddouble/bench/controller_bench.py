@@ -34,6 +34,7 @@ from typing import Any
 import numpy as np
 
 from ddouble.control.controller import Controller, ControllerConfig
+from ddouble.io import realtime
 from ddouble.io.config import check, positive
 from ddouble.robot.types import Command
 from ddouble.sim.pybullet_world import PyBulletA1, SimConfig
@@ -90,10 +91,10 @@ class ControllerBenchConfig:
         check(ok, self, "competing_load", "an integer from 0 to 8", self.competing_load)
         prio = self.realtime_priority
         if prio is not None:
-            ok = type(prio) is int and 1 <= prio <= 99
+            ok = realtime.valid_priority(prio)
             check(ok, self, "realtime_priority", "an integer from 1 to 99", prio)
             check(self.paced, self, "realtime_priority", "set on a paced run only", prio)
-            ok = hasattr(os, "sched_setscheduler")
+            ok = realtime.supported()
             check(ok, self, "realtime_priority", "unset on a platform without it", prio)
         if self.cpu is None and self.competing_load == 0:
             return
@@ -116,10 +117,10 @@ def run_controller_bench(cfg: ControllerBenchConfig) -> dict[str, Any]:
     and ``ratio_*_vs_unloaded`` (loaded / unloaded).
 
     Raises:
-        RealtimeUnavailable: the OS refused the real-time class (checked before any run).
+        ddouble.io.realtime.RealtimeUnavailable: the OS refused the real-time class
+            (checked before any run).
     """
-    with _realtime(cfg.realtime_priority):
-        pass  # refused here, before the engine loads, rather than after it
+    realtime.check(cfg.realtime_priority)  # refused here, before the engine loads
     if cfg.competing_load == 0:
         if cfg.cpu is None:
             return _measure(cfg)
@@ -150,38 +151,6 @@ def run_controller_bench(cfg: ControllerBenchConfig) -> dict[str, Any]:
 _RATIO_KEYS = ("controller_step_median_ms", "controller_step_p99_ms", "real_time_factor")
 #: The same for a paced run.
 _PACED_RATIO_KEYS = ("command_latency_median_ms", "command_latency_p99_ms")
-
-
-class _realtime:
-    """Context: the calling thread in ``SCHED_FIFO`` at ``priority`` (its policy restored on
-    exit).  None: nothing changes.  (No process is started inside it: the busy processes
-    start before, in the normal class.)"""
-
-    def __init__(self, priority: int | None) -> None:
-        self.priority = priority
-
-    def __enter__(self) -> None:
-        if self.priority is None:
-            return
-        self._before = (os.sched_getscheduler(0), os.sched_getparam(0))
-        try:
-            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(self.priority))
-        except PermissionError:
-            raise RealtimeUnavailable(
-                f"the OS refused SCHED_FIFO at priority {self.priority}: it needs root, "
-                "CAP_SYS_NICE or an RLIMIT_RTPRIO at least that high (ulimit -r), and a "
-                "real-time budget where it runs in a container (or drop --rt-priority)"
-            ) from None
-
-    def __exit__(self, *exc: object) -> None:
-        if self.priority is None:
-            return
-        policy, param = self._before
-        os.sched_setscheduler(0, policy, param)
-
-
-class RealtimeUnavailable(RuntimeError):
-    """The OS refused the real-time scheduling class (one line for the user)."""
 
 
 class BenchFailed(RuntimeError):
@@ -247,7 +216,7 @@ def _measure(cfg: ControllerBenchConfig) -> dict[str, Any]:
     wake_late, cmd_latency = np.zeros(n), np.zeros(n)
     try:
         state = sim.reset()
-        with _realtime(cfg.realtime_priority):
+        with realtime.RealtimePriority(cfg.realtime_priority):
             t_start = time.perf_counter()
             for k in range(n):
                 t = k / cfg.control_rate_hz

@@ -116,10 +116,10 @@ def run(args: argparse.Namespace) -> int:
         from ddouble.bench.controller_bench import (
             BenchFailed,
             ControllerBenchConfig,
-            RealtimeUnavailable,
             run_controller_bench,
         )
         from ddouble.io.config import ConfigError
+        from ddouble.io.realtime import RealtimeUnavailable
 
         if args.rt_priority is not None and not args.paced:
             raise CliError(

@@ -77,13 +77,22 @@ def add_parser(sub) -> argparse.ArgumentParser:
     add_gui_arg(real, "the real robot (simulated backends)")
     add_support_reflex_arg(real)
     add_reflex_gain_arg(real)
+    real.add_argument(
+        "--rt-priority",
+        type=int,
+        default=None,
+        metavar="P",
+        help="run the control loop in SCHED_FIFO at priority P (1-99; Linux, root, "
+        "CAP_SYS_NICE or RLIMIT_RTPRIO): on a core shared with other work the loop misses "
+        "ticks without it (benchmarks/README.md)",
+    )
     return real
 
 
 def config_from_args(args: argparse.Namespace) -> RealSideChild:
     """The flags as the config a session hands over in a file (the pictures' times are
     checked where they always were: after the backend and the scenario)."""
-    from ddouble.runs.children import RealSideChild
+    from ddouble.io.config import ConfigError
     from ddouble.sync.client import parse_address
 
     try:
@@ -94,6 +103,15 @@ def config_from_args(args: argparse.Namespace) -> RealSideChild:
         raise CliError(exc) from None
     check_backend_flags(args, args.real)
     check_gui(args)
+    try:
+        return _child(args, options)
+    except ConfigError as exc:
+        raise CliError(exc) from None
+
+
+def _child(args: argparse.Namespace, options: dict) -> RealSideChild:
+    from ddouble.runs.children import RealSideChild
+
     return RealSideChild(
         connect=args.connect,
         token=token_from_args(args),
@@ -113,6 +131,7 @@ def config_from_args(args: argparse.Namespace) -> RealSideChild:
         gui=args.gui,
         support_reflex=args.support_reflex,
         reflex_gain=args.reflex_gain,
+        realtime_priority=args.rt_priority,
     )
 
 
@@ -125,6 +144,7 @@ def run_config(cfg: RealSideChild, snapshots: str | None = None) -> int:
     from ddouble.control.command_mux import MuxConfig
     from ddouble.double.runtime import RealSideConfig, run_real_side
     from ddouble.double.sides import SideSpec
+    from ddouble.io.realtime import RealtimeUnavailable
     from ddouble.sim.snapshot import Camera
     from ddouble.sim.viewer import ViewerUnavailable
     from ddouble.sync.client import parse_address
@@ -178,9 +198,17 @@ def run_config(cfg: RealSideChild, snapshots: str | None = None) -> int:
                 expect_estimates=cfg.expect_estimates,
                 camera=Camera(times, cfg.snapshot_dir or ".", "real"),
                 support_reflex=cfg.support_reflex,
+                realtime_priority=cfg.realtime_priority,
             )
         )
-    except (ValueError, ImportError, ConnectionError, TimeoutError, ViewerUnavailable) as exc:
+    except (
+        ValueError,
+        ImportError,
+        ConnectionError,
+        TimeoutError,
+        ViewerUnavailable,
+        RealtimeUnavailable,
+    ) as exc:
         raise CliError(exc) from None
     print(json.dumps(out), flush=True)
     if out.get("robot_fault"):

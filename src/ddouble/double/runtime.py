@@ -36,6 +36,7 @@ from ddouble.double.sides import (
     command_message,
     make_robot,
 )
+from ddouble.io import realtime
 from ddouble.io.config import check, positive
 from ddouble.robot.interface import FaultSource, OperatorInput
 from ddouble.robot.types import Command
@@ -67,6 +68,10 @@ class RealSideConfig:
             watchdog (a run without an estimator).
         support_reflex: turn on the controller's support-loss reflex (experimental,
             :mod:`ddouble.control.support`), fed the newest Ĉ per foot while it is fresh.
+        realtime_priority: run the control loop's thread in ``SCHED_FIFO`` at this
+            priority (1-99; Linux, root, ``CAP_SYS_NICE`` or ``RLIMIT_RTPRIO``), asked for
+            before anything starts; None: the normal class.  On a core shared with other
+            work the loop misses ticks without it (:mod:`ddouble.io.realtime`).
     """
 
     spec: SideSpec
@@ -80,9 +85,13 @@ class RealSideConfig:
     camera: Camera = field(default_factory=Camera)
     expect_estimates: bool | None = False
     support_reflex: bool = False
+    realtime_priority: int | None = None
 
     def __post_init__(self) -> None:
         check(0 <= self.port <= 65535, self, "port", "a TCP port (0-65535)", self.port)
+        prio = self.realtime_priority
+        ok = prio is None or realtime.valid_priority(prio)
+        check(ok, self, "realtime_priority", "None or an integer from 1 to 99", prio)
         check(
             self.expect_estimates in (True, False, None),
             self,
@@ -151,6 +160,8 @@ def run_real_side(cfg: RealSideConfig) -> dict[str, Any]:
 
 
 def _run_real_side(cfg: RealSideConfig, stop: _Stop) -> dict[str, Any]:
+    # A refused real-time class is one line before the robot or the link start.
+    realtime.check(cfg.realtime_priority)
     rate = cfg.spec.control_rate_hz
     period = cfg.loop_period_s or 1.0 / rate
     controller = None
@@ -196,49 +207,52 @@ def _run_real_side(cfg: RealSideConfig, stop: _Stop) -> dict[str, Any]:
     fresh_s = cfg.mux.perception_timeout_s or 0.1
     t0 = time.monotonic()
     n = 0
+    # The link's threads are running already: only this loop's thread changes class.
     try:
-        for n in range(n_steps):
-            if stop.requested:
-                break
-            sleep_until(t0 + n * period)
-            if time.monotonic() - (t0 + n * period) > period:
-                overruns += 1
-            t = n / rate
-            mux.submit("script", cfg.spec.scenario.command_at(t), t)
-            for msg in link.take_commands():
-                if msg.source == P.CommandSource.OPERATOR:
-                    mux.submit("operator", command_from_message(msg), t)
-            for est in link.take_estimates():
-                estimates += 1
-                mux.observe_estimate_time(est.step / rate)
-                if est.step / rate >= c_hat_t:
-                    c_hat, c_hat_t = np.asarray(est.c_hat, float), est.step / rate
-                if cfg.reflex and mux.observe_collapsibility(est.c_hat, t):
-                    reflexes.append(
-                        {"step": n, "estimate_step": est.step, "c_hat": est.c_hat.tolist()}
-                    )
-            if link.double_left_step is not None:
-                mux.piece_lost(f"the double left the session (at step {link.double_left_step})")
-            if not link.alive:
-                why = f"synchronizer link lost: {link.error or 'closed'}"
-                mux.perception_lost(why)
-                # The double is out of reach with it: a lost piece, estimator or not.
-                mux.piece_lost(why)
-                # Operator commands come through the synchronizer: nobody can steer now.
-                mux.operator_link_lost(f"the operator's link is gone with it ({why})")
-            if isinstance(side.robot, OperatorInput):
-                held = side.robot.operator_command()
-                if held is not None:
-                    mux.submit("operator", held, t)
-            out = mux.select(t)
-            source = _SOURCES.get(out.source, P.CommandSource.SCRIPT)
-            if last != (out.command, source):
-                link.publish(command_message(n, out.command, source), n)
-                last = (out.command, source)
-            cfg.camera.maybe_take(side.robot, t, 1.0 / rate)
-            fresh = c_hat if t - c_hat_t <= fresh_s else None
-            frame = side.step(n, out.command, mux.safe.damping_reason if out.damping else "", fresh)
-            link.publish(frame, n)
+        with realtime.RealtimePriority(cfg.realtime_priority):
+            for n in range(n_steps):
+                if stop.requested:
+                    break
+                sleep_until(t0 + n * period)
+                if time.monotonic() - (t0 + n * period) > period:
+                    overruns += 1
+                t = n / rate
+                mux.submit("script", cfg.spec.scenario.command_at(t), t)
+                for msg in link.take_commands():
+                    if msg.source == P.CommandSource.OPERATOR:
+                        mux.submit("operator", command_from_message(msg), t)
+                for est in link.take_estimates():
+                    estimates += 1
+                    mux.observe_estimate_time(est.step / rate)
+                    if est.step / rate >= c_hat_t:
+                        c_hat, c_hat_t = np.asarray(est.c_hat, float), est.step / rate
+                    if cfg.reflex and mux.observe_collapsibility(est.c_hat, t):
+                        reflexes.append(
+                            {"step": n, "estimate_step": est.step, "c_hat": est.c_hat.tolist()}
+                        )
+                if link.double_left_step is not None:
+                    mux.piece_lost(f"the double left the session (at step {link.double_left_step})")
+                if not link.alive:
+                    why = f"synchronizer link lost: {link.error or 'closed'}"
+                    mux.perception_lost(why)
+                    # The double is out of reach with it: a lost piece, estimator or not.
+                    mux.piece_lost(why)
+                    # Operator commands come through the synchronizer: nobody can steer now.
+                    mux.operator_link_lost(f"the operator's link is gone with it ({why})")
+                if isinstance(side.robot, OperatorInput):
+                    held = side.robot.operator_command()
+                    if held is not None:
+                        mux.submit("operator", held, t)
+                out = mux.select(t)
+                source = _SOURCES.get(out.source, P.CommandSource.SCRIPT)
+                if last != (out.command, source):
+                    link.publish(command_message(n, out.command, source), n)
+                    last = (out.command, source)
+                cfg.camera.maybe_take(side.robot, t, 1.0 / rate)
+                fresh = c_hat if t - c_hat_t <= fresh_s else None
+                why = mux.safe.damping_reason if out.damping else ""
+                frame = side.step(n, out.command, why, fresh)
+                link.publish(frame, n)
     finally:
         link.close()
         with contextlib.suppress(Exception):  # pictures must not turn a run into a failure
@@ -265,6 +279,7 @@ def _run_real_side(cfg: RealSideConfig, stop: _Stop) -> dict[str, Any]:
         "safe_damping_s": mux.safe.damping_since_s,
         # A damping fault of a hardware link ("" for a simulated robot or a healthy link).
         "robot_fault": side.robot.fault if isinstance(side.robot, FaultSource) else "",
+        "realtime_priority": cfg.realtime_priority,
     }
 
 

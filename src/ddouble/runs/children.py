@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from ddouble.io.config import ConfigError, check, from_dict, positive, positive_int, to_dict
+from ddouble.io.realtime import valid_priority
 
 
 def _times(cfg: object) -> None:
@@ -72,7 +73,9 @@ class RealSideChild:
     from the start; None: from its first ESTIMATE; False: none), ``perception_timeout_ms``
     (the bound on the newest estimate's age, 100 ms), ``allow_perception_loss`` (exit 0
     even when the safe stop happened).  ``reflex_gain``: the velocity reflex's speed as a
-    multiple of the motion it reverses (None: the multiplexer's default)."""
+    multiple of the motion it reverses (None: the multiplexer's default).
+    ``realtime_priority``: the control loop in ``SCHED_FIFO`` at this priority (None: the
+    normal class)."""
 
     connect: str
     token: str = ""
@@ -93,9 +96,13 @@ class RealSideChild:
     gui: bool = False
     support_reflex: bool = False
     reflex_gain: float | None = None
+    realtime_priority: int | None = None
 
     def __post_init__(self) -> None:
         _times(self)
+        prio = self.realtime_priority
+        ok = prio is None or valid_priority(prio)
+        check(ok, self, "realtime_priority", "None or an integer from 1 to 99", prio)
         positive(self, "duration_s", optional=True)
         positive(self, "loop_period_ms", optional=True)
         positive(self, "perception_timeout_ms")
