@@ -426,14 +426,20 @@ def test_measured_joint_beyond_its_limit_trips_damping(peer):
 
 
 def test_ctrl_c_puts_the_robot_in_damping(peer):
-    robot = _started(peer, FakeClock(), handle_sigint=True)
-    robot.step(HOLD)
-    with pytest.raises(KeyboardInterrupt):  # the previous handler still runs
-        signal.raise_signal(signal.SIGINT)
-    assert robot.fault == "Ctrl-C (SIGINT)"
-    assert _is_damping(peer.wait_for(robot)[-1])
-    robot.close()
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    # Python's own Ctrl-C handler first, whatever this process inherited (a job started in
+    # the background of a shell starts with SIGINT ignored).
+    inherited = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        robot = _started(peer, FakeClock(), handle_sigint=True)
+        robot.step(HOLD)
+        with pytest.raises(KeyboardInterrupt):  # the previous handler still runs
+            signal.raise_signal(signal.SIGINT)
+        assert robot.fault == "Ctrl-C (SIGINT)"
+        assert _is_damping(peer.wait_for(robot)[-1])
+        robot.close()
+        assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    finally:
+        signal.signal(signal.SIGINT, inherited)
 
 
 def test_close_leaves_the_robot_in_damping(peer):
