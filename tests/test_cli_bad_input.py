@@ -89,7 +89,11 @@ CASES = [
     ("double --connect {nowhere} --token-file {d}/missing.token", "{d}/missing.token"),
     # --- real-side ---
     ("real-side --connect 127.0.0.1:70000", "expected HOST:PORT (e.g. 127.0.0.1:7700), got"),
-    ("real-side --connect {nowhere} --rt-priority 0", "realtime_priority must be None or an"),
+    ("real-side --connect {nowhere} --rt-priority 0", "--rt-priority takes a priority from 1"),
+    (
+        "real-side --connect {nowhere} --real replay:{d}/x.parquet --rt-priority 5",
+        "--rt-priority is for a live real side, not --real replay",
+    ),
     ("real-side --connect {nowhere} --real nosuch", "unknown real side 'nosuch'"),
     ("real-side --connect {nowhere} --real replay:", "--real replay needs an argument"),
     ("real-side --connect {nowhere} --real replay:{d}/missing.parquet", "{d}/missing.parquet"),

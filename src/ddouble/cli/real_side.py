@@ -93,6 +93,7 @@ def config_from_args(args: argparse.Namespace) -> RealSideChild:
     """The flags as the config a session hands over in a file (the pictures' times are
     checked where they always were: after the backend and the scenario)."""
     from ddouble.io.config import ConfigError
+    from ddouble.io.realtime import valid_priority
     from ddouble.sync.client import parse_address
 
     try:
@@ -103,6 +104,11 @@ def config_from_args(args: argparse.Namespace) -> RealSideChild:
         raise CliError(exc) from None
     check_backend_flags(args, args.real)
     check_gui(args)
+    if args.rt_priority is not None:
+        if backend.recorded:
+            raise CliError("--rt-priority is for a live real side, not --real replay")
+        if not valid_priority(args.rt_priority):
+            raise CliError(f"--rt-priority takes a priority from 1 to 99, got {args.rt_priority}")
     try:
         return _child(args, options)
     except ConfigError as exc:

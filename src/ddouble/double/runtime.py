@@ -207,9 +207,11 @@ def _run_real_side(cfg: RealSideConfig, stop: _Stop) -> dict[str, Any]:
     fresh_s = cfg.mux.perception_timeout_s or 0.1
     t0 = time.monotonic()
     n = 0
+    loop_class = realtime.current()
     # The link's threads are running already: only this loop's thread changes class.
     try:
         with realtime.RealtimePriority(cfg.realtime_priority):
+            loop_class = realtime.current()  # what the loop runs in (also under chrt)
             for n in range(n_steps):
                 if stop.requested:
                     break
@@ -279,7 +281,9 @@ def _run_real_side(cfg: RealSideConfig, stop: _Stop) -> dict[str, Any]:
         "safe_damping_s": mux.safe.damping_since_s,
         # A damping fault of a hardware link ("" for a simulated robot or a healthy link).
         "robot_fault": side.robot.fault if isinstance(side.robot, FaultSource) else "",
+        # Asked for (None: not asked) and what the loop's thread ran in.
         "realtime_priority": cfg.realtime_priority,
+        "loop_sched_class": loop_class,
     }
 
 

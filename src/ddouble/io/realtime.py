@@ -58,6 +58,11 @@ class RealtimePriority:
                 "CAP_SYS_NICE or an RLIMIT_RTPRIO at least that high (ulimit -r), and a "
                 "real-time budget where it runs in a container (or drop the priority)"
             ) from None
+        except OSError as exc:  # a sandbox without the call, or a kernel that refuses it
+            raise RealtimeUnavailable(
+                f"SCHED_FIFO at priority {self.priority} is not available here "
+                f"({exc.strerror or exc}); drop the priority"
+            ) from None
         return self
 
     def __exit__(self, *exc: object) -> None:
@@ -65,6 +70,18 @@ class RealtimePriority:
             return
         policy, param = self._before
         os.sched_setscheduler(0, policy, param)
+
+
+def current() -> str:
+    """The calling thread's class as a name and priority, e.g. ``"SCHED_FIFO 50"`` or
+    ``"SCHED_OTHER"`` (``"unknown"`` where the OS does not say)."""
+    if not hasattr(os, "sched_getscheduler"):
+        return "unknown"
+    policy = os.sched_getscheduler(0)
+    if policy in (os.SCHED_FIFO, getattr(os, "SCHED_RR", None)):
+        name = "SCHED_FIFO" if policy == os.SCHED_FIFO else "SCHED_RR"
+        return f"{name} {os.sched_getparam(0).sched_priority}"
+    return {os.SCHED_OTHER: "SCHED_OTHER"}.get(policy, f"policy {policy}")
 
 
 def check(priority: int | None) -> None:
