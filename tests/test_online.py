@@ -361,3 +361,31 @@ def test_the_real_side_stops_and_stands_when_the_estimator_goes_quiet():
     assert figures["safe_s"] > 0.15
     sent = [m for m in double.received if isinstance(m, P.CommandMsg)]
     assert sent[-1].source == P.CommandSource.SAFE  # latched to the end
+
+
+@pytest.mark.slow
+def test_a_stopped_real_side_counts_the_steps_it_executed(monkeypatch):
+    from ddouble.double import runtime
+
+    sleeps = []  # the loop waits once per step, after asking whether to stop
+    sleep_until = runtime.sleep_until
+    monkeypatch.setattr(runtime, "sleep_until", lambda t: (sleeps.append(t), sleep_until(t)))
+
+    class StopAfter:
+        def __init__(self, k: int) -> None:
+            self.k = k
+
+        @property
+        def requested(self) -> bool:
+            return len(sleeps) >= self.k  # asked before step k: steps 0..k-1 ran
+
+    srv = ServerThread()
+    double = RawPeer(srv.port, P.Role.DOUBLE)  # kept open: START needs a double
+    spec = SideSpec(scenario=load_scenario("flat"), backend="sim", imperfect=False)
+    cfg = RealSideConfig(spec=spec, host="127.0.0.1", port=srv.port, duration_s=1.0)
+    try:
+        figures = runtime._run_real_side(cfg, StopAfter(120))
+        double.close()
+    finally:
+        srv.stop()
+    assert figures["steps"] == 120

@@ -207,6 +207,7 @@ def _run_real_side(cfg: RealSideConfig, stop: _Stop) -> dict[str, Any]:
     fresh_s = cfg.mux.perception_timeout_s or 0.1
     t0 = time.monotonic()
     n = 0
+    done = 0  # steps executed (a stop or a lost link ends the loop before step n)
     loop_class = realtime.current()
     # The link's threads are running already: only this loop's thread changes class.
     try:
@@ -254,6 +255,7 @@ def _run_real_side(cfg: RealSideConfig, stop: _Stop) -> dict[str, Any]:
                 fresh = c_hat if t - c_hat_t <= fresh_s else None
                 why = mux.safe.damping_reason if out.damping else ""
                 frame = side.step(n, out.command, why, fresh)
+                done = n + 1
                 link.publish(frame, n)
     finally:
         link.close()
@@ -261,7 +263,7 @@ def _run_real_side(cfg: RealSideConfig, stop: _Stop) -> dict[str, Any]:
             cfg.camera.develop(side.robot)
         side.close()
     return {
-        "steps": n + 1,
+        "steps": done,
         "overruns": overruns,
         "dropped_frames": link.stats.dropped,
         "sync_lost_at_step": link.stats.lost_at_step,
