@@ -140,17 +140,16 @@ def run(args: argparse.Namespace) -> int:
             summary = run_controller_bench(cfg)
         except (RealtimeUnavailable, BenchFailed) as exc:
             raise CliError(exc) from None
-        title = "ddouble bench controller (one run, one core)"
-        if args.paced:
-            rt = f", SCHED_FIFO {args.rt_priority}" if args.rt_priority else ""
-            title = f"ddouble bench controller (paced at 500 Hz{rt})"
+        parts = []
         if args.load:
-            title = (
-                f"ddouble bench controller (CPU {summary['cpu']} shared with {args.load} busy "
-                f"process(es){'; paced' if args.paced else ''}"
-                f"{f', SCHED_FIFO {args.rt_priority}' if args.rt_priority else ''}; "
-                "unloaded_*: the same CPU alone)"
-            )
+            parts.append(f"CPU {summary['cpu']} shared with {args.load} busy process(es)")
+        if args.paced:
+            parts.append("paced at 500 Hz")
+        if args.rt_priority:
+            parts.append(f"SCHED_FIFO {args.rt_priority}")
+        if args.load:
+            parts.append("unloaded_*: the same CPU alone")
+        title = f"ddouble bench controller ({'; '.join(parts) or 'one run, one core'})"
     elif args.what == "sync":
         from ddouble.bench.sync_bench import run_sync_bench
 

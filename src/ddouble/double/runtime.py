@@ -89,9 +89,7 @@ class RealSideConfig:
 
     def __post_init__(self) -> None:
         check(0 <= self.port <= 65535, self, "port", "a TCP port (0-65535)", self.port)
-        prio = self.realtime_priority
-        ok = prio is None or realtime.valid_priority(prio)
-        check(ok, self, "realtime_priority", "None or an integer from 1 to 99", prio)
+        realtime.check_priority_field(self)
         check(
             self.expect_estimates in (True, False, None),
             self,
@@ -208,7 +206,6 @@ def _run_real_side(cfg: RealSideConfig, stop: _Stop) -> dict[str, Any]:
     t0 = time.monotonic()
     n = 0
     done = 0  # steps executed (a stop or a lost link ends the loop before step n)
-    loop_class = realtime.current()
     # The link's threads are running already: only this loop's thread changes class.
     try:
         with realtime.RealtimePriority(cfg.realtime_priority):

@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import os
 
+from ddouble.io.config import check as check_field
+
 #: The priorities ``SCHED_FIFO`` takes.
 PRIORITY_RANGE = (1, 99)
 
@@ -23,6 +25,14 @@ def valid_priority(priority: object) -> bool:
     """True for an int in :data:`PRIORITY_RANGE` (a bool is not one)."""
     lo, hi = PRIORITY_RANGE
     return type(priority) is int and lo <= priority <= hi
+
+
+def check_priority_field(cfg: object, name: str = "realtime_priority") -> None:
+    """Validate a config's priority field (None, or 1-99), naming the field when it is not
+    one (a :class:`~ddouble.io.config.ConfigError`)."""
+    value = getattr(cfg, name)
+    ok = value is None or valid_priority(value)
+    check_field(ok, cfg, name, "None or an integer from 1 to 99", value)
 
 
 def supported() -> bool:

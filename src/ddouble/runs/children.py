@@ -14,7 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from ddouble.io.config import ConfigError, check, from_dict, positive, positive_int, to_dict
-from ddouble.io.realtime import valid_priority
+from ddouble.io.realtime import check_priority_field
 
 
 def _times(cfg: object) -> None:
@@ -100,9 +100,7 @@ class RealSideChild:
 
     def __post_init__(self) -> None:
         _times(self)
-        prio = self.realtime_priority
-        ok = prio is None or valid_priority(prio)
-        check(ok, self, "realtime_priority", "None or an integer from 1 to 99", prio)
+        check_priority_field(self)
         positive(self, "duration_s", optional=True)
         positive(self, "loop_period_ms", optional=True)
         positive(self, "perception_timeout_ms")
