@@ -29,8 +29,16 @@ imported and cannot act on a numpy or torch imported before (:func:`fingerprint`
 It does nothing where it does not apply (a CPU without AVX2 and FMA, a platform whose CPU
 flags it cannot read, not x86-64) or when ``DDOUBLE_NO_PIN=1``.  A variable the user set
 is left as it is.  Still free to differ: oneDNN's and MKL's blocking, which may follow the
-cache sizes, and multi-threaded BLAS (the controller's matrices are small enough to run on
-one thread).
+cache sizes.
+
+It also sets ``OPENBLAS_NUM_THREADS=1`` (:data:`THREADS`), unless set, on every CPU (with
+numpy already loaded, by resizing its OpenBLAS thread pool: threadpoolctl): the
+controller's products are small (the largest, the MPC's BᵀB, has B at most 130 × 120),
+and when the other cores are busy BLAS threads wait for each other.  Measured on the 2-vCPU machine with both cores busy, replaying
+one recorded 4 s trot through the controller: the step p99 was 21 ms with OpenBLAS's
+default threads against 1.5 ms with one, and the joint commands were bit-identical (a
+GEMM's threads split its rows and columns, not its sums).  The thread count is therefore
+not part of :func:`fingerprint`.
 """
 
 from __future__ import annotations
@@ -49,7 +57,9 @@ PINS = {
     "ONEDNN_MAX_CPU_ISA": "AVX2",
     "MKL_CBWR": "AVX2",
 }
-#: Set to 1 to leave the kernels to the libraries.
+#: Thread counts set the same way (on every CPU; they change no result, only the waiting).
+THREADS = {"OPENBLAS_NUM_THREADS": "1"}
+#: Set to 1 to leave the kernels and threads to the libraries.
 OPT_OUT = "DDOUBLE_NO_PIN"
 #: The modules whose import reads the pins.
 _READ_BY = ("numpy", "torch")
@@ -102,12 +112,27 @@ def cpu_level() -> str:
     return "x86-64-v4" if "avx512f" in flags else "x86-64-v3"
 
 
+def _limit_threads() -> None:
+    """Set :data:`THREADS` (each only if unset); where numpy is loaded already, its OpenBLAS
+    read the variable at load, so its thread pool is set to one thread now (threadpoolctl)."""
+    unset = "OPENBLAS_NUM_THREADS" not in os.environ
+    for name, value in THREADS.items():
+        os.environ.setdefault(name, value)
+    if unset and "numpy" in sys.modules:
+        from threadpoolctl import ThreadpoolController
+
+        openblas = ThreadpoolController().select(internal_api="openblas")
+        openblas.limit(limits=int(THREADS["OPENBLAS_NUM_THREADS"]))
+
+
 @cache
 def pin() -> Pinning:
-    """Set :data:`PINS` in the environment (each only if unset), once, where they apply."""
+    """Set :data:`PINS` in the environment (each only if unset), once, where they apply,
+    and :data:`THREADS` on every CPU."""
     late = tuple(m for m in _READ_BY if m in sys.modules)
     if os.environ.get(OPT_OUT, "") not in ("", "0"):
         return Pinning(late=late, reason=f"{OPT_OUT} is set")
+    _limit_threads()
     level = cpu_level()
     if level not in ("x86-64-v3", "x86-64-v4"):
         return Pinning(late=late, reason=f"CPU {level}: not x86-64 with AVX2 and FMA")
