@@ -31,14 +31,18 @@ flags it cannot read, not x86-64) or when ``DDOUBLE_NO_PIN=1``.  A variable the 
 is left as it is.  Still free to differ: oneDNN's and MKL's blocking, which may follow the
 cache sizes.
 
-It also sets ``OPENBLAS_NUM_THREADS=1`` (:data:`THREADS`), unless set, on every CPU (with
-numpy already loaded, by resizing its OpenBLAS thread pool: threadpoolctl): the
-controller's products are small (the largest, the MPC's BᵀB, has B at most 130 × 120),
-and when the other cores are busy BLAS threads wait for each other.  Measured on the 2-vCPU machine with both cores busy, replaying
-one recorded 4 s trot through the controller: the step p99 was 21 ms with OpenBLAS's
-default threads against 1.5 ms with one, and the joint commands were bit-identical (a
-GEMM's threads split its rows and columns, not its sums).  The thread count is therefore
-not part of :func:`fingerprint`.
+It also holds OpenBLAS to one thread (:data:`THREADS`), on every CPU: it sets
+``OPENBLAS_NUM_THREADS=1`` unless the user set a thread count OpenBLAS reads
+(``OPENBLAS_NUM_THREADS``, ``GOTO_NUM_THREADS`` or ``OMP_NUM_THREADS``), and where numpy
+is loaded already it resizes the loaded OpenBLAS thread pools with threadpoolctl.  The
+controller's products are small (the largest, the MPC's BᵀB, has B at most 130 × 120), and
+when the other cores are busy BLAS threads wait for each other: with one busy process per
+core, ``ddouble bench controller`` gave a step p99 of 11.5–12.9 ms on OpenBLAS's default
+two threads against 5.0–5.2 ms on one (``benchmarks/README.md``).  The controller's
+commands are bit-identical on one or two threads (a slow test), but other products can
+differ in the last bits with the thread count, so a count other than 1 is named in
+:func:`fingerprint`.  torch's own thread pool is not touched (training and evaluation set
+it themselves).
 """
 
 from __future__ import annotations
@@ -57,8 +61,11 @@ PINS = {
     "ONEDNN_MAX_CPU_ISA": "AVX2",
     "MKL_CBWR": "AVX2",
 }
-#: Thread counts set the same way (on every CPU; they change no result, only the waiting).
+#: The thread count set the same way, on every CPU.
 THREADS = {"OPENBLAS_NUM_THREADS": "1"}
+#: The variables OpenBLAS takes its thread count from, in its order: one the user set (not
+#: empty) is left as it is.
+BLAS_THREAD_VARS = ("OPENBLAS_NUM_THREADS", "GOTO_NUM_THREADS", "OMP_NUM_THREADS")
 #: Set to 1 to leave the kernels and threads to the libraries.
 OPT_OUT = "DDOUBLE_NO_PIN"
 #: The modules whose import reads the pins.
@@ -68,12 +75,14 @@ _READ_BY = ("numpy", "torch")
 @dataclass(frozen=True)
 class Pinning:
     """What :func:`pin` did: ``values`` (the variables as they stand, the user's included),
-    ``late`` (modules already imported, on which the pins had no effect) and ``reason``
-    (why nothing was pinned, or "")."""
+    ``late`` (modules already imported, on which the pins had no effect), ``reason``
+    (why nothing was pinned, or "") and ``threads`` (what holds OpenBLAS's thread count:
+    ``"ddouble"``, the user's variable as ``NAME=VALUE``, or why it could not be held)."""
 
     values: dict[str, str] = field(default_factory=dict)
     late: tuple[str, ...] = ()
     reason: str = ""
+    threads: str = ""
 
 
 @cache
@@ -112,17 +121,39 @@ def cpu_level() -> str:
     return "x86-64-v4" if "avx512f" in flags else "x86-64-v3"
 
 
-def _limit_threads() -> None:
-    """Set :data:`THREADS` (each only if unset); where numpy is loaded already, its OpenBLAS
-    read the variable at load, so its thread pool is set to one thread now (threadpoolctl)."""
-    unset = "OPENBLAS_NUM_THREADS" not in os.environ
-    for name, value in THREADS.items():
-        os.environ.setdefault(name, value)
-    if unset and "numpy" in sys.modules:
-        from threadpoolctl import ThreadpoolController
+def blas_threads_setting() -> tuple[str, str] | None:
+    """The user's OpenBLAS thread-count variable, ``(name, value)``, or None."""
+    for name in BLAS_THREAD_VARS:
+        value = os.environ.get(name, "")
+        if value:
+            return name, value
+    return None
 
-        openblas = ThreadpoolController().select(internal_api="openblas")
-        openblas.limit(limits=int(THREADS["OPENBLAS_NUM_THREADS"]))
+
+def _limit_threads() -> str:
+    """Hold OpenBLAS to :data:`THREADS` unless the user chose a count; say what holds it."""
+    users = blas_threads_setting()
+    if users is not None:
+        return f"{users[0]}={users[1]}"
+    os.environ.update(THREADS)
+    if "numpy" not in sys.modules:
+        return "ddouble"  # OpenBLAS reads the variable when numpy loads it
+    # numpy's (and scipy's) OpenBLAS read the variables when they loaded: resize the pools.
+    try:
+        import threadpoolctl
+
+        pools = threadpoolctl.ThreadpoolController().select(internal_api="openblas")
+        pools.limit(limits=int(THREADS["OPENBLAS_NUM_THREADS"]))
+        # A limit set outside a `with` block keeps this thread as OpenBLAS's only
+        # controller (threadpoolctl ≥ 3.8); give that up, so a later limit from another
+        # thread still takes effect.
+        controller = getattr(threadpoolctl, "OpenBLASController", None)
+        clear = getattr(controller, "clear_controlling_thread", None)
+        if clear is not None:
+            clear()
+    except Exception as exc:  # an import must not fail over a thread count
+        return f"not held: {type(exc).__name__}: {exc}"
+    return "ddouble"
 
 
 @cache
@@ -132,18 +163,20 @@ def pin() -> Pinning:
     late = tuple(m for m in _READ_BY if m in sys.modules)
     if os.environ.get(OPT_OUT, "") not in ("", "0"):
         return Pinning(late=late, reason=f"{OPT_OUT} is set")
-    _limit_threads()
+    threads = _limit_threads()
     level = cpu_level()
     if level not in ("x86-64-v3", "x86-64-v4"):
-        return Pinning(late=late, reason=f"CPU {level}: not x86-64 with AVX2 and FMA")
+        reason = f"CPU {level}: not x86-64 with AVX2 and FMA"
+        return Pinning(late=late, reason=reason, threads=threads)
     values = {name: os.environ.setdefault(name, value) for name, value in PINS.items()}
-    return Pinning(values=values, late=late)
+    return Pinning(values=values, late=late, threads=threads)
 
 
 def fingerprint() -> str:
     """One line saying which kernels this process runs: ``pinned x86-64-v3`` when every pin
     took effect with its value; ``partly pinned x86-64-v3 (…)`` naming what did not (a
-    variable set to another value, a library loaded before ``ddouble``); ``unpinned (…)``.
+    variable set to another value, a library loaded before ``ddouble``, an OpenBLAS thread
+    count other than one); ``unpinned (…)``.
     It names settings, not the machine, so it can go into files compared byte for byte.
     It reports what was set, not what the libraries made of it."""
     done = pin()
@@ -151,4 +184,6 @@ def fingerprint() -> str:
         return f"unpinned ({done.reason})"
     notes = [f"{k}={v}" for k, v in done.values.items() if v != PINS[k]]
     notes += [f"{m} loaded before ddouble" for m in done.late]
+    if done.threads != "ddouble" and done.threads.partition("=")[2] != "1":
+        notes.append(f"BLAS threads {done.threads}")
     return ("partly pinned x86-64-v3 (" + "; ".join(notes) + ")") if notes else "pinned x86-64-v3"

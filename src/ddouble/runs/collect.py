@@ -329,9 +329,10 @@ def _execute_ray(
             options |= {"address": "local", "num_cpus": cfg.workers or mp.cpu_count()}
         else:
             package_dir = str(Path(ddouble.__file__).resolve().parent)
-            # Remote workers get the driver's kernel pins (ddouble.numerics): they may run
-            # on other CPUs.
-            pins = {k: os.environ[k] for k in numerics.PINS if k in os.environ}
+            # Remote workers get the driver's kernel pins and BLAS thread count
+            # (ddouble.numerics): they may run on other CPUs.
+            names = (*numerics.PINS, *numerics.BLAS_THREAD_VARS)
+            pins = {k: os.environ[k] for k in names if os.environ.get(k)}
             options |= {
                 "address": cfg.ray_address,
                 "runtime_env": {"py_modules": [package_dir], "env_vars": pins},
