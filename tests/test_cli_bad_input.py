@@ -12,6 +12,8 @@ import json
 import shutil
 from pathlib import Path
 
+import pyarrow as pa
+import pyarrow.parquet as pq
 import pytest
 
 from ddouble.cli import main
@@ -31,6 +33,7 @@ CASES = [
     ("nosuch", "invalid choice: 'nosuch'"),
     # --- walk ---
     ("walk --duration -1", "argument --duration: expected a positive number, got '-1'"),
+    ("walk --duration 1e9", "duration_s must be in (0, 3600] s"),
     ("walk --vx nan", "argument --vx: expected a finite number, got 'nan'"),
     ("walk --vx fast", "argument --vx: expected a number, got 'fast'"),
     ("walk --seed x", "argument --seed: invalid int value: 'x'"),
@@ -199,6 +202,10 @@ CASES = [
         "evaluate --model {model} --data {d}/garbledata --out {d}/e --split all --no-figures",
         "trial file trials/syn_collapsible_0.parquet is not readable Parquet",
     ),
+    (
+        "evaluate --model {model} --data {d}/wrongcolumns --out {d}/e --split all --no-figures",
+        "lacks columns ['time_s'",
+    ),
     ("evaluate --model {model} --data {d}/gooddata --out {d}/e --split x", "argument --split"),
     ("evaluate --model {model} --data {d}/gooddata --out {d}/e --timing-repeats -1", "timing_"),
     (
@@ -304,6 +311,13 @@ def bad(tmp_path_factory) -> Path:
     (garbled / manifest["trials"][0]["file"]).write_bytes(b"PAR1 garbage")
     manifest["trials"][0]["sha256"] = sha256_file(garbled / manifest["trials"][0]["file"])
     (garbled / "manifest.json").write_text(json.dumps(manifest))
+    # A trial that is a readable table of the wrong columns (with a matching checksum).
+    wrong = d / "wrongcolumns"
+    shutil.copytree(good, wrong)
+    manifest = json.loads((wrong / "manifest.json").read_text())
+    pq.write_table(pa.table({"x": [1.0, 2.0]}), wrong / manifest["trials"][0]["file"])
+    manifest["trials"][0]["sha256"] = sha256_file(wrong / manifest["trials"][0]["file"])
+    (wrong / "manifest.json").write_text(json.dumps(manifest))
     manifests = {
         "truncated_manifest": '{"trials": [',
         "list_manifest": "[1, 2]",

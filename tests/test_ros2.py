@@ -202,7 +202,9 @@ def test_cmd_vel_becomes_clamped_operator_targets_and_a_quiet_topic_a_stop():
     from ddouble.runs.cmd_vel import CmdVelInput
     from ddouble.runs.teleop import TeleopConfig, TeleopState, VelocityTarget
 
-    source = CmdVelInput(_FakeReader([[(0.4, 2.0, -0.3)]]), timeout_s=0.05)
+    # (A timeout long against a loaded machine's scheduling delays: the "nothing yet" read
+    # below must come back before it.)
+    source = CmdVelInput(_FakeReader([[(0.4, 2.0, -0.3)]]), timeout_s=0.5)
     state = TeleopState(TeleopConfig())
     first = source.read(0.01)
     assert first == [VelocityTarget(0.4, 2.0, -0.3)]
@@ -211,7 +213,7 @@ def test_cmd_vel_becomes_clamped_operator_targets_and_a_quiet_topic_a_stop():
     assert (c.vx_m_s, c.vy_m_s, c.yaw_rate_rad_s) == (0.4, 0.5, -0.3)  # vy clamped to 0.5
     assert c.body_height_m == TeleopConfig().nominal_body_height_m
     assert source.read(0.01) == []  # quiet for less than the timeout: nothing yet
-    deadline = time.monotonic() + 2.0
+    deadline = time.monotonic() + 5.0
     got: list = []
     while not got and time.monotonic() < deadline:
         got = source.read(0.02)

@@ -44,6 +44,7 @@ def run(args: argparse.Namespace) -> int:
     from ddouble.io.config import ConfigError
     from ddouble.perception.checkpoint import ModelLoadError
     from ddouble.perception.evaluate import EvalConfig, EvaluationError, evaluate, print_report
+    from ddouble.perception.windows import WindowError
     from ddouble.report.markdown import write_table1_markdown
 
     try:
@@ -58,7 +59,7 @@ def run(args: argparse.Namespace) -> int:
             exclude_seen=args.exclude_seen,
         )
         summary = evaluate(cfg)
-    except (ConfigError, DatasetError, ModelLoadError, EvaluationError) as exc:
+    except (ConfigError, DatasetError, ModelLoadError, EvaluationError, WindowError) as exc:
         raise CliError(exc) from None
     write_table1_markdown(summary, args.out)
     if args.json:

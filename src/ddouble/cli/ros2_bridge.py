@@ -4,6 +4,7 @@ with ``--cmd-vel`` drive it from ``/cmd_vel`` as the operator."""
 from __future__ import annotations
 
 import argparse
+import sys
 import time
 
 from ddouble.cli._common import (
@@ -93,7 +94,7 @@ def run(args: argparse.Namespace) -> int:
     with ros2_bridge(args.domain, args.network) as bridge:
         try:
             recorder = Recorder(host, port, listeners=[bridge])
-        except (ConnectionError, OSError) as exc:
+        except (ConnectionError, OSError, ValueError) as exc:  # ValueError: a token file
             raise CliError(f"cannot observe the synchronizer at {args.connect}: {exc}") from None
         recorder.start()
         start = time.monotonic()
@@ -117,7 +118,12 @@ def run(args: argparse.Namespace) -> int:
         "wall_s": time.monotonic() - start,
     }
     emit(summary, None, args.json, "ddouble ros2-bridge")
-    return 130 if interrupted else 0
+    if interrupted:
+        return 130
+    if recorder.error:
+        print(f"ddouble ros2-bridge: error: {recorder.error}", file=sys.stderr)
+        return 1
+    return 0
 
 
 def _observe(args: argparse.Namespace, recorder, start: float) -> bool:

@@ -18,7 +18,7 @@ import copy
 from pathlib import Path
 from typing import Any
 
-from ddouble.perception.checkpoint import load_model, save_checkpoint
+from ddouble.perception.checkpoint import checkpoint_paths, load_model, save_checkpoint
 from ddouble.perception.models import MODELS, MeanEnsemble
 
 #: Card entries that must be equal in every member (what makes them one recipe).
@@ -122,6 +122,10 @@ def combine(members: list[str | Path], out: str | Path) -> Path:
         ModelLoadError: a member that is missing or corrupt.
     """
     paths = [str(p) for p in members]
+    out_weights = checkpoint_paths(out)[0].resolve()
+    for p in paths:
+        if checkpoint_paths(p)[0].resolve() == out_weights:
+            raise EnsembleError(f"--out {out} is the member {p}: write the ensemble elsewhere")
     estimators = [load_model(p) for p in paths]
     card = ensemble_card([e.card for e in estimators], paths, str(out))
     args = {k: v for k, v in card["model_args"].items() if k not in ("member", "members")}

@@ -499,6 +499,7 @@ def export_mcap(run: str | Path, out: str | Path | None = None) -> Path:
             the file).
         FoxgloveUnavailable: the ``live`` extra is missing.
     """
+    from ddouble.io.files import written_whole
     from ddouble.io.table_log import read_log
 
     path = log_path(Path(run))
@@ -522,12 +523,18 @@ def export_mcap(run: str | Path, out: str | Path | None = None) -> Path:
         )
     else:
         channels = RunChannels(context, with_events=True, terrain=run_terrain(meta))
-    with fg.open_mcap(out_path, allow_overwrite=True, context=context) as writer:
+    with (
+        written_whole(out_path) as tmp,
+        fg.open_mcap(tmp, allow_overwrite=True, context=context) as writer,
+    ):
         writer.write_metadata(
             "ddouble.run", {"log": str(path), **{k: v for k, v in meta.items() if k != "events"}}
         )
-        for row in rows:
-            channels.publish_row(row)
+        for i, row in enumerate(rows):
+            try:
+                channels.publish_row(row)
+            except (ValueError, OverflowError) as exc:  # a NaN time, say
+                raise ValueError(f"{path}: row {i} (step {row.get('step')}): {exc}") from None
         if rows and "events" in meta:
             steps = np.array([r["step"] for r in rows], float)
             times = np.array([r["time_s"] for r in rows], float)

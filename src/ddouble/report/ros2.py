@@ -357,9 +357,9 @@ def export_ros2_mcap(run: str | Path, out: str | Path | None = None) -> tuple[Pa
             written.
         Ros2Unavailable: the ``ros2`` extra is missing.
     """
+    from ddouble.io.files import written_whole
     from ddouble.io.table_log import read_log
     from ddouble.report import foxglove_io as fio
-    from ddouble.report.ros2_schemas import schema_text
 
     path = fio.log_path(Path(run))
     table = read_log(path)
@@ -373,36 +373,45 @@ def export_ros2_mcap(run: str | Path, out: str | Path | None = None) -> tuple[Pa
     except ImportError as exc:
         raise Ros2Unavailable(f"ROS 2 MCAP files need mcap-ros2-support: {INSTALL_HINT}") from exc
     out_path = Path(out) if out is not None else path.with_name("run_ros2.mcap")
-    c_hat_cols = A1.leg_columns("c_hat_{leg}")
     counts = dict.fromkeys(TOPICS, 0)
     try:
         out_path.parent.mkdir(parents=True, exist_ok=True)
-        f = open(out_path, "wb")
+        with written_whole(out_path) as tmp, open(tmp, "wb") as f:
+            _write_ros2_mcap(Writer(f), table, walk, path, counts)
     except OSError as exc:
         raise ValueError(f"cannot write {out_path}: {exc.strerror or exc}") from None
-    with f:
-        writer = Writer(f)
-        schemas = {
-            kind: writer.register_msgdef(ros_type_name(kind), schema_text(ros_type_name(kind)))
-            for kind in sorted(set(TOPICS.values()))
-        }
-        last_c_hat: list[float] | None = None
-        for row in table.to_pylist():
-            if walk:
-                row = _walk_as_run_row(fio.walk_row(row))
-            t_ns = fio.log_time_ns(row["time_s"])
-            messages = row_messages(row)
-            c_hat = [row.get(c) for c in c_hat_cols]
-            if all(c is not None and math.isfinite(c) for c in c_hat) and c_hat != last_c_hat:
-                messages["/collapsibility"] = collapsibility_message(c_hat)
-                last_c_hat = c_hat
-            for topic, msg in messages.items():
-                writer.write_message(
-                    topic, schemas[TOPICS[topic]], msg, log_time=t_ns, publish_time=t_ns
-                )
-                counts[topic] += 1
-        writer.finish()
     return out_path, counts
+
+
+def _write_ros2_mcap(writer, table, walk: bool, path: Path, counts: dict[str, int]) -> None:
+    """Every row of ``table`` (a run or walk log read from ``path``) into ``writer``."""
+    from ddouble.report import foxglove_io as fio
+    from ddouble.report.ros2_schemas import schema_text
+
+    c_hat_cols = A1.leg_columns("c_hat_{leg}")
+    schemas = {
+        kind: writer.register_msgdef(ros_type_name(kind), schema_text(ros_type_name(kind)))
+        for kind in sorted(set(TOPICS.values()))
+    }
+    last_c_hat: list[float] | None = None
+    for i, row in enumerate(table.to_pylist()):
+        if walk:
+            row = _walk_as_run_row(fio.walk_row(row))
+        try:
+            t_ns = fio.log_time_ns(row["time_s"])
+        except (ValueError, OverflowError) as exc:  # a NaN time, say
+            raise ValueError(f"{path}: row {i} (step {row.get('step')}): {exc}") from None
+        messages = row_messages(row)
+        c_hat = [row.get(c) for c in c_hat_cols]
+        if all(c is not None and math.isfinite(c) for c in c_hat) and c_hat != last_c_hat:
+            messages["/collapsibility"] = collapsibility_message(c_hat)
+            last_c_hat = c_hat
+        for topic, msg in messages.items():
+            writer.write_message(
+                topic, schemas[TOPICS[topic]], msg, log_time=t_ns, publish_time=t_ns
+            )
+            counts[topic] += 1
+    writer.finish()
 
 
 __all__ = [

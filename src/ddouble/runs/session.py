@@ -264,6 +264,8 @@ class Recorder(threading.Thread):
         self.pairs = 0
         #: The synchronizer ended the session (a BYE), as opposed to the link breaking.
         self.said_bye = False
+        #: Why the link broke ("" while it holds, or after a BYE).
+        self.error = ""
         self._halt = threading.Event()
         self._last_step: int | None = None
         self.partial = PartialLogWriter(partial_log) if partial_log is not None else None
@@ -282,7 +284,9 @@ class Recorder(threading.Thread):
                 self.partial.maybe_flush()
             try:
                 msg = self.link.recv(0.2)
-            except ConnectionError:
+            except ConnectionError as exc:
+                if not self._halt.is_set():  # not the close of our own stop()
+                    self.error = str(exc)
                 return
             if isinstance(msg, P.Pair):
                 gap = self._last_step is not None and (

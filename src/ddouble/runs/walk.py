@@ -35,6 +35,11 @@ FALL_HEIGHT_M = 0.15
 FALL_TILT_RAD = 1.0
 
 
+#: The longest walk, s: its log and per-step timings stay in memory until the end (an hour
+#: logged at the 500 Hz control rate is 1.8 M rows of about 80 columns, over 1 GB).
+MAX_WALK_S = 3600.0
+
+
 @dataclass(frozen=True, kw_only=True)
 class WalkConfig:
     """A single-robot run.
@@ -117,8 +122,11 @@ class WalkConfig:
         for name, v in values.items():
             if not math.isfinite(v):
                 raise ValueError(f"{name} must be finite, got {v}")
-        if self.duration_s <= 0:
-            raise ValueError(f"duration_s must be positive, got {self.duration_s}")
+        if not 0 < self.duration_s <= MAX_WALK_S:
+            raise ValueError(
+                f"duration_s must be in (0, {MAX_WALK_S:g}] s (a walk keeps its log in "
+                f"memory), got {self.duration_s:g}"
+            )
         if not 0.15 <= self.body_height_m <= 0.35:
             raise ValueError(f"body_height_m must be in [0.15, 0.35] m, got {self.body_height_m}")
         if not 0 < self.log_rate_hz <= self.control_rate_hz:

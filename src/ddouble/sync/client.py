@@ -76,6 +76,8 @@ class Connection:
         except OSError as exc:
             raise ConnectionError(f"cannot reach the synchronizer at {host}:{port}: {exc}") from exc
         self.sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        #: The synchronizer's address, HOST:PORT, for messages.
+        self.peer = f"{host}:{port}"
         self.reader = P.FrameReader()
         self._pending: list[P.Message] = []
         self._send_lock = threading.Lock()
@@ -164,7 +166,13 @@ class Connection:
             raise ConnectionError(f"synchronizer connection lost: {exc}") from exc
         if not data:
             raise ConnectionError("synchronizer closed the connection")
-        self._pending.extend(self.reader.feed(data))
+        try:
+            self._pending.extend(self.reader.feed(data))
+        except P.ProtocolError as exc:
+            raise ConnectionError(
+                f"the peer at {self.peer} does not speak the ddouble sync protocol ({exc}): "
+                "is a ddouble synchronizer listening there?"
+            ) from exc
         return self._checked(self._pending.pop(0)) if self._pending else None
 
     @staticmethod
