@@ -14,7 +14,15 @@ import pytest
 
 from ddouble.cli import main
 from ddouble.perception.online import default_model_path
+from ddouble.runs.walk import MAX_WALK_S, WalkConfig
 from ddouble.sync.client import ObserverLink, RealLink
+
+
+@pytest.fixture(autouse=True)
+def _no_session_token(monkeypatch):
+    """Nothing here authenticates; a developer's token settings must not change the cases."""
+    monkeypatch.delenv("DDOUBLE_TOKEN", raising=False)
+    monkeypatch.delenv("DDOUBLE_TOKEN_FILE", raising=False)
 
 
 class _HttpPeer:
@@ -55,11 +63,14 @@ def http_peer():
 
 def test_an_observer_told_garbage_by_its_peer_gets_a_connection_error_naming_the_peer(http_peer):
     link = ObserverLink("127.0.0.1", http_peer.port)
+    said = f"the peer at 127.0.0.1:{http_peer.port} does not speak the ddouble sync protocol"
     try:
-        with pytest.raises(ConnectionError, match="does not speak the ddouble sync protocol"):
+        with pytest.raises(ConnectionError, match=said):
             deadline = time.monotonic() + 5
             while time.monotonic() < deadline:
                 link.recv(0.2)
+        with pytest.raises(ConnectionError, match=said):  # and stays broken
+            link.recv(0.2)
     finally:
         link.close()
 
@@ -69,7 +80,7 @@ def test_a_real_side_link_told_garbage_is_lost_at_once_with_the_reason(http_peer
     try:
         # (a timeout would return False: the raise is the loss ending the wait)
         with pytest.raises(ConnectionError, match="does not speak the ddouble sync protocol"):
-            link.wait_start(timeout_s=30.0)
+            link.wait_start(timeout_s=5.0)
         assert not link.alive and f"127.0.0.1:{http_peer.port}" in link.error
     finally:
         link.close()
@@ -97,7 +108,7 @@ def test_an_ensemble_is_not_written_over_one_of_its_members(tmp_path, capsys):
 
 
 def _walk_log_with_a_nan_time(path: Path) -> Path:
-    """A ``ddouble walk`` log of two seconds whose 5th row's time is NaN."""
+    """A ``ddouble walk`` log of half a second whose 5th row's time is NaN."""
     code = main(["walk", "--scenario", "flat", "--duration", "0.5", "--out", str(path)])
     assert code == 0
     log = path / "log.parquet"
@@ -122,3 +133,20 @@ def test_an_export_that_fails_leaves_the_old_file_and_no_partial_one(flag, tmp_p
     assert "Traceback" not in err and "row 4" in err, err
     assert out.read_bytes() == b"an earlier export"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out.mcap", "walk"]
+
+
+def test_a_walk_longer_than_an_hour_is_refused_before_anything_is_allocated():
+    with pytest.raises(ValueError, match=r"duration_s must be in \(0, 3600\] s"):
+        WalkConfig(duration_s=MAX_WALK_S + 1, use_scenario_duration=False)
+    WalkConfig(duration_s=MAX_WALK_S, use_scenario_duration=False)  # the bound itself is fine
+
+
+def test_a_bad_token_file_in_the_environment_is_one_line_before_anything_connects(
+    tmp_path, monkeypatch, capsys
+):
+    monkeypatch.setenv("DDOUBLE_TOKEN_FILE", str(tmp_path / "missing.token"))
+    for command in ("estimator", "ros2-bridge"):
+        code = main([command, "--connect", "127.0.0.1:1"])
+        err = capsys.readouterr().err
+        assert code == 2 and "Traceback" not in err, err
+        assert "missing.token" in err and len(err.strip().splitlines()) == 1, err

@@ -33,7 +33,6 @@ CASES = [
     ("nosuch", "invalid choice: 'nosuch'"),
     # --- walk ---
     ("walk --duration -1", "argument --duration: expected a positive number, got '-1'"),
-    ("walk --duration 1e9", "duration_s must be in (0, 3600] s"),
     ("walk --vx nan", "argument --vx: expected a finite number, got 'nan'"),
     ("walk --vx fast", "argument --vx: expected a number, got 'fast'"),
     ("walk --seed x", "argument --seed: invalid int value: 'x'"),

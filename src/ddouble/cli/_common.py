@@ -481,12 +481,14 @@ def add_token_arg(parser: argparse.ArgumentParser, what: str) -> None:
 
 def token_from_args(args: argparse.Namespace) -> str:
     """The token of ``--token-file`` ("" without one: the process falls back to the
-    environment).  Raises :class:`CliError` for a missing, empty or shared file."""
-    from ddouble.sync.token import TokenError, read_token_file
+    environment, which is checked here, so that a bad ``$DDOUBLE_TOKEN_FILE`` fails before
+    anything connects).  Raises :class:`CliError` for a missing, empty or shared file."""
+    from ddouble.sync.token import TokenError, from_env, read_token_file
 
-    if not args.token_file:
-        return ""
     try:
+        if not args.token_file:
+            from_env()  # (not returned: the token stays out of configs a session writes)
+            return ""
         return read_token_file(args.token_file)
     except TokenError as exc:
         raise CliError(exc) from None

@@ -67,7 +67,7 @@ def run_config(cfg: EstimatorChild) -> int:
 
     try:
         stats = run_estimator(host, port, model, cfg.token, cfg.pair_every, on_connected=connected)
-    except (ConnectionError, ValueError) as exc:  # ValueError: the token file of the env
+    except ConnectionError as exc:
         raise CliError(exc) from None
     print(json.dumps(stats.summary()), flush=True)
     if stats.link_lost:

@@ -90,11 +90,12 @@ def run(args: argparse.Namespace) -> int:
         host, port = parse_address(args.connect)
     except ValueError as exc:
         raise CliError(f"--connect: {exc}") from None
-    token = token_from_args(args) if args.cmd_vel else ""
+    token = token_from_args(args)  # (checks $DDOUBLE_TOKEN_FILE for the observer too)
+    token = token if args.cmd_vel else ""
     with ros2_bridge(args.domain, args.network) as bridge:
         try:
             recorder = Recorder(host, port, listeners=[bridge])
-        except (ConnectionError, OSError, ValueError) as exc:  # ValueError: a token file
+        except (ConnectionError, OSError) as exc:
             raise CliError(f"cannot observe the synchronizer at {args.connect}: {exc}") from None
         recorder.start()
         start = time.monotonic()

@@ -523,27 +523,33 @@ def export_mcap(run: str | Path, out: str | Path | None = None) -> Path:
         )
     else:
         channels = RunChannels(context, with_events=True, terrain=run_terrain(meta))
-    with (
-        written_whole(out_path) as tmp,
-        fg.open_mcap(tmp, allow_overwrite=True, context=context) as writer,
-    ):
-        writer.write_metadata(
-            "ddouble.run", {"log": str(path), **{k: v for k, v in meta.items() if k != "events"}}
-        )
-        for i, row in enumerate(rows):
-            try:
-                channels.publish_row(row)
-            except (ValueError, OverflowError) as exc:  # a NaN time, say
-                raise ValueError(f"{path}: row {i} (step {row.get('step')}): {exc}") from None
-        if rows and "events" in meta:
-            steps = np.array([r["step"] for r in rows], float)
-            times = np.array([r["time_s"] for r in rows], float)
-            try:
-                events = json.loads(meta["events"])
-            except ValueError:
-                events = []
-            for step, _wall, text in events:
-                channels.publish_event(float(np.interp(step, steps, times)), int(step), str(text))
+    try:
+        with (
+            written_whole(out_path) as tmp,
+            fg.open_mcap(tmp, allow_overwrite=True, context=context) as writer,
+        ):
+            writer.write_metadata(
+                "ddouble.run",
+                {"log": str(path), **{k: v for k, v in meta.items() if k != "events"}},
+            )
+            for i, row in enumerate(rows):
+                try:
+                    channels.publish_row(row)
+                except (ValueError, OverflowError) as exc:  # a NaN time, say
+                    raise ValueError(f"{path}: row {i} (step {row.get('step')}): {exc}") from None
+            if rows and "events" in meta:
+                steps = np.array([r["step"] for r in rows], float)
+                times = np.array([r["time_s"] for r in rows], float)
+                try:
+                    events = json.loads(meta["events"])
+                except ValueError:
+                    events = []
+                for step, _wall, text in events:
+                    channels.publish_event(
+                        float(np.interp(step, steps, times)), int(step), str(text)
+                    )
+    except OSError as exc:
+        raise ValueError(f"cannot write {out_path}: {exc.strerror or exc}") from None
     return out_path
 
 

@@ -35,8 +35,9 @@ FALL_HEIGHT_M = 0.15
 FALL_TILT_RAD = 1.0
 
 
-#: The longest walk, s: its log and per-step timings stay in memory until the end (an hour
-#: logged at the 500 Hz control rate is 1.8 M rows of about 80 columns, over 1 GB).
+#: The longest walk, s: a sanity bound well past any experiment, not a measured limit (a
+#: walk keeps its log and per-step timings in memory until the end; an absurd duration
+#: failed in numpy's allocation with a traceback).
 MAX_WALK_S = 3600.0
 
 

@@ -77,8 +77,10 @@ class Connection:
             raise ConnectionError(f"cannot reach the synchronizer at {host}:{port}: {exc}") from exc
         self.sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
         #: The synchronizer's address, HOST:PORT, for messages.
-        self.peer = f"{host}:{port}"
+        self.peer = f"[{host}]:{port}" if ":" in host else f"{host}:{port}"
         self.reader = P.FrameReader()
+        self._frames = 0  # decoded so far
+        self._broken = ""  # why the stream can no longer be read (a malformed frame)
         self._pending: list[P.Message] = []
         self._send_lock = threading.Lock()
         self.send(hello)
@@ -157,7 +159,10 @@ class Connection:
     def _read(self) -> P.Message | None:
         """One read in the socket's current mode: the first complete message, or None
         (part of a frame).  TimeoutError / BlockingIOError pass through (nothing came);
-        ConnectionError when the connection is closed, lost or refused."""
+        ConnectionError when the connection is closed, lost or refused, or once the peer
+        sent a malformed frame (on this read and every later one)."""
+        if self._broken:
+            raise ConnectionError(self._broken)
         try:
             data = self.sock.recv(65536)
         except (TimeoutError, BlockingIOError):
@@ -167,12 +172,20 @@ class Connection:
         if not data:
             raise ConnectionError("synchronizer closed the connection")
         try:
-            self._pending.extend(self.reader.feed(data))
+            decoded = self.reader.feed(data)
         except P.ProtocolError as exc:
-            raise ConnectionError(
-                f"the peer at {self.peer} does not speak the ddouble sync protocol ({exc}): "
-                "is a ddouble synchronizer listening there?"
-            ) from exc
+            if self._frames:
+                self._broken = f"the synchronizer at {self.peer} sent a malformed frame ({exc})"
+            else:
+                self._broken = (
+                    f"the peer at {self.peer} does not speak the ddouble sync protocol ({exc}): "
+                    "is a ddouble synchronizer listening there?"
+                )
+            with contextlib.suppress(OSError):  # the stream is lost: say so to the peer too
+                self.sock.shutdown(socket.SHUT_RDWR)
+            raise ConnectionError(self._broken) from exc
+        self._frames += len(decoded)
+        self._pending.extend(decoded)
         return self._checked(self._pending.pop(0)) if self._pending else None
 
     @staticmethod
