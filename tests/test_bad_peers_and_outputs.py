@@ -15,6 +15,7 @@ import pytest
 from ddouble.cli import main
 from ddouble.perception.online import default_model_path
 from ddouble.runs.walk import MAX_WALK_S, WalkConfig
+from ddouble.sync import protocol as P
 from ddouble.sync.client import ObserverLink, RealLink
 
 
@@ -26,9 +27,13 @@ def _no_session_token(monkeypatch):
 
 
 class _HttpPeer:
-    """A TCP server on localhost that answers every connection with an HTTP error page."""
+    """A TCP server on localhost that answers every connection with ``replies`` (an HTTP
+    error page by default), 0.2 s apart."""
 
-    def __init__(self) -> None:
+    def __init__(
+        self, *replies: bytes, default=b"HTTP/1.0 400 Bad Request\r\nContent-Length: 0\r\n\r\n"
+    ):
+        self.replies = replies or (default,)
         self.sock = socket.create_server(("127.0.0.1", 0))
         self.port = self.sock.getsockname()[1]
         self._stop = False
@@ -45,7 +50,9 @@ class _HttpPeer:
             except OSError:
                 return
             with conn:
-                conn.sendall(b"HTTP/1.0 400 Bad Request\r\nContent-Length: 0\r\n\r\n")
+                for reply in self.replies:
+                    conn.sendall(reply)
+                    time.sleep(0.2)
                 time.sleep(0.5)
 
     def close(self) -> None:
@@ -84,6 +91,21 @@ def test_a_real_side_link_told_garbage_is_lost_at_once_with_the_reason(http_peer
         assert not link.alive and f"127.0.0.1:{http_peer.port}" in link.error
     finally:
         link.close()
+
+
+def test_a_malformed_frame_after_the_start_loses_the_real_sides_link_and_says_so():
+    peer = _HttpPeer(P.encode(P.Start(0)), b"\xff" * 16)
+    link = RealLink("127.0.0.1", peer.port, ())
+    try:
+        assert link.wait_start(timeout_s=5.0)  # the START came
+        deadline = time.monotonic() + 5.0
+        while link.alive and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert not link.alive
+        assert link.error.startswith(f"the synchronizer at 127.0.0.1:{peer.port} sent a malformed")
+    finally:
+        link.close()
+        peer.close()
 
 
 def test_the_estimator_pointed_at_something_else_says_so_in_one_line(http_peer, capsys):
