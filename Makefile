@@ -148,8 +148,9 @@ perception-gap: datasets selection-sets
 # on the selection sets and judged on the benchmark: runs/perception_ensemble/summary.json.
 # The rule, fixed before any figure: tools/perception_gap.py's (fewest safety errors, then
 # the lowest soft MAE, then the shorter confirmation); the ensemble replaces the shipped
-# model only if it is the one chosen. About 2.5 h on 2 cores (collection ~80 min, each
-# member 40-50 min on one core: `make -j2 perception-ensemble` trains both at once).
+# model only if it is the one chosen. 109 min on 2 cores from a fresh checkout (collection
+# ~50 min, each member 23-30 min on one core: `make -j2 perception-ensemble` trains both at
+# once); measured: models/eval/ensemble/summary.json (the ensemble was not chosen).
 ENS := runs/perception_ensemble
 $(ENS)/seed%.safetensors: $(addsuffix /manifest.json,$(DATA_$(SHIPPED_RECIPE)))
 	$(BIN)/ddouble train --model $(SHIPPED) $(subst --seed 0,--seed $*,$(TRAIN_SHIPPED)) \
