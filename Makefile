@@ -149,7 +149,7 @@ perception-gap: datasets selection-sets
 # The rule, fixed before any figure: tools/perception_gap.py's (fewest safety errors, then
 # the lowest soft MAE, then the shorter confirmation); the ensemble replaces the shipped
 # model only if it is the one chosen. 109 min on 2 cores from a fresh checkout (collection
-# ~50 min, each member 23-30 min on one core: `make -j2 perception-ensemble` trains both at
+# ~70 min, each member 23-30 min on one core: `make -j2 perception-ensemble` trains both at
 # once); measured: models/eval/ensemble/summary.json (the ensemble was not chosen).
 ENS := runs/perception_ensemble
 $(ENS)/seed%.safetensors: $(addsuffix /manifest.json,$(DATA_$(SHIPPED_RECIPE)))
