@@ -139,6 +139,18 @@ def test_the_token_comes_from_the_environment_or_a_private_file(tmp_path, monkey
     assert len(T.generate()) >= 43 and T.generate() != T.generate()
 
 
+def test_a_token_file_that_is_a_directory_or_not_text_is_named_as_such(tmp_path):
+    folder = tmp_path / "tokens"
+    folder.mkdir(mode=0o700)
+    with pytest.raises(T.TokenError, match="tokens is a directory"):
+        T.read_token_file(folder)
+    binary = tmp_path / "binary.token"
+    binary.write_bytes(b"\xad\xff\x00 not text")
+    binary.chmod(0o600)
+    with pytest.raises(T.TokenError, match=r"binary\.token is not text"):
+        T.read_token_file(binary)
+
+
 # -- refusals ----------------------------------------------------------------------------------
 def test_wrong_tokens_are_compared_in_constant_time_rate_limited_and_logged(caplog, monkeypatch):
     calls = []

@@ -67,12 +67,19 @@ def read_token_file(path: str | Path) -> str:
         st = path.stat()
     except OSError as exc:
         raise TokenError(f"cannot read the token file {path}: {exc.strerror}") from None
+    if stat.S_ISDIR(st.st_mode):
+        raise TokenError(f"token file {path} is a directory: give the file in it")
     if st.st_mode & (stat.S_IRWXG | stat.S_IRWXO):
         raise TokenError(
             f"token file {path} is accessible by others (mode {stat.S_IMODE(st.st_mode):o}): "
             "chmod 600 it"
         )
-    token = path.read_text(encoding="utf-8").strip()
+    try:
+        token = path.read_text(encoding="utf-8").strip()
+    except UnicodeDecodeError:
+        raise TokenError(f"token file {path} is not text (a token is UTF-8 text)") from None
+    except OSError as exc:
+        raise TokenError(f"cannot read the token file {path}: {exc.strerror}") from None
     if not token:
         raise TokenError(f"token file {path} is empty")
     if len(token) > MAX_TOKEN_CHARS:
