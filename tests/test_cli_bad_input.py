@@ -37,7 +37,8 @@ CASES = [
     ("walk --vx fast", "argument --vx: expected a number, got 'fast'"),
     ("walk --seed x", "argument --seed: invalid int value: 'x'"),
     ("walk --scenario nosuch", "unknown scenario 'nosuch'"),
-    ("walk --scenario {d}/missing.toml", "{d}/missing.toml"),
+    ("walk --scenario {d}/missing.toml", "scenario file {d}/missing.toml not found"),
+    ("walk --scenario {d}/emptydir.toml", "scenario file {d}/emptydir.toml is a directory"),
     ("walk --scenario {d}/truncated.toml", "{d}/truncated.toml: malformed TOML"),
     ("walk --scenario {d}/wrongtype.toml", "{d}/wrongtype.toml: duration_s must be a number"),
     ("walk --scenario {d}/wrongterrain.toml", "{d}/wrongterrain.toml: terrain must be a table"),
@@ -290,6 +291,7 @@ def bad(tmp_path_factory) -> Path:
         (d / f"{name}.token").write_text(token)
         (d / f"{name}.token").chmod(mode)
     (d / "emptydir").mkdir()
+    (d / "emptydir.toml").mkdir()
     (d / "killed").mkdir()
     (d / "killed" / "log.partial.arrows").write_bytes(b"not an arrow stream, not at all")
     # Checkpoints: garbage weights, a truncated card, a card whose window is not a table,

@@ -128,7 +128,15 @@ def scenario_path(name_or_path: str) -> Path:
         ScenarioError: no such scenario (with the valid names).
     """
     path = Path(name_or_path)
-    if not path.suffix:
+    if path.suffix:  # a file given by its path
+        if path.is_dir():
+            raise ScenarioError(f"scenario file {name_or_path} is a directory")
+        if not path.exists():
+            raise ScenarioError(
+                f"scenario file {name_or_path} not found (a shipped scenario is named without "
+                "'.toml'; `ddouble scenarios` lists them)"
+            )
+    else:
         path = scenario_dir() / f"{name_or_path}.toml"
     if not path.is_file():
         names = [n for n, _ in list_scenarios()]
