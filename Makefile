@@ -148,9 +148,10 @@ perception-gap: datasets selection-sets
 # on the selection sets and judged on the benchmark: runs/perception_ensemble/summary.json.
 # The rule, fixed before any figure: tools/perception_gap.py's (fewest safety errors, then
 # the lowest soft MAE, then the shorter confirmation); the ensemble replaces the shipped
-# model only if it is the one chosen. 109 min on 2 cores from a fresh checkout (collection
-# ~70 min, each member 23-30 min on one core: `make -j2 perception-ensemble` trains both at
-# once); measured: models/eval/ensemble/summary.json (the ensemble was not chosen).
+# model only if it is the one chosen. 109 min on 2 cores with data/randomized already there
+# (the other collections ~72 min, each member 23-30 min on one core: `make -j2
+# perception-ensemble` trains both at once), about 2.3 h from a fresh checkout; measured:
+# models/eval/ensemble/summary.json (the ensemble was not chosen).
 ENS := runs/perception_ensemble
 $(ENS)/seed%.safetensors: $(addsuffix /manifest.json,$(DATA_$(SHIPPED_RECIPE)))
 	$(BIN)/ddouble train --model $(SHIPPED) $(subst --seed 0,--seed $*,$(TRAIN_SHIPPED)) \

@@ -15,6 +15,7 @@ seen trials, which the ensemble's card carries as every trained card does.
 from __future__ import annotations
 
 import copy
+import time
 from pathlib import Path
 from typing import Any
 
@@ -86,6 +87,7 @@ def ensemble_card(cards: list[dict[str, Any]], paths: list[str], out: str) -> di
         model_class=MeanEnsemble.__name__,
         model_args={**first["model_args"], "member": first["model"], "members": n},
         parameters=sum(int(c["parameters"]) for c in cards),
+        created_utc=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),  # not the first's
         output="mean of the members' Ĉ, each clamped to [0, 1]",
         command=" ".join(["ddouble", "ensemble", *(f"--member {p}" for p in paths), "--out", out]),
         members=[
