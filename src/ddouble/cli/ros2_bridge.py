@@ -90,8 +90,7 @@ def run(args: argparse.Namespace) -> int:
         host, port = parse_address(args.connect)
     except ValueError as exc:
         raise CliError(f"--connect: {exc}") from None
-    token = token_from_args(args)  # (checks $DDOUBLE_TOKEN_FILE for the observer too)
-    token = token if args.cmd_vel else ""
+    token = token_from_args(args)  # (also checks $DDOUBLE_TOKEN_FILE, which the observer reads)
     with ros2_bridge(args.domain, args.network) as bridge:
         try:
             recorder = Recorder(host, port, listeners=[bridge])

@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from ddouble.io.files import written_whole
 from ddouble.perception.card import CARD_FORMAT, CARD_VERSION
 from ddouble.perception.estimator import Estimator
 from ddouble.perception.models import build_model
@@ -94,10 +95,9 @@ def save_checkpoint(model: torch.nn.Module, card: dict[str, Any], out: str | Pat
     weights, card_path, _ = checkpoint_paths(out)
     weights.parent.mkdir(parents=True, exist_ok=True)
     state = {k: v.detach().contiguous().cpu() for k, v in model.state_dict().items()}
-    tmp = weights.with_suffix(".tmp")
-    save_file(state, str(tmp), metadata=weights_metadata(card))
-    _sort_header(tmp)
-    tmp.replace(weights)
+    with written_whole(weights) as tmp:
+        save_file(state, str(tmp), metadata=weights_metadata(card))
+        _sort_header(tmp)
     card = {**card, "weights_file": weights.name, "weights_sha256": _sha256(weights)}
     card["tensors"] = {k: list(v.shape) for k, v in state.items()}
     card_path.write_text(json.dumps(card, indent=1) + "\n")

@@ -195,6 +195,15 @@ def log_time_ns(time_s: float) -> int:
     return round(float(time_s) * 1e9)
 
 
+def row_log_time_ns(row: dict[str, Any], i: int, path: Path) -> int:
+    """:func:`log_time_ns` of row ``i`` of the log at ``path``; a time that has none (NaN,
+    inf) raises ValueError naming the file, the row and its step."""
+    try:
+        return log_time_ns(row["time_s"])
+    except (ValueError, OverflowError) as exc:
+        raise ValueError(f"{path}: row {i} (step {row.get('step')}): {exc}") from None
+
+
 #: (x, y, z, w) of R = Rz(yaw)·Ry(pitch)·Rx(roll): one definition, the robot scene's.
 quaternion_from_rpy = quat_from_rpy
 
@@ -533,10 +542,8 @@ def export_mcap(run: str | Path, out: str | Path | None = None) -> Path:
                 {"log": str(path), **{k: v for k, v in meta.items() if k != "events"}},
             )
             for i, row in enumerate(rows):
-                try:
-                    channels.publish_row(row)
-                except (ValueError, OverflowError) as exc:  # a NaN time, say
-                    raise ValueError(f"{path}: row {i} (step {row.get('step')}): {exc}") from None
+                row_log_time_ns(row, i, path)  # a row without a time is named, not a traceback
+                channels.publish_row(row)
             if rows and "events" in meta:
                 steps = np.array([r["step"] for r in rows], float)
                 times = np.array([r["time_s"] for r in rows], float)

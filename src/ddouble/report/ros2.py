@@ -397,10 +397,7 @@ def _write_ros2_mcap(writer, table, walk: bool, path: Path, counts: dict[str, in
     for i, row in enumerate(table.to_pylist()):
         if walk:
             row = _walk_as_run_row(fio.walk_row(row))
-        try:
-            t_ns = fio.log_time_ns(row["time_s"])
-        except (ValueError, OverflowError) as exc:  # a NaN time, say
-            raise ValueError(f"{path}: row {i} (step {row.get('step')}): {exc}") from None
+        t_ns = fio.row_log_time_ns(row, i, path)
         messages = row_messages(row)
         c_hat = [row.get(c) for c in c_hat_cols]
         if all(c is not None and math.isfinite(c) for c in c_hat) and c_hat != last_c_hat:

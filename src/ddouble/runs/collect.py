@@ -48,6 +48,7 @@ from ddouble.data.datasets import (
 )
 from ddouble.data.protocols import TrialSpec, make_protocol
 from ddouble.io.config import check
+from ddouble.io.files import written_whole
 
 
 def _versions() -> dict[str, str]:
@@ -81,9 +82,9 @@ def run_trial(spec_dict: dict[str, Any], out_dir: str) -> dict[str, Any]:
     )
     path = Path(out_dir) / "trials" / f"{spec.trial_id}.parquet"
     meta = {"trial": json.dumps(spec.to_dict()), "format_version": str(FORMAT_VERSION)}
-    tmp = path.with_suffix(".tmp")
-    result.log.write(tmp, meta)
-    tmp.replace(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with written_whole(path) as tmp:
+        result.log.write(tmp, meta)
     return {
         "trial_id": spec.trial_id,
         "file": f"trials/{spec.trial_id}.parquet",
@@ -373,9 +374,8 @@ def _store_remote(out: Path, entry: dict[str, Any], data: bytes | None) -> dict[
             entry["spec"], "the trial file came back from the Ray worker corrupt", 1
         )
     path = out / entry["file"]
-    tmp = path.with_suffix(".tmp")
-    tmp.write_bytes(data)
-    tmp.replace(path)
+    with written_whole(path) as tmp:
+        tmp.write_bytes(data)
     return entry
 
 
@@ -398,7 +398,6 @@ def _write_manifest(
         "failed": [e["trial_id"] for e in ordered if e["status"] != "ok"],
         "trials": ordered,
     }
-    tmp = path.with_suffix(".tmp")
-    tmp.write_text(json.dumps(manifest, indent=1))
-    tmp.replace(path)
+    with written_whole(path) as tmp:
+        tmp.write_text(json.dumps(manifest, indent=1))
     return manifest
