@@ -47,7 +47,8 @@ clean:
 # `make model` reproduces the shipped models/default.* exactly (deterministic CPU training,
 # one thread); `make perception-table` reproduces the four-model comparison in runs/perception.
 # Datasets already collected are used as they are (their checksums are verified on load).
-.PHONY: datasets selection-sets model perception-table perception-gap perception-ensemble
+.PHONY: datasets selection-sets model perception-table perception-gap perception-ensemble \
+        perception-seeds
 RAND_TRIALS  ?= 160
 RIGID_TRIALS ?= 60
 DYN_TRIALS   ?= 40
@@ -164,6 +165,26 @@ perception-ensemble: $(ENS)/ens3.safetensors selection-sets
 	$(BIN)/python tools/perception_gap.py --select $(SELECT) --out $(ENS) \
 	  --model seed0=models/default.safetensors --model seed1=$(ENS)/seed1.safetensors \
 	  --model seed2=$(ENS)/seed2.safetensors --model ens3=$(ENS)/ens3.safetensors
+
+# Recipes on several seeds (issue 13): one seed's figures are one draw from a spread as large
+# as the differences between recipes, so each recipe of SEED_RECIPES is trained with every
+# seed of SEEDS and chosen on its mean over them (tools/perception_gap.py's rule, applied to
+# RECIPE@SEED models; within the chosen recipe its best seed on the selection sets), judged on
+# the benchmark per seed and as the recipe's mean: runs/perception_seeds/summary.json.
+# Each checkpoint is one `ddouble train` of 23-34 min on one core (`make -j2` runs two).
+SEED_RECIPES ?= rigid_wide rigid_wide_more rigid_wide_more_dyn
+SEEDS        ?= 0 1 2
+PS := runs/perception_seeds
+.SECONDEXPANSION:
+$(PS)/%.safetensors: $$(addsuffix /manifest.json,$$(DATA_$$(firstword $$(subst -seed, ,$$*))))
+	$(BIN)/ddouble train --model $(SHIPPED) --data $(DATA_$(firstword $(subst -seed, ,$*))) \
+	  $(subst --seed 0,--seed $(lastword $(subst -seed, ,$*)),$(TRAIN_RECIPE)) \
+	  $(OPTS_$(firstword $(subst -seed, ,$*))) --out $@ > /dev/null
+perception-seeds: $(foreach r,$(SEED_RECIPES),$(foreach s,$(SEEDS),$(PS)/$(r)-seed$(s).safetensors)) \
+                  selection-sets
+	$(BIN)/ddouble benchmark perception --out runs/benchmark/perception --json > /dev/null
+	$(BIN)/python tools/perception_gap.py --select $(SELECT) --out $(PS) \
+	  $(foreach r,$(SEED_RECIPES),$(foreach s,$(SEEDS),--model $(r)@$(s)=$(PS)/$(r)-seed$(s).safetensors))
 
 perception-table: data/paper/manifest.json data/randomized/manifest.json
 	for m in cnn gru rnn tcn; do \

@@ -15,6 +15,17 @@ Usage (``make perception-gap`` runs it on the recipes of the Makefile)::
 2. **Judgement**: every model, at its chosen confirmation time, on the frozen held-out
    benchmark (both engines), printed side by side.  The benchmark chooses nothing.
 
+**Recipes trained with several seeds.**  A model named ``RECIPE@SEED`` (e.g.
+``rigid_wide_more@1``) is one training seed of ``RECIPE``; a name without ``@`` is a recipe of
+one seed.  One seed's figures are one draw from a spread as large as the differences between
+recipes, so the rule is applied to each recipe's *mean over its seeds*: per recipe, the
+confirmation time with the fewest mean safety errors, then the lowest mean soft MAE, then the
+shorter time; the recipe by the same key; and, within the chosen recipe at its confirmation,
+the seed with the fewest safety errors, then the lowest soft MAE (the model to ship).  With
+one seed per recipe this is the per-model rule above.  The seeds' range is printed beside
+each mean, and the summary says whether the chosen recipe's range overlaps the runner-up's
+(``separated``: it does not).  The benchmark is judged per model and as each recipe's mean.
+
 Writes ``<out>/summary.json`` (both stages, the choice and the rule) and prints both tables.
 """
 
@@ -46,7 +57,10 @@ from ddouble.runs.perception_benchmark import (
 
 RULE = (
     "fewest safety errors on the selection sets (reflexes on rigid ground + soft trials "
-    "without a reflex), then the lowest mean soft MAE %, then the shorter confirmation"
+    "without a reflex), then the lowest mean soft MAE %, then the shorter confirmation; "
+    "for a recipe of several seeds (models named RECIPE@SEED) the same rule on the means "
+    "over its seeds, and within the chosen recipe the seed with the fewest safety errors, "
+    "then the lowest soft MAE"
 )
 
 
@@ -55,8 +69,9 @@ def _soft_mae(fig: dict[str, Any]) -> float:
     return float(np.mean(cells)) if cells else math.nan
 
 
-def select_figures(est, datasets: list[str], confirm_s: float) -> dict[str, Any]:
-    """One model's figures on the union of the selection datasets."""
+def selection_rows(est, datasets: list[str], grid: list[float]) -> list[dict[str, Any]]:
+    """One model's figures on the union of the selection datasets, one row per
+    confirmation time of ``grid`` (s); the estimates are made once."""
     trials, seen = [], est.card.get("seen_trial_hashes") or {}
     seen_hashes = set(seen.get("train", [])) | set(seen.get("val", []))
     for root in datasets:
@@ -67,23 +82,131 @@ def select_figures(est, datasets: list[str], confirm_s: float) -> dict[str, Any]
         # Trial ids repeat across protocols (rand_00000 …): name them by their dataset.
         trials += [dataclasses.replace(t, trial_id=f"{root}:{t.trial_id}") for t in load_trials(ds)]
     estimates = {t.trial_id: est.estimate_trial(t) for t in trials}
-    fig = benchmark_figures(trials, estimates, est.spec.first_index, confirm_s=confirm_s)
-    soft = fig["soft_reflex"]
-    return {
-        "confirm_s": confirm_s,
-        "rigid_reflexes": fig["rigid"]["reflexes"],
-        "rigid_false_alarm_pct": fig["rigid"]["false_alarm_pct"],
-        "soft_trials_without_reflex": len(soft["without_reflex"]),
-        "soft_trials": soft["trials"],
-        "safety_errors": fig["rigid"]["reflexes"] + len(soft["without_reflex"]),
-        "soft_mae_pct": _soft_mae(fig),
-        "reflex_latency_ms": soft["median_latency_ms"],
-        "trials": len(trials),
-    }
+    rows = []
+    for confirm_s in grid:
+        fig = benchmark_figures(trials, estimates, est.spec.first_index, confirm_s=confirm_s)
+        soft = fig["soft_reflex"]
+        rows.append(
+            {
+                "confirm_s": confirm_s,
+                "rigid_reflexes": fig["rigid"]["reflexes"],
+                "rigid_false_alarm_pct": fig["rigid"]["false_alarm_pct"],
+                "soft_trials_without_reflex": len(soft["without_reflex"]),
+                "soft_trials": soft["trials"],
+                "safety_errors": fig["rigid"]["reflexes"] + len(soft["without_reflex"]),
+                "soft_mae_pct": _soft_mae(fig),
+                "reflex_latency_ms": soft["median_latency_ms"],
+                "trials": len(trials),
+            }
+        )
+    return rows
 
 
 def _key(row: dict[str, Any]) -> tuple[float, float, float]:
     return (row["safety_errors"], row["soft_mae_pct"], row["confirm_s"])
+
+
+def recipe_of(name: str) -> str:
+    """``RECIPE@SEED`` → ``RECIPE``; a name without ``@`` is its own recipe."""
+    return name.split("@", 1)[0]
+
+
+def choose(selection: dict[str, list[dict[str, Any]]]) -> dict[str, Any]:
+    """Apply the rule to each model's rows (one per confirmation time, the same grid for
+    every model, in the same order).
+
+    Returns ``confirm_s`` (model → its recipe's confirmation time, s), ``recipes`` (recipe →
+    its seeds' names, the chosen confirmation, the means and ranges of safety errors and
+    soft MAE there), ``recipe`` (the chosen recipe), ``model`` (its chosen seed) and
+    ``separated`` (the chosen recipe's safety-error range lies below the runner-up's; None
+    with one recipe).
+    """
+    groups: dict[str, list[str]] = {}
+    for name in selection:
+        groups.setdefault(recipe_of(name), []).append(name)
+    recipes: dict[str, dict[str, Any]] = {}
+    for recipe, names in groups.items():
+        means = []
+        for j, row in enumerate(selection[names[0]]):
+            rows = [selection[n][j] for n in names]
+            means.append(
+                {
+                    "confirm_s": row["confirm_s"],
+                    "safety_errors": float(np.mean([r["safety_errors"] for r in rows])),
+                    "soft_mae_pct": float(np.mean([r["soft_mae_pct"] for r in rows])),
+                    "per_seed": {n: r for n, r in zip(names, rows, strict=True)},
+                }
+            )
+        best = min(means, key=_key)
+        errors = [r["safety_errors"] for r in best["per_seed"].values()]
+        maes = [r["soft_mae_pct"] for r in best["per_seed"].values()]
+        recipes[recipe] = {
+            "seeds": names,
+            "confirm_s": best["confirm_s"],
+            "mean_safety_errors": best["safety_errors"],
+            "safety_errors_range": [min(errors), max(errors)],
+            "mean_soft_mae_pct": best["soft_mae_pct"],
+            "soft_mae_pct_range": [min(maes), max(maes)],
+            "_per_seed": best["per_seed"],
+        }
+
+    def recipe_key(r: str) -> tuple[float, float, float]:
+        g = recipes[r]
+        return (g["mean_safety_errors"], g["mean_soft_mae_pct"], g["confirm_s"])
+
+    ranked = sorted(recipes, key=recipe_key)
+    chosen = ranked[0]
+    per_seed = recipes[chosen]["_per_seed"]
+    model = min(per_seed, key=lambda n: _key(per_seed[n]))
+    separated = None
+    if len(ranked) > 1:
+        separated = (
+            recipes[chosen]["safety_errors_range"][1] < recipes[ranked[1]]["safety_errors_range"][0]
+        )
+    confirm = {n: recipes[recipe_of(n)]["confirm_s"] for n in selection}
+    for g in recipes.values():
+        del g["_per_seed"]
+    return {
+        "confirm_s": confirm,
+        "recipes": recipes,
+        "recipe": chosen,
+        "model": model,
+        "separated": separated,
+    }
+
+
+def _at(rows: list[dict[str, Any]], confirm_s: float) -> dict[str, Any]:
+    return next(r for r in rows if r["confirm_s"] == confirm_s)
+
+
+#: The benchmark figures averaged over a recipe's seeds (per engine): name → its path in an
+#: engine's figures.
+_MEAN_FIGURES = {
+    **{
+        f"{leg}_{kind}_mae_pct": ("mae_pct", kind, leg)
+        for leg in ("FR", "BR")
+        for kind in ("collapsible", "semi")
+    },
+    "rigid_false_alarm_pct": ("rigid", "false_alarm_pct"),
+    "rigid_reflexes": ("rigid", "reflexes"),
+    "missed": ("detection", "missed"),
+}
+
+
+def _mean_benchmark(engines: list[dict[str, Any]]) -> dict[str, dict[str, float]]:
+    """Per engine, the mean over the seeds' benchmark figures of ``_MEAN_FIGURES``."""
+    out: dict[str, dict[str, float]] = {}
+    for engine in engines[0]:
+        out[engine] = {}
+        for name, path in _MEAN_FIGURES.items():
+            values = []
+            for e in engines:
+                v: Any = e[engine]
+                for k in path:
+                    v = v[k]
+                values.append(float(v))
+            out[engine][name] = float(np.mean(values))
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -101,12 +224,13 @@ def main(argv: list[str] | None = None) -> int:
     selection: dict[str, list[dict[str, Any]]] = {}
     for name, path in models.items():
         est = load_model(path)
-        selection[name] = [select_figures(est, args.select, c) for c in grid]
+        selection[name] = selection_rows(est, args.select, grid)
         console.print(f"selection: scored {name}", style="dim")
-    chosen = {name: min(rows, key=_key) for name, rows in selection.items()}
-    best = min(chosen, key=lambda n: _key(chosen[n]))
+    choice = choose(selection)
+    chosen = {n: _at(rows, choice["confirm_s"][n]) for n, rows in selection.items()}
+    best = choice["model"]
 
-    t = Table(title="Selection sets (validation only): each model at its chosen confirmation")
+    t = Table(title="Selection sets (validation only): each model at its recipe's confirmation")
     for col in (
         "model",
         "confirm ms",
@@ -130,6 +254,28 @@ def main(argv: list[str] | None = None) -> int:
             format_figure(r["reflex_latency_ms"], 0),
         )
     console.print(t)
+    several = any(len(g["seeds"]) > 1 for g in choice["recipes"].values())
+    if several:
+        rt = Table(title="Recipes: means over their seeds (range), selection sets")
+        for col in ("recipe", "seeds", "confirm ms", "safety errors", "soft MAE %"):
+            rt.add_column(col, justify="left" if col == "recipe" else "right")
+        for recipe, g in choice["recipes"].items():
+            lo, hi = g["safety_errors_range"]
+            mlo, mhi = g["soft_mae_pct_range"]
+            rt.add_row(
+                recipe + (" ← chosen" if recipe == choice["recipe"] else ""),
+                str(len(g["seeds"])),
+                f"{g['confirm_s'] * 1e3:.0f}",
+                f"{g['mean_safety_errors']:.2f} ({lo}–{hi})",
+                f"{g['mean_soft_mae_pct']:.2f} ({mlo:.2f}–{mhi:.2f})",
+            )
+        console.print(rt)
+        if choice["separated"] is False:
+            console.print(
+                "the chosen recipe's seeds overlap the runner-up's in safety errors: "
+                "the difference is within the seed spread",
+                style="yellow",
+            )
 
     bench: dict[str, Any] = {}
     for name, path in models.items():
@@ -179,6 +325,30 @@ def main(argv: list[str] | None = None) -> int:
             both(lambda r: str(len(r["soft_reflex"]["without_reflex"]))),
         )
     console.print(b)
+    recipe_bench = {
+        recipe: _mean_benchmark([bench[n]["engines"] for n in g["seeds"]])
+        for recipe, g in choice["recipes"].items()
+    }
+    if several:
+        mb = Table(title="Held-out benchmark, recipes' means over their seeds: PyBullet | MuJoCo")
+        for col in ("recipe", "FR col.", "BR col.", "FA % rigid", "rigid reflexes", "missed"):
+            mb.add_column(col, justify="left" if col == "recipe" else "right")
+        for recipe, m in recipe_bench.items():
+
+            def mean_of(key: str, m=m) -> str:
+                return " | ".join(
+                    format_figure(m[e][key], 2) for e in ("pybullet", "mujoco") if e in m
+                )
+
+            mb.add_row(
+                recipe,
+                mean_of("FR_collapsible_mae_pct"),
+                mean_of("BR_collapsible_mae_pct"),
+                mean_of("rigid_false_alarm_pct"),
+                mean_of("rigid_reflexes"),
+                mean_of("missed"),
+            )
+        console.print(mb)
     write_summary(
         args.out,
         {
@@ -186,8 +356,12 @@ def main(argv: list[str] | None = None) -> int:
             "selection_sets": args.select,
             "confirm_grid_s": grid,
             "selection": selection,
-            "chosen_confirm_s": {n: r["confirm_s"] for n, r in chosen.items()},
+            "chosen_confirm_s": choice["confirm_s"],
             "chosen_model": best,
+            "chosen_recipe": choice["recipe"],
+            "recipes": choice["recipes"],
+            "recipe_separated": choice["separated"],
+            "benchmark_recipe_means": recipe_bench,
             "models": models,
             "benchmark": {
                 n: {k: s[k] for k in ("engines", "reflex_confirm_s", "provenance")}
