@@ -6,9 +6,12 @@ per session and shared by the estimator and controller tests.
 
 from __future__ import annotations
 
+import importlib.util
 import os
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
+from pathlib import Path
+from types import ModuleType
 
 import numpy as np
 import pybullet as pb
@@ -30,6 +33,24 @@ TROT_WALK_S = 3.0
 TROT_STOP_S = 1.0
 TROT_VX_M_S = 0.5
 STAND_STILL_S = 3.0
+#: The scripts of tools/ (not a package: imported by path).
+TOOLS_DIR = Path(__file__).resolve().parents[1] / "tools"
+
+
+@pytest.fixture(scope="session")
+def tool() -> Callable[[str], ModuleType]:
+    """``tool("withstand")`` imports ``tools/withstand.py`` (once per session)."""
+    loaded: dict[str, ModuleType] = {}
+
+    def load(name: str) -> ModuleType:
+        if name not in loaded:
+            spec = importlib.util.spec_from_file_location(f"tools_{name}", TOOLS_DIR / f"{name}.py")
+            module = importlib.util.module_from_spec(spec)
+            spec.loader.exec_module(module)
+            loaded[name] = module
+        return loaded[name]
+
+    return load
 
 
 @pytest.fixture(scope="session")

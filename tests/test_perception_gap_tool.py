@@ -2,18 +2,6 @@
 
 from __future__ import annotations
 
-import importlib.util
-from pathlib import Path
-
-TOOL = Path(__file__).resolve().parents[1] / "tools" / "perception_gap.py"
-
-
-def _tool():
-    spec = importlib.util.spec_from_file_location("perception_gap_tool", TOOL)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
 
 def _rows(*per_confirm: tuple[int, float]) -> list[dict]:
     """Selection rows at 0, 20, 40 ms: (safety errors, soft MAE %) each."""
@@ -23,7 +11,7 @@ def _rows(*per_confirm: tuple[int, float]) -> list[dict]:
     ]
 
 
-def test_a_recipe_is_chosen_on_its_seeds_mean_not_on_its_best_seed():
+def test_a_recipe_is_chosen_on_its_seeds_mean_not_on_its_best_seed(tool):
     selection = {
         # a: its best seed (2 errors) is the best single model, its mean (6) is not.
         "a@0": _rows((9, 3.0), (2, 3.0), (4, 3.0)),
@@ -32,7 +20,7 @@ def test_a_recipe_is_chosen_on_its_seeds_mean_not_on_its_best_seed():
         "b@0": _rows((7, 2.0), (5, 2.0), (4, 2.5)),
         "b@1": _rows((7, 2.0), (6, 2.0), (4, 2.0)),
     }
-    choice = _tool().choose(selection)
+    choice = tool("perception_gap").choose(selection)
     assert choice["recipe"] == "b"
     # b's confirmation is the one with the fewest mean errors (40 ms), shared by its seeds;
     # a's means tie at 20 and 40 ms (6 errors, the same MAE): the shorter time wins.
@@ -48,14 +36,17 @@ def test_a_recipe_is_chosen_on_its_seeds_mean_not_on_its_best_seed():
     assert choice["separated"] is False
 
 
-def test_recipes_of_one_seed_are_chosen_as_single_models_and_can_be_separated():
+def test_recipes_of_one_seed_are_chosen_as_single_models_and_can_be_separated(tool):
     selection = {
         "old": _rows((9, 3.0), (7, 3.5), (7, 3.1)),
         "new": _rows((8, 2.0), (3, 2.7), (3, 2.9)),
     }
-    choice = _tool().choose(selection)
+    choice = tool("perception_gap").choose(selection)
     assert choice["recipe"] == choice["model"] == "new"
     # The per-model rule: fewest errors, then the lower MAE (20 ms for new, 40 ms for old).
     assert choice["confirm_s"] == {"old": 0.04, "new": 0.02}
     assert choice["separated"] is True
-    assert _tool().choose({"only": _rows((1, 1.0), (1, 1.0), (1, 1.0))})["separated"] is None
+    assert (
+        tool("perception_gap").choose({"only": _rows((1, 1.0), (1, 1.0), (1, 1.0))})["separated"]
+        is None
+    )

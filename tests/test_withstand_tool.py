@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import importlib.util
 import subprocess
 import sys
 from pathlib import Path
@@ -16,15 +15,8 @@ from ddouble.robot.types import Command
 TOOL = Path(__file__).resolve().parents[1] / "tools" / "withstand.py"
 
 
-def _tool():
-    spec = importlib.util.spec_from_file_location("withstand_tool", TOOL)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
-def test_the_oracle_reflex_is_the_multiplexers_fed_the_ground_truth_at_every_tick():
-    reflex = _tool().OracleReflex(velocity=True)
+def test_the_oracle_reflex_is_the_multiplexers_fed_the_ground_truth_at_every_tick(tool):
+    reflex = tool("withstand").OracleReflex(velocity=True)
     walk = Command(vx_m_s=0.3, vy_m_s=-0.4)
     cmd, c_hat = reflex.step(1.0, walk, [0.0, 0.19, 0.0, 0.0])
     assert cmd == walk and c_hat.tolist() == [0.0, 0.19, 0.0, 0.0] and reflex.fired_s is None
@@ -44,11 +36,11 @@ def test_the_oracle_reflex_is_the_multiplexers_fed_the_ground_truth_at_every_tic
     assert reflex.step(1.5, walk, [0.0] * 4)[0].vx_m_s == pytest.approx(-0.3)
     assert reflex.step(2.2, walk, [0.0] * 4)[0] == walk
     # Without the velocity reflex the command passes and the ground truth is still Ĉ.
-    off = _tool().OracleReflex(velocity=False)
+    off = tool("withstand").OracleReflex(velocity=False)
     cmd, c_hat = off.step(1.0, walk, [0.0, 0.9, 0.0, 0.0])
     assert cmd == walk and c_hat[1] == 0.9 and off.fired_s is None
     # At the paper's 2.5 times the speed the sideways part is clamped to the 0.8 m/s limit.
-    fast = _tool().OracleReflex(velocity=True, reflex_gain=2.5)
+    fast = tool("withstand").OracleReflex(velocity=True, reflex_gain=2.5)
     t = 1.0
     while fast.fired_s is None and t < 1.2:
         cmd, _ = fast.step(t, walk, np.array([0.0, 0.2, 0.0, 0.0]))
