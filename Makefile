@@ -171,7 +171,8 @@ perception-ensemble: $(ENS)/ens3.safetensors selection-sets
 # seed of SEEDS and chosen on its mean over them (tools/perception_gap.py's rule, applied to
 # RECIPE@SEED models; within the chosen recipe its best seed on the selection sets), judged on
 # the benchmark per seed and as the recipe's mean: runs/perception_seeds/summary.json.
-# Each checkpoint is one `ddouble train` of 23-34 min on one core (`make -j2` runs two).
+# Each checkpoint is one `ddouble train` of 23-34 min on one core (`make -j2` runs two);
+# measured: models/eval/seeds/summary.json (the shipped recipe and seed chosen again).
 SEED_RECIPES ?= rigid_wide rigid_wide_more rigid_wide_more_dyn
 SEEDS        ?= 0 1 2
 PS := runs/perception_seeds

@@ -219,7 +219,9 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     models = dict(m.split("=", 1) for m in args.model)
     grid = [float(x) / 1e3 for x in args.confirm_ms.split(",")]
-    console = Console()
+    # Written to a log (make's, or a pipe), rich would cut the tables to 80 columns and
+    # the model names with them.
+    console = Console() if sys.stdout.isatty() else Console(width=150)
 
     selection: dict[str, list[dict[str, Any]]] = {}
     for name, path in models.items():
