@@ -48,7 +48,7 @@ clean:
 # one thread); `make perception-table` reproduces the four-model comparison in runs/perception.
 # Datasets already collected are used as they are (their checksums are verified on load).
 .PHONY: datasets selection-sets model perception-table perception-gap perception-ensemble \
-        perception-seeds
+        perception-seeds perception-threshold
 RAND_TRIALS  ?= 160
 RIGID_TRIALS ?= 60
 DYN_TRIALS   ?= 40
@@ -185,6 +185,20 @@ perception-seeds: $(foreach r,$(SEED_RECIPES),$(foreach s,$(SEEDS),$(PS)/$(r)-se
                   selection-sets
 	$(BIN)/ddouble benchmark perception --out runs/benchmark/perception --json > /dev/null
 	$(BIN)/python tools/perception_gap.py --select $(SELECT) --out $(PS) \
+	  $(foreach r,$(SEED_RECIPES),$(foreach s,$(SEEDS),--model $(r)@$(s)=$(PS)/$(r)-seed$(s).safetensors))
+
+# The reflex threshold on Ĉ (issue 13): every model of perception-seeds chosen again, with a
+# sixth selection set of semi-collapsible tiles near the threshold (collected from a training
+# protocol with a seed no training set uses) and reflex thresholds below the 0.2 of the
+# events, by the same rule (the higher threshold on a tie): runs/perception_threshold.
+SELECT_NEAR := $(SELECT) data/select/semi_threshold
+data/select/semi_threshold/manifest.json: | $(STAMP)
+	$(BIN)/ddouble collect --protocol semi_threshold --trials 16 --seed 104 --out data/select/semi_threshold --json
+perception-threshold: $(foreach r,$(SEED_RECIPES),$(foreach s,$(SEEDS),$(PS)/$(r)-seed$(s).safetensors)) \
+                      selection-sets data/select/semi_threshold/manifest.json
+	$(BIN)/ddouble benchmark perception --out runs/benchmark/perception --json > /dev/null
+	$(BIN)/python tools/perception_gap.py --select $(SELECT_NEAR) --out runs/perception_threshold \
+	  --reflex-thresholds 0.14,0.16,0.18,0.2 \
 	  $(foreach r,$(SEED_RECIPES),$(foreach s,$(SEEDS),--model $(r)@$(s)=$(PS)/$(r)-seed$(s).safetensors))
 
 perception-table: data/paper/manifest.json data/randomized/manifest.json

@@ -3,12 +3,16 @@
 from __future__ import annotations
 
 
-def _rows(*per_confirm: tuple[int, float]) -> list[dict]:
+def _rows(*per_confirm: tuple[int, float], threshold: float = 0.2) -> list[dict]:
     """Selection rows at 0, 20, 40 ms: (safety errors, soft MAE %) each."""
     return [
-        {"confirm_s": c, "safety_errors": e, "soft_mae_pct": m}
+        {"confirm_s": c, "reflex_threshold": threshold, "safety_errors": e, "soft_mae_pct": m}
         for c, (e, m) in zip((0.0, 0.02, 0.04), per_confirm, strict=True)
     ]
+
+
+def _confirm(choice: dict) -> dict[str, float]:
+    return {n: s["confirm_s"] for n, s in choice["setting"].items()}
 
 
 def test_a_recipe_is_chosen_on_its_seeds_mean_not_on_its_best_seed(tool):
@@ -26,7 +30,7 @@ def test_a_recipe_is_chosen_on_its_seeds_mean_not_on_its_best_seed(tool):
     # a's means tie at 20 and 40 ms (6 errors, the same MAE): the shorter time wins.
     assert choice["recipes"]["b"]["confirm_s"] == 0.04
     assert choice["recipes"]["a"]["confirm_s"] == 0.02
-    assert choice["confirm_s"] == {"a@0": 0.02, "a@1": 0.02, "b@0": 0.04, "b@1": 0.04}
+    assert _confirm(choice) == {"a@0": 0.02, "a@1": 0.02, "b@0": 0.04, "b@1": 0.04}
     assert choice["recipes"]["b"]["mean_safety_errors"] == 4.0
     assert choice["recipes"]["b"]["safety_errors_range"] == [4, 4]
     assert choice["recipes"]["a"]["safety_errors_range"] == [2, 10]
@@ -44,9 +48,21 @@ def test_recipes_of_one_seed_are_chosen_as_single_models_and_can_be_separated(to
     choice = tool("perception_gap").choose(selection)
     assert choice["recipe"] == choice["model"] == "new"
     # The per-model rule: fewest errors, then the lower MAE (20 ms for new, 40 ms for old).
-    assert choice["confirm_s"] == {"old": 0.04, "new": 0.02}
+    assert _confirm(choice) == {"old": 0.04, "new": 0.02}
     assert choice["separated"] is True
     assert (
         tool("perception_gap").choose({"only": _rows((1, 1.0), (1, 1.0), (1, 1.0))})["separated"]
         is None
     )
+
+
+def test_a_lower_reflex_threshold_is_chosen_only_for_fewer_errors_and_a_tie_keeps_the_higher(tool):
+    # Rows of two thresholds, 0.16 then 0.2, each at 0, 20 and 40 ms.
+    fewer = _rows((5, 3.0), (2, 3.0), (3, 3.0), threshold=0.16) + _rows(
+        (5, 3.0), (4, 3.0), (4, 3.0)
+    )
+    choice = tool("perception_gap").choose({"m": fewer})
+    assert choice["setting"]["m"] == {"confirm_s": 0.02, "reflex_threshold": 0.16}
+    tie = _rows((5, 3.0), (3, 3.0), (3, 3.0), threshold=0.16) + _rows((5, 3.0), (3, 3.0), (4, 3.0))
+    choice = tool("perception_gap").choose({"m": tie})
+    assert choice["setting"]["m"] == {"confirm_s": 0.02, "reflex_threshold": 0.2}

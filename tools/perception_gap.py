@@ -8,11 +8,13 @@ Usage (``make perception-gap`` runs it on the recipes of the Makefile)::
 1. **Selection** (validation data only).  Every model is scored on the selection datasets
    (collected from the training protocols with seeds no training set uses; no model trains
    on them, which is checked against each card's seen trial hashes) for each reflex
-   confirmation time of ``--confirm-ms``.  The rule, fixed before any figure was seen:
-   fewest *safety errors* — reflexes fired on rigid ground plus soft trials where no reflex
-   fires — then the lowest mean Table-1 MAE over the soft trials, then the shorter
-   confirmation.  That picks one confirmation time per model and one model overall.
-2. **Judgement**: every model, at its chosen confirmation time, on the frozen held-out
+   confirmation time of ``--confirm-ms`` (and each reflex threshold on Ĉ of
+   ``--reflex-thresholds``, default 0.2 only; the soft events, detections and false alarms
+   stay at C, Ĉ ≥ 0.2).  The rule, fixed before any figure was seen: fewest *safety errors*
+   — reflexes fired on rigid ground plus soft trials where no reflex fires — then the lowest
+   mean Table-1 MAE over the soft trials, then the shorter confirmation, then the higher
+   threshold.  That picks one setting per model and one model overall.
+2. **Judgement**: every model, at its chosen setting, on the frozen held-out
    benchmark (both engines), printed side by side.  The benchmark chooses nothing.
 
 **Recipes trained with several seeds.**  A model named ``RECIPE@SEED`` (e.g.
@@ -57,7 +59,8 @@ from ddouble.runs.perception_benchmark import (
 
 RULE = (
     "fewest safety errors on the selection sets (reflexes on rigid ground + soft trials "
-    "without a reflex), then the lowest mean soft MAE %, then the shorter confirmation; "
+    "without a reflex), then the lowest mean soft MAE %, then the shorter confirmation, "
+    "then the higher reflex threshold; "
     "for a recipe of several seeds (models named RECIPE@SEED) the same rule on the means "
     "over its seeds, and within the chosen recipe the seed with the fewest safety errors, "
     "then the lowest soft MAE"
@@ -69,9 +72,12 @@ def _soft_mae(fig: dict[str, Any]) -> float:
     return float(np.mean(cells)) if cells else math.nan
 
 
-def selection_rows(est, datasets: list[str], grid: list[float]) -> list[dict[str, Any]]:
-    """One model's figures on the union of the selection datasets, one row per
-    confirmation time of ``grid`` (s); the estimates are made once."""
+def selection_rows(
+    est, datasets: list[str], grid: list[float], thresholds: tuple[float, ...] = (0.2,)
+) -> list[dict[str, Any]]:
+    """One model's figures on the union of the selection datasets, one row per reflex
+    threshold of ``thresholds`` and confirmation time of ``grid`` (s), in that order; the
+    estimates are made once."""
     trials, seen = [], est.card.get("seen_trial_hashes") or {}
     seen_hashes = set(seen.get("train", [])) | set(seen.get("val", []))
     for root in datasets:
@@ -83,12 +89,19 @@ def selection_rows(est, datasets: list[str], grid: list[float]) -> list[dict[str
         trials += [dataclasses.replace(t, trial_id=f"{root}:{t.trial_id}") for t in load_trials(ds)]
     estimates = {t.trial_id: est.estimate_trial(t) for t in trials}
     rows = []
-    for confirm_s in grid:
-        fig = benchmark_figures(trials, estimates, est.spec.first_index, confirm_s=confirm_s)
+    for threshold, confirm_s in [(h, c) for h in thresholds for c in grid]:
+        fig = benchmark_figures(
+            trials,
+            estimates,
+            est.spec.first_index,
+            confirm_s=confirm_s,
+            trigger_threshold=threshold,
+        )
         soft = fig["soft_reflex"]
         rows.append(
             {
                 "confirm_s": confirm_s,
+                "reflex_threshold": threshold,
                 "rigid_reflexes": fig["rigid"]["reflexes"],
                 "rigid_false_alarm_pct": fig["rigid"]["false_alarm_pct"],
                 "soft_trials_without_reflex": len(soft["without_reflex"]),
@@ -102,8 +115,10 @@ def selection_rows(est, datasets: list[str], grid: list[float]) -> list[dict[str
     return rows
 
 
-def _key(row: dict[str, Any]) -> tuple[float, float, float]:
-    return (row["safety_errors"], row["soft_mae_pct"], row["confirm_s"])
+def _key(row: dict[str, Any]) -> tuple[float, float, float, float]:
+    # Last, of two settings alike in everything else, the higher reflex threshold (the
+    # nearer the specification's 0.2).
+    return (row["safety_errors"], row["soft_mae_pct"], row["confirm_s"], -row["reflex_threshold"])
 
 
 def recipe_of(name: str) -> str:
@@ -112,14 +127,14 @@ def recipe_of(name: str) -> str:
 
 
 def choose(selection: dict[str, list[dict[str, Any]]]) -> dict[str, Any]:
-    """Apply the rule to each model's rows (one per confirmation time, the same grid for
-    every model, in the same order).
+    """Apply the rule to each model's rows (one per setting: reflex threshold and
+    confirmation time, the same settings for every model, in the same order).
 
-    Returns ``confirm_s`` (model → its recipe's confirmation time, s), ``recipes`` (recipe →
-    its seeds' names, the chosen confirmation, the means and ranges of safety errors and
-    soft MAE there), ``recipe`` (the chosen recipe), ``model`` (its chosen seed) and
-    ``separated`` (the chosen recipe's safety-error range lies below the runner-up's; None
-    with one recipe).
+    Returns ``setting`` (model → its recipe's setting: ``confirm_s`` and
+    ``reflex_threshold``), ``recipes`` (recipe → its seeds' names, the chosen setting, the
+    means and ranges of safety errors and soft MAE there), ``recipe`` (the chosen recipe),
+    ``model`` (its chosen seed) and ``separated`` (the chosen recipe's safety-error range
+    lies below the runner-up's; None with one recipe).
     """
     groups: dict[str, list[str]] = {}
     for name in selection:
@@ -132,6 +147,7 @@ def choose(selection: dict[str, list[dict[str, Any]]]) -> dict[str, Any]:
             means.append(
                 {
                     "confirm_s": row["confirm_s"],
+                    "reflex_threshold": row["reflex_threshold"],
                     "safety_errors": float(np.mean([r["safety_errors"] for r in rows])),
                     "soft_mae_pct": float(np.mean([r["soft_mae_pct"] for r in rows])),
                     "per_seed": {n: r for n, r in zip(names, rows, strict=True)},
@@ -143,6 +159,7 @@ def choose(selection: dict[str, list[dict[str, Any]]]) -> dict[str, Any]:
         recipes[recipe] = {
             "seeds": names,
             "confirm_s": best["confirm_s"],
+            "reflex_threshold": best["reflex_threshold"],
             "mean_safety_errors": best["safety_errors"],
             "safety_errors_range": [min(errors), max(errors)],
             "mean_soft_mae_pct": best["soft_mae_pct"],
@@ -150,9 +167,14 @@ def choose(selection: dict[str, list[dict[str, Any]]]) -> dict[str, Any]:
             "_per_seed": best["per_seed"],
         }
 
-    def recipe_key(r: str) -> tuple[float, float, float]:
+    def recipe_key(r: str) -> tuple[float, float, float, float]:
         g = recipes[r]
-        return (g["mean_safety_errors"], g["mean_soft_mae_pct"], g["confirm_s"])
+        return (
+            g["mean_safety_errors"],
+            g["mean_soft_mae_pct"],
+            g["confirm_s"],
+            -g["reflex_threshold"],
+        )
 
     ranked = sorted(recipes, key=recipe_key)
     chosen = ranked[0]
@@ -163,11 +185,14 @@ def choose(selection: dict[str, list[dict[str, Any]]]) -> dict[str, Any]:
         separated = (
             recipes[chosen]["safety_errors_range"][1] < recipes[ranked[1]]["safety_errors_range"][0]
         )
-    confirm = {n: recipes[recipe_of(n)]["confirm_s"] for n in selection}
+    setting = {
+        n: {k: recipes[recipe_of(n)][k] for k in ("confirm_s", "reflex_threshold")}
+        for n in selection
+    }
     for g in recipes.values():
         del g["_per_seed"]
     return {
-        "confirm_s": confirm,
+        "setting": setting,
         "recipes": recipes,
         "recipe": chosen,
         "model": model,
@@ -175,8 +200,8 @@ def choose(selection: dict[str, list[dict[str, Any]]]) -> dict[str, Any]:
     }
 
 
-def _at(rows: list[dict[str, Any]], confirm_s: float) -> dict[str, Any]:
-    return next(r for r in rows if r["confirm_s"] == confirm_s)
+def _at(rows: list[dict[str, Any]], setting: dict[str, float]) -> dict[str, Any]:
+    return next(r for r in rows if all(r[k] == v for k, v in setting.items()))
 
 
 #: The benchmark figures averaged over a recipe's seeds (per engine): name → its path in an
@@ -214,11 +239,17 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--model", action="append", required=True, metavar="NAME=CHECKPOINT")
     ap.add_argument("--select", nargs="+", required=True, metavar="DIR")
     ap.add_argument("--confirm-ms", default="0,20,40,60,80", help="confirmation times, ms")
+    ap.add_argument(
+        "--reflex-thresholds",
+        default="0.2",
+        help="reflex thresholds on Ĉ to choose from (the events stay C ≥ 0.2)",
+    )
     ap.add_argument("--benchmark-data", default="data/benchmark")
     ap.add_argument("--out", default="runs/perception_gap")
     args = ap.parse_args(argv)
     models = dict(m.split("=", 1) for m in args.model)
     grid = [float(x) / 1e3 for x in args.confirm_ms.split(",")]
+    thresholds = tuple(float(x) for x in args.reflex_thresholds.split(","))
     # Written to a log (make's, or a pipe), rich would cut the tables to 80 columns and
     # the model names with them.
     console = Console() if sys.stdout.isatty() else Console(width=150)
@@ -226,15 +257,16 @@ def main(argv: list[str] | None = None) -> int:
     selection: dict[str, list[dict[str, Any]]] = {}
     for name, path in models.items():
         est = load_model(path)
-        selection[name] = selection_rows(est, args.select, grid)
+        selection[name] = selection_rows(est, args.select, grid, thresholds)
         console.print(f"selection: scored {name}", style="dim")
     choice = choose(selection)
-    chosen = {n: _at(rows, choice["confirm_s"][n]) for n, rows in selection.items()}
+    chosen = {n: _at(rows, choice["setting"][n]) for n, rows in selection.items()}
     best = choice["model"]
 
     t = Table(title="Selection sets (validation only): each model at its recipe's confirmation")
     for col in (
         "model",
+        "reflex Ĉ ≥",
         "confirm ms",
         "rigid reflexes",
         "FA % rigid",
@@ -247,6 +279,7 @@ def main(argv: list[str] | None = None) -> int:
     for name, r in chosen.items():
         t.add_row(
             name + (" ← chosen" if name == best else ""),
+            f"{r['reflex_threshold']:g}",
             f"{r['confirm_s'] * 1e3:.0f}",
             str(r["rigid_reflexes"]),
             format_figure(r["rigid_false_alarm_pct"], 2),
@@ -259,7 +292,7 @@ def main(argv: list[str] | None = None) -> int:
     several = any(len(g["seeds"]) > 1 for g in choice["recipes"].values())
     if several:
         rt = Table(title="Recipes: means over their seeds (range), selection sets")
-        for col in ("recipe", "seeds", "confirm ms", "safety errors", "soft MAE %"):
+        for col in ("recipe", "seeds", "reflex Ĉ ≥", "confirm ms", "safety errors", "soft MAE %"):
             rt.add_column(col, justify="left" if col == "recipe" else "right")
         for recipe, g in choice["recipes"].items():
             lo, hi = g["safety_errors_range"]
@@ -267,6 +300,7 @@ def main(argv: list[str] | None = None) -> int:
             rt.add_row(
                 recipe + (" ← chosen" if recipe == choice["recipe"] else ""),
                 str(len(g["seeds"])),
+                f"{g['reflex_threshold']:g}",
                 f"{g['confirm_s'] * 1e3:.0f}",
                 f"{g['mean_safety_errors']:.2f} ({lo}–{hi})",
                 f"{g['mean_soft_mae_pct']:.2f} ({mlo:.2f}–{mhi:.2f})",
@@ -287,6 +321,7 @@ def main(argv: list[str] | None = None) -> int:
             data=args.benchmark_data,
             collect=False,
             reflex_confirm_s=chosen[name]["confirm_s"],
+            reflex_threshold=chosen[name]["reflex_threshold"],
         )
         bench[name] = run_benchmark(cfg)
     b = Table(title="Held-out benchmark (judges, chooses nothing): PyBullet | MuJoCo")
@@ -358,7 +393,11 @@ def main(argv: list[str] | None = None) -> int:
             "selection_sets": args.select,
             "confirm_grid_s": grid,
             "selection": selection,
-            "chosen_confirm_s": choice["confirm_s"],
+            "reflex_threshold_grid": list(thresholds),
+            "chosen_confirm_s": {n: v["confirm_s"] for n, v in choice["setting"].items()},
+            "chosen_reflex_threshold": {
+                n: v["reflex_threshold"] for n, v in choice["setting"].items()
+            },
             "chosen_model": best,
             "chosen_recipe": choice["recipe"],
             "recipes": choice["recipes"],
@@ -366,7 +405,10 @@ def main(argv: list[str] | None = None) -> int:
             "benchmark_recipe_means": recipe_bench,
             "models": models,
             "benchmark": {
-                n: {k: s[k] for k in ("engines", "reflex_confirm_s", "provenance")}
+                n: {
+                    k: s[k]
+                    for k in ("engines", "reflex_confirm_s", "reflex_threshold", "provenance")
+                }
                 for n, s in bench.items()
             },
         },

@@ -20,6 +20,11 @@
   8 cm, rough ground to 4.5 cm), walked forward (and turning on rough ground; the trot falls
   sideways onto 9 cm steps, and the ``rigid`` protocol keeps the sideways ones), from its own
   random stream.
+* ``semi_threshold`` — semi-collapsible tiles only, stiffer than most (4000–8500 N/m of the
+  randomized 1500–10000), the rest drawn as ``randomized`` draws a tile trial: ground whose
+  collapsibility peaks around the reflex threshold (measured on ``randomized``'s semi tiles
+  in that range: peaks 0.10–0.44, median about 0.2).  It makes selection sets in which a
+  missed near-threshold event is visible; it is no training set.
 
 Any training protocol can also randomize the real robot's dynamics per trial
 (:func:`randomize_dynamics`, ``ddouble collect --randomize-dynamics``): payload, foot
@@ -528,12 +533,51 @@ def randomize_dynamics(specs: list[TrialSpec], seed: int = 0) -> list[TrialSpec]
     return out
 
 
+#: Stiffness of the ``semi_threshold`` protocol's tiles, N/m.
+SEMI_THRESHOLD_STIFFNESS_N_M = (4000.0, 8500.0)
+
+
+def semi_threshold_protocol(n_trials: int, seed: int = 0) -> list[TrialSpec]:
+    """``n_trials`` semi-collapsible tile trials near the threshold (module docstring),
+    reproducible for ``seed``: lead, speed, damping, tile size, placement and incline from
+    :data:`RANDOM_RANGES`, stiffness from :data:`SEMI_THRESHOLD_STIFFNESS_N_M`."""
+    rng = np.random.default_rng(np.random.SeedSequence([seed, 0x5E]))
+    R = {**RANDOM_RANGES, "semi_stiffness_n_m": SEMI_THRESHOLD_STIFFNESS_N_M}
+
+    def u(name: str) -> float:
+        lo, hi = R[name]
+        return float(rng.uniform(lo, hi))
+
+    trials = []
+    for i in range(n_trials):
+        trial_seed = int(rng.integers(0, 2**31 - 1))
+        lead = str(rng.choice(LEADS))
+        trials.append(
+            _tile_trial(
+                f"semith_{i:05d}",
+                "semi_threshold",
+                "semi",
+                lead,
+                u("semi_stiffness_n_m"),
+                u("damping_n_s_m"),
+                8.0,
+                trial_seed,
+                speed=u("speed_m_s"),
+                length=u("tile_length_m"),
+                width=u("tile_width_m"),
+                jitter=u("placement_jitter_m"),
+                incline_deg=u("incline_deg") if rng.random() < 0.25 else 0.0,
+            )
+        )
+    return trials
+
+
 def make_protocol(
     name: str, n_trials: int | None = None, seed: int = 0, *, dynamics: bool = False
 ) -> list[TrialSpec]:
     """Trials of a named protocol (``paper``: 40; ``randomized``: ``n_trials``, default 200;
-    ``rigid`` and ``rigid_wide``: ``n_trials``, default 60), with randomized dynamics when
-    ``dynamics``.
+    ``rigid`` and ``rigid_wide``: ``n_trials``, default 60; ``semi_threshold``: ``n_trials``,
+    default 16), with randomized dynamics when ``dynamics``.
 
     These are the training protocols: the held-out benchmark's names and seeds
     (:mod:`ddouble.data.benchmark_suite`) are refused here.
@@ -554,6 +598,8 @@ def make_protocol(
         trials = randomized_protocol(n_trials or 200, seed)
     elif name in _RIGID_PROTOCOLS:
         trials = rigid_protocol(n_trials or 60, seed, name=name)
+    elif name == "semi_threshold":
+        trials = semi_threshold_protocol(n_trials or 16, seed)
     else:
         raise ValueError(f"unknown protocol {name!r} ({', '.join(TRAINING_PROTOCOLS)})")
     return randomize_dynamics(trials, seed) if dynamics else trials

@@ -88,7 +88,11 @@ class BenchmarkConfig:
         engines: real sides to score (``pybullet``, ``mujoco``).
         workers: collection worker processes (0: all cores).
         collect: collect missing trials (False: score only; a missing trial is an error).
-        threshold: Ĉ at which the reflex fires (detection, false alarms, rigid reflexes).
+        threshold: C of a soft event and Ĉ of a detection and a false alarm (the 0.2
+            of the reflex's specification).
+        reflex_threshold: Ĉ at or above which the reflex's trigger counts a foot (the
+            multiplexer's :attr:`~ddouble.control.command_mux.MuxConfig.reflex_threshold`):
+            the reflexes on rigid ground and on soft trials.
         onset: C_gt above which a foot is on soft ground (latency onset).
         reflex_hold_s: the reflex's hold: a second reflex cannot fire within it.
         reflex_confirm_s: the reflex's confirmation time (:class:`ReflexTrigger`).
@@ -102,7 +106,8 @@ class BenchmarkConfig:
     engines: tuple[str, ...] = tuple(ENGINES)
     workers: int = 0
     collect: bool = True
-    threshold: float = _MUX.reflex_threshold
+    threshold: float = 0.2
+    reflex_threshold: float = _MUX.reflex_threshold
     onset: float = 0.02
     reflex_hold_s: float = max(_MUX.reflex_hold_s, _MUX.reflex_cooldown_s)
     reflex_confirm_s: float = _MUX.reflex_confirm_s
@@ -150,6 +155,7 @@ def benchmark_figures(
     onset: float = 0.02,
     hold_s: float = 1.2,
     confirm_s: float = 0.0,
+    trigger_threshold: float | None = None,
 ) -> dict[str, Any]:
     """One engine's figures of one model (``estimates[trial_id]``: (T, 4) Ĉ).
 
@@ -165,7 +171,11 @@ def benchmark_figures(
     * ``soft_reflex``: on the soft trials with an event, the reflex's own latency (from the
       trial's first onset to the first reflex at or after it, with the confirmation time
       ``confirm_s``) and the trials where none fires.
+
+    ``threshold`` defines the soft events, detections and false alarms; the reflex's
+    trigger counts a foot at ``trigger_threshold`` (None: ``threshold``).
     """
+    trigger = threshold if trigger_threshold is None else trigger_threshold
     base = score_model(trials, estimates, start, threshold, onset)
     groups: dict[str, dict[str, dict[str, float]]] = {}
     keys = sorted({(FAMILY_GROUPS.get(t.family, t.family), t.kind) for t in trials})
@@ -187,7 +197,7 @@ def benchmark_figures(
         valid = np.isfinite(e)
         alarms += int(np.sum(e[valid] >= threshold))
         samples += int(valid.sum())
-        n = len(reflex_times(estimates[t.trial_id], t.time_s, threshold, hold_s, start, confirm_s))
+        n = len(reflex_times(estimates[t.trial_id], t.time_s, trigger, hold_s, start, confirm_s))
         per_trial[t.trial_id] = n
         per_family[t.family] = per_family.get(t.family, 0) + n
     missed = [
@@ -208,14 +218,21 @@ def benchmark_figures(
     }
     base["missed_events"] = missed
     base["soft_reflex"] = _soft_reflex(
-        [t for t in trials if t.kind != "rigid"], estimates, start, threshold, onset, confirm_s
+        [t for t in trials if t.kind != "rigid"],
+        estimates,
+        start,
+        threshold,
+        onset,
+        confirm_s,
+        trigger,
     )
     return base
 
 
-def _soft_reflex(trials, estimates, start, threshold, onset, confirm_s) -> dict[str, Any]:
+def _soft_reflex(trials, estimates, start, threshold, onset, confirm_s, trigger) -> dict[str, Any]:
     """The reflex on soft trials: latency from the first onset (of a foot whose C_gt reaches
-    ``threshold``) to the first reflex at or after it; the trials where none fires."""
+    ``threshold``) to the first reflex (its trigger at ``trigger``) at or after it; the
+    trials where none fires."""
     latencies: dict[str, float] = {}
     for t in trials:
         g = t.c_gt[start:]
@@ -226,7 +243,7 @@ def _soft_reflex(trials, estimates, start, threshold, onset, confirm_s) -> dict[
         t_onset = float(t.time_s[first])
         # Hold 0: every confirmed sample is a firing time, so the first at or after the
         # onset is found whatever fired before it.
-        times = reflex_times(estimates[t.trial_id], t.time_s, threshold, 0.0, start, confirm_s)
+        times = reflex_times(estimates[t.trial_id], t.time_s, trigger, 0.0, start, confirm_s)
         after = [x for x in times if x >= t_onset - ReflexTrigger.EPS_S]
         latencies[t.trial_id] = (after[0] - t_onset) * 1e3 if after else math.inf
     values = np.array(list(latencies.values()))
@@ -345,6 +362,7 @@ def run_benchmark(
             config.onset,
             config.reflex_hold_s,
             config.reflex_confirm_s,
+            config.reflex_threshold,
         )
         entries = {e["trial_id"]: e for e in ds.trials}
         scores["trials"] = len(trials)
@@ -370,6 +388,7 @@ def run_benchmark(
         "provenance": provenance,
         "scored_from_sample": start,
         "threshold": config.threshold,
+        "reflex_threshold": config.reflex_threshold,
         "onset": config.onset,
         "reflex_hold_s": config.reflex_hold_s,
         "reflex_confirm_s": config.reflex_confirm_s,
@@ -427,7 +446,7 @@ def print_benchmark(summary: dict[str, Any]) -> None:
         w.add_row(row.replace("_", " "), *cells, _paper_cell(row))
     console.print(w)
     f = Table(
-        title=f"Reflex figures (Ĉ ≥ {summary['threshold']}, confirmed "
+        title=f"Reflex figures (reflex at Ĉ ≥ {summary['reflex_threshold']}, confirmed "
         f"{summary.get('reflex_confirm_s', 0.0) * 1e3:.0f} ms, hold {summary['reflex_hold_s']} s)"
     )
     f.add_column("figure")
