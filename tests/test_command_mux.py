@@ -37,7 +37,9 @@ def test_commands_are_clamped_and_non_finite_ones_become_a_stop() -> None:
 
 
 def test_reflex_reverses_the_motion_for_its_hold_time_then_hands_back() -> None:
-    mux = CommandMux(MuxConfig(reflex_gain=2.5, reflex_hold_s=1.0, reflex_confirm_s=0.0))
+    mux = CommandMux(
+        MuxConfig(reflex_gain=2.5, reflex_hold_s=1.0, reflex_confirm_s=0.0, reflex_threshold=0.2)
+    )
     mux.submit("script", Command(0.4, 0.0), 0.0)
     mux.select(0.0)
     assert not mux.observe_collapsibility(np.array([0.0, 0.19, 0.0, 0.0]), 0.5)
@@ -52,7 +54,7 @@ def test_reflex_reverses_the_motion_for_its_hold_time_then_hands_back() -> None:
 
 
 def test_sideways_reflex_steps_back_sideways() -> None:
-    # 20 ms at or above 0.2 to confirm; the paper's 2.5 times the speed.
+    # 20 ms at or above the threshold to confirm; the paper's 2.5 times the speed.
     mux = CommandMux(MuxConfig(reflex_confirm_s=0.02, reflex_gain=2.5))
     mux.submit("operator", Command(0.0, -0.3), 0.0)
     mux.select(0.0)

@@ -214,6 +214,18 @@ def test_scoring_on_hand_made_estimates(tmp_path) -> None:
     assert r["mae_pct"]["rigid"]["BR"] == pytest.approx(100 * 4.65 / 190)
     assert r["mae_pct"]["semi"]["FR"] == pytest.approx(0.0)
     assert r["mae_pct_by_group"]["rigid"]["rigid"]["trials"] == 2
+    # The reflex's trigger at Ĉ ≥ 0.35: only the 0.9 sample of rigid_0 fires it, and no
+    # soft trial gets a reflex but collapsible_0 (Ĉ 0.5); the events, detections and false
+    # alarms stay those of C, Ĉ ≥ 0.2.
+    high = benchmark_figures(list(trials.values()), est, 25, 0.2, 0.02, 1.2, 0.0, 0.35)
+    assert high["rigid"]["reflexes_by_trial"] == {"syn_rigid_0": 1, "syn_rigid_1": 0}
+    assert sorted(high["soft_reflex"]["without_reflex"]) == [
+        "syn_collapsible_1",
+        "syn_semi_0",
+        "syn_semi_1",
+    ]
+    assert high["rigid"]["false_alarm_pct"] == rigid["false_alarm_pct"]
+    assert high["detection"] == d and high["soft_reflex"]["trials"] == 4
 
 
 @pytest.mark.slow

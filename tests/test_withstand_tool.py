@@ -18,13 +18,15 @@ TOOL = Path(__file__).resolve().parents[1] / "tools" / "withstand.py"
 def test_the_oracle_reflex_is_the_multiplexers_fed_the_ground_truth_at_every_tick(tool):
     reflex = tool("withstand").OracleReflex(velocity=True)
     walk = Command(vx_m_s=0.3, vy_m_s=-0.4)
-    cmd, c_hat = reflex.step(1.0, walk, [0.0, 0.19, 0.0, 0.0])
-    assert cmd == walk and c_hat.tolist() == [0.0, 0.19, 0.0, 0.0] and reflex.fired_s is None
-    # The multiplexer's trigger: Ĉ ≥ 0.2 held for its confirmation (MuxConfig's default).
-    confirm_s = MuxConfig().reflex_confirm_s
+    # The multiplexer's trigger: Ĉ at or above its threshold, held for its confirmation
+    # (MuxConfig's defaults).
+    threshold, confirm_s = MuxConfig().reflex_threshold, MuxConfig().reflex_confirm_s
+    below = [0.0, threshold - 0.01, 0.0, 0.0]
+    cmd, c_hat = reflex.step(1.0, walk, below)
+    assert cmd == walk and c_hat.tolist() == below and reflex.fired_s is None
     t = 1.002
     while reflex.fired_s is None:
-        cmd, _ = reflex.step(t, walk, np.array([0.0, 0.2, 0.0, 0.0]))
+        cmd, _ = reflex.step(t, walk, np.array([0.0, threshold, 0.0, 0.0]))
         t += 0.002
         assert t < 1.1, "the reflex never fired"
     assert reflex.fired_s == pytest.approx(1.002 + confirm_s)
