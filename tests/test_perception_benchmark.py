@@ -217,7 +217,9 @@ def test_scoring_on_hand_made_estimates(tmp_path) -> None:
     # The reflex's trigger at Ĉ ≥ 0.35: only the 0.9 sample of rigid_0 fires it, and no
     # soft trial gets a reflex but collapsible_0 (Ĉ 0.5); the events, detections and false
     # alarms stay those of C, Ĉ ≥ 0.2.
-    high = benchmark_figures(list(trials.values()), est, 25, 0.2, 0.02, 1.2, 0.0, 0.35)
+    high = benchmark_figures(
+        list(trials.values()), est, 25, 0.2, 0.02, 1.2, 0.0, trigger_threshold=0.35
+    )
     assert high["rigid"]["reflexes_by_trial"] == {"syn_rigid_0": 1, "syn_rigid_1": 0}
     assert sorted(high["soft_reflex"]["without_reflex"]) == [
         "syn_collapsible_1",

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import pytest
+
 
 def _rows(*per_confirm: tuple[int, float], threshold: float = 0.2) -> list[dict]:
     """Selection rows at 0, 20, 40 ms: (safety errors, soft MAE %) each."""
@@ -66,3 +68,12 @@ def test_a_lower_reflex_threshold_is_chosen_only_for_fewer_errors_and_a_tie_keep
     tie = _rows((5, 3.0), (3, 3.0), (3, 3.0), threshold=0.16) + _rows((5, 3.0), (3, 3.0), (4, 3.0))
     choice = tool("perception_gap").choose({"m": tie})
     assert choice["setting"]["m"] == {"confirm_s": 0.02, "reflex_threshold": 0.2}
+
+
+def test_models_scored_on_different_settings_are_refused_by_name(tool):
+    selection = {
+        "a@0": _rows((1, 1.0), (1, 1.0), (1, 1.0)),
+        "a@1": _rows((1, 1.0), (1, 1.0), (1, 1.0), threshold=0.16),
+    }
+    with pytest.raises(ValueError, match="a@1"):
+        tool("perception_gap").choose(selection)

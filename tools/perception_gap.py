@@ -8,12 +8,13 @@ Usage (``make perception-gap`` runs it on the recipes of the Makefile)::
 1. **Selection** (validation data only).  Every model is scored on the selection datasets
    (collected from the training protocols with seeds no training set uses; no model trains
    on them, which is checked against each card's seen trial hashes) for each reflex
-   confirmation time of ``--confirm-ms`` (and each reflex threshold on Ĉ of
-   ``--reflex-thresholds``, default 0.2 only; the soft events, detections and false alarms
-   stay at C, Ĉ ≥ 0.2).  The rule, fixed before any figure was seen: fewest *safety errors*
-   — reflexes fired on rigid ground plus soft trials where no reflex fires — then the lowest
-   mean Table-1 MAE over the soft trials, then the shorter confirmation, then the higher
-   threshold.  That picks one setting per model and one model overall.
+   confirmation time of ``--confirm-ms`` and each reflex threshold on Ĉ of
+   ``--reflex-thresholds`` (by default the shipped one only; the soft events, detections
+   and false alarms stay at C, Ĉ ≥ 0.2).  The rule, fixed before any figure was seen:
+   fewest *safety errors* — reflexes fired on rigid ground plus soft trials where no
+   reflex fires — then the lowest mean Table-1 MAE over the soft trials, then the shorter
+   confirmation, then the higher threshold.  That picks one setting per model and one
+   model overall.
 2. **Judgement**: every model, at its chosen setting, on the frozen held-out
    benchmark (both engines), printed side by side.  The benchmark chooses nothing.
 
@@ -46,6 +47,7 @@ import numpy as np
 from rich.console import Console
 from rich.table import Table
 
+from ddouble.control.command_mux import MuxConfig
 from ddouble.data.datasets import entry_trial_hash, load_dataset
 from ddouble.io.summary import write_summary
 from ddouble.perception.checkpoint import load_model
@@ -73,7 +75,7 @@ def _soft_mae(fig: dict[str, Any]) -> float:
 
 
 def selection_rows(
-    est, datasets: list[str], grid: list[float], thresholds: tuple[float, ...] = (0.2,)
+    est, datasets: list[str], grid: list[float], thresholds: tuple[float, ...]
 ) -> list[dict[str, Any]]:
     """One model's figures on the union of the selection datasets, one row per reflex
     threshold of ``thresholds`` and confirmation time of ``grid`` (s), in that order; the
@@ -136,6 +138,13 @@ def choose(selection: dict[str, list[dict[str, Any]]]) -> dict[str, Any]:
     ``model`` (its chosen seed) and ``separated`` (the chosen recipe's safety-error range
     lies below the runner-up's; None with one recipe).
     """
+    settings = {
+        n: [(r["reflex_threshold"], r["confirm_s"]) for r in rows] for n, rows in selection.items()
+    }
+    first = next(iter(settings.values()), [])
+    odd = [n for n, s in settings.items() if s != first]
+    if odd:
+        raise ValueError(f"models scored on other settings than the rest: {', '.join(odd)}")
     groups: dict[str, list[str]] = {}
     for name in selection:
         groups.setdefault(recipe_of(name), []).append(name)
@@ -241,15 +250,22 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--confirm-ms", default="0,20,40,60,80", help="confirmation times, ms")
     ap.add_argument(
         "--reflex-thresholds",
-        default="0.2",
-        help="reflex thresholds on Ĉ to choose from (the events stay C ≥ 0.2)",
+        default=f"{MuxConfig().reflex_threshold:g}",
+        help="reflex thresholds on Ĉ to choose from (default: the shipped one, "
+        "MuxConfig.reflex_threshold; the events stay C ≥ 0.2)",
     )
     ap.add_argument("--benchmark-data", default="data/benchmark")
     ap.add_argument("--out", default="runs/perception_gap")
     args = ap.parse_args(argv)
+    bad = [m for m in args.model if "=" not in m]
+    if bad:
+        ap.error(f"--model takes NAME=CHECKPOINT, got {bad[0]!r}")
     models = dict(m.split("=", 1) for m in args.model)
-    grid = [float(x) / 1e3 for x in args.confirm_ms.split(",")]
-    thresholds = tuple(float(x) for x in args.reflex_thresholds.split(","))
+    try:
+        grid = [float(x) / 1e3 for x in args.confirm_ms.split(",")]
+        thresholds = tuple(float(x) for x in args.reflex_thresholds.split(","))
+    except ValueError:
+        ap.error("--confirm-ms and --reflex-thresholds take comma-separated numbers")
     # Written to a log (make's, or a pipe), rich would cut the tables to 80 columns and
     # the model names with them.
     console = Console() if sys.stdout.isatty() else Console(width=150)

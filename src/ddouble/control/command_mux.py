@@ -90,11 +90,8 @@ class MuxConfig:
     max_yaw_rate_rad_s: float = 1.5
     min_body_height_m: float = 0.18
     max_body_height_m: float = 0.34
-    # Both chosen with the shipped model on the selection sets (models/eval/threshold): the
-    # trigger counts a foot at Ĉ ≥ 0.14, below the 0.2 of the soft events it answers,
-    # because the model's Ĉ peaks under C near the threshold.
-    reflex_threshold: float = 0.14
-    reflex_confirm_s: float = 0.02
+    reflex_threshold: float = 0.2
+    reflex_confirm_s: float = 0.04  # chosen with the shipped model on the selection sets
     # 1.0 (the paper's 2-3x is --reflex-gain 2.5): chosen with a perfect estimate on
     # seeds no check uses, the paper's suite unchanged by it (docs/withstand.md).
     reflex_gain: float = 1.0

@@ -34,7 +34,6 @@ from typing import Any
 
 import numpy as np
 
-from ddouble.control.command_mux import MuxConfig
 from ddouble.control.support import SUPPORT_FIGURES
 from ddouble.double.discrepancy import STATE_NAMES
 from ddouble.double.summary import anchor_figures, loop_overrun, summarize_run
@@ -409,11 +408,7 @@ GLOSSARY = {
     "Ĉ": "the estimated collapsibility of a foot, from the discrepancy (the learned model)",
     "MAE": "mean absolute error of Ĉ against C_gt, in % of the 0–1 range",
     "false alarm": "an estimate Ĉ ≥ 0.2 where the true C_gt is 0 (rigid ground)",
-    "reflex": f"when a foot's Ĉ stays at or above the reflex threshold "
-    f"({MuxConfig().reflex_threshold:g} by default, below the 0.2 of the events: the model's "
-    f"Ĉ peaks below C there) for the confirmation time "
-    f"({MuxConfig().reflex_confirm_s * 1e3:.0f} ms by default), the robot reverses its "
-    "motion for a hold time",
+    "reflex": "when Ĉ ≥ 0.2 on a foot, the robot reverses its motion for a hold time",
     "detection latency": "from the moment a foot's ground starts to give way to the "
     "estimate first crossing 0.2",
 }

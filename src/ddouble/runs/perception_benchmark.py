@@ -155,6 +155,7 @@ def benchmark_figures(
     onset: float = 0.02,
     hold_s: float = 1.2,
     confirm_s: float = 0.0,
+    *,
     trigger_threshold: float | None = None,
 ) -> dict[str, Any]:
     """One engine's figures of one model (``estimates[trial_id]``: (T, 4) Ĉ).
@@ -362,7 +363,7 @@ def run_benchmark(
             config.onset,
             config.reflex_hold_s,
             config.reflex_confirm_s,
-            config.reflex_threshold,
+            trigger_threshold=config.reflex_threshold,
         )
         entries = {e["trial_id"]: e for e in ds.trials}
         scores["trials"] = len(trials)
