@@ -190,7 +190,9 @@ perception-seeds: $(foreach r,$(SEED_RECIPES),$(foreach s,$(SEEDS),$(PS)/$(r)-se
 # The reflex threshold on Ĉ (issue 13): every model of perception-seeds chosen again, with a
 # sixth selection set of semi-collapsible tiles near the threshold (collected from a training
 # protocol with a seed no training set uses) and reflex thresholds below the 0.2 of the
-# events, by the same rule (the higher threshold on a tie): runs/perception_threshold.
+# events, by the same rule: runs/perception_threshold. Measured: models/eval/threshold; its
+# choice (0.14 for 20 ms) was withdrawn, because this grid's floor was read off the
+# benchmark (docs/perception_benchmark.md, "The reflex threshold on a sixth selection set").
 SELECT_NEAR := $(SELECT) data/select/semi_threshold
 data/select/semi_threshold/manifest.json: | $(STAMP)
 	$(BIN)/ddouble collect --protocol semi_threshold --trials 16 --seed 104 --out data/select/semi_threshold --json
