@@ -16,6 +16,11 @@ from __future__ import annotations
 
 import numpy as np
 
+#: The collapsibility of a soft event: a foot's C_gt at or above it is ground that should
+#: trigger the reflex, and Ĉ at or above it is a detection (or, where C_gt = 0, a false
+#: alarm).  The specification's 0.2; every figure of perception uses it.
+EVENT_THRESHOLD = 0.2
+
 
 def first_upward_crossing(above: np.ndarray, onset: int) -> tuple[int | None, bool]:
     """(index of the detection after ``onset`` or None, whether it is an early alarm).

@@ -47,7 +47,7 @@ from ddouble.data.datasets import entry_trial_hash
 from ddouble.io.config import check, positive_int
 from ddouble.io.summary import write_summary
 from ddouble.perception.checkpoint import load_model
-from ddouble.perception.detection import first_upward_crossing
+from ddouble.perception.detection import EVENT_THRESHOLD, first_upward_crossing
 from ddouble.perception.estimator import Estimator
 from ddouble.perception.windows import Trial, features, load_trials
 from ddouble.robot import a1_constants as a1
@@ -94,7 +94,7 @@ class EvalConfig:
     data: str
     out: str
     split: str = "auto"
-    threshold: float = 0.2
+    threshold: float = EVENT_THRESHOLD
     onset: float = 0.02
     timing_repeats: int = 2000
     figures: bool = True
@@ -260,7 +260,7 @@ def score_model(
     trials: list[Trial],
     estimates: dict[str, np.ndarray],
     start: int,
-    threshold: float = 0.2,
+    threshold: float = EVENT_THRESHOLD,
     onset: float = 0.02,
 ) -> dict[str, Any]:
     """Accuracy figures of one model's estimates (``estimates[trial_id]``: (T, 4) Ĉ)."""

@@ -39,7 +39,7 @@ from ddouble.double.discrepancy import STATE_NAMES
 from ddouble.double.summary import anchor_figures, loop_overrun, summarize_run
 from ddouble.io.config import check
 from ddouble.io.table_log import TableLog
-from ddouble.perception.detection import first_upward_crossing
+from ddouble.perception.detection import EVENT_THRESHOLD, first_upward_crossing
 from ddouble.perception.stiffness import StiffnessEstimator, stiffness_mae_percent
 from ddouble.robot import a1_constants as a1
 from ddouble.runs.session import SessionConfig, SessionResult, run_session
@@ -67,7 +67,7 @@ class PerceiveConfig:
     """
 
     session: SessionConfig = field(default_factory=lambda: SessionConfig(scenario=DEMO_SCENARIO))
-    threshold: float = 0.2
+    threshold: float = EVENT_THRESHOLD
 
     def __post_init__(self) -> None:
         check(
@@ -218,7 +218,7 @@ def _edges(mask: np.ndarray) -> np.ndarray:
 
 
 def perception_summary(
-    log: TableLog, session: SessionResult | None, threshold: float = 0.2
+    log: TableLog, session: SessionResult | None, threshold: float = EVENT_THRESHOLD
 ) -> dict[str, Any]:
     """Figures of a run with the estimator (see the module docstring for definitions)."""
     events = session.events if session is not None else []

@@ -52,6 +52,7 @@ from ddouble.data.benchmark_suite import (
 )
 from ddouble.data.datasets import DatasetError, entry_trial_hash, load_dataset
 from ddouble.io.summary import write_summary
+from ddouble.perception.detection import EVENT_THRESHOLD
 from ddouble.perception.evaluate import (
     PAPER_LEGS,
     PAPER_REAL_WORLD,
@@ -106,7 +107,7 @@ class BenchmarkConfig:
     engines: tuple[str, ...] = tuple(ENGINES)
     workers: int = 0
     collect: bool = True
-    threshold: float = 0.2
+    threshold: float = EVENT_THRESHOLD
     reflex_threshold: float = _MUX.reflex_threshold
     onset: float = 0.02
     reflex_hold_s: float = max(_MUX.reflex_hold_s, _MUX.reflex_cooldown_s)
@@ -151,7 +152,7 @@ def benchmark_figures(
     trials: list[Trial],
     estimates: dict[str, np.ndarray],
     start: int,
-    threshold: float = 0.2,
+    threshold: float = EVENT_THRESHOLD,
     onset: float = 0.02,
     hold_s: float = 1.2,
     confirm_s: float = 0.0,
