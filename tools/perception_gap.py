@@ -51,11 +51,13 @@ from ddouble.control.command_mux import MuxConfig
 from ddouble.data.datasets import entry_trial_hash, load_dataset
 from ddouble.io.summary import write_summary
 from ddouble.perception.checkpoint import load_model
+from ddouble.perception.detection import EVENT_THRESHOLD
 from ddouble.perception.evaluate import format_figure
 from ddouble.perception.windows import load_trials
 from ddouble.runs.perception_benchmark import (
     BenchmarkConfig,
     benchmark_figures,
+    reflex_figures,
     run_benchmark,
 )
 
@@ -90,25 +92,31 @@ def selection_rows(
         # Trial ids repeat across protocols (rand_00000 …): name them by their dataset.
         trials += [dataclasses.replace(t, trial_id=f"{root}:{t.trial_id}") for t in load_trials(ds)]
     estimates = {t.trial_id: est.estimate_trial(t) for t in trials}
+    start = est.spec.first_index
+    # Soft MAE and false alarms do not depend on the trigger: figured once.
+    fig = benchmark_figures(trials, estimates, start)
     rows = []
     for threshold, confirm_s in [(h, c) for h in thresholds for c in grid]:
-        fig = benchmark_figures(
+        reflex = reflex_figures(
             trials,
             estimates,
-            est.spec.first_index,
+            start,
+            threshold=EVENT_THRESHOLD,
+            onset=BenchmarkConfig.onset,
+            hold_s=fig["rigid"]["reflex_hold_s"],
             confirm_s=confirm_s,
-            trigger_threshold=threshold,
+            trigger=threshold,
         )
-        soft = fig["soft_reflex"]
+        rigid, soft = reflex["rigid"], reflex["soft_reflex"]
         rows.append(
             {
                 "confirm_s": confirm_s,
                 "reflex_threshold": threshold,
-                "rigid_reflexes": fig["rigid"]["reflexes"],
+                "rigid_reflexes": rigid["reflexes"],
                 "rigid_false_alarm_pct": fig["rigid"]["false_alarm_pct"],
                 "soft_trials_without_reflex": len(soft["without_reflex"]),
                 "soft_trials": soft["trials"],
-                "safety_errors": fig["rigid"]["reflexes"] + len(soft["without_reflex"]),
+                "safety_errors": rigid["reflexes"] + len(soft["without_reflex"]),
                 "soft_mae_pct": _soft_mae(fig),
                 "reflex_latency_ms": soft["median_latency_ms"],
                 "trials": len(trials),
@@ -149,6 +157,7 @@ def choose(selection: dict[str, list[dict[str, Any]]]) -> dict[str, Any]:
     for name in selection:
         groups.setdefault(recipe_of(name), []).append(name)
     recipes: dict[str, dict[str, Any]] = {}
+    best_rows: dict[str, dict[str, Any]] = {}  # recipe → its mean row at its chosen setting
     for recipe, names in groups.items():
         means = []
         for j, row in enumerate(selection[names[0]]):
@@ -159,10 +168,10 @@ def choose(selection: dict[str, list[dict[str, Any]]]) -> dict[str, Any]:
                     "reflex_threshold": row["reflex_threshold"],
                     "safety_errors": float(np.mean([r["safety_errors"] for r in rows])),
                     "soft_mae_pct": float(np.mean([r["soft_mae_pct"] for r in rows])),
-                    "per_seed": {n: r for n, r in zip(names, rows, strict=True)},
+                    "per_seed": dict(zip(names, rows, strict=True)),
                 }
             )
-        best = min(means, key=_key)
+        best = best_rows[recipe] = min(means, key=_key)
         errors = [r["safety_errors"] for r in best["per_seed"].values()]
         maes = [r["soft_mae_pct"] for r in best["per_seed"].values()]
         recipes[recipe] = {
@@ -173,21 +182,10 @@ def choose(selection: dict[str, list[dict[str, Any]]]) -> dict[str, Any]:
             "safety_errors_range": [min(errors), max(errors)],
             "mean_soft_mae_pct": best["soft_mae_pct"],
             "soft_mae_pct_range": [min(maes), max(maes)],
-            "_per_seed": best["per_seed"],
         }
-
-    def recipe_key(r: str) -> tuple[float, float, float, float]:
-        g = recipes[r]
-        return (
-            g["mean_safety_errors"],
-            g["mean_soft_mae_pct"],
-            g["confirm_s"],
-            -g["reflex_threshold"],
-        )
-
-    ranked = sorted(recipes, key=recipe_key)
+    ranked = sorted(recipes, key=lambda r: _key(best_rows[r]))
     chosen = ranked[0]
-    per_seed = recipes[chosen]["_per_seed"]
+    per_seed = best_rows[chosen]["per_seed"]
     model = min(per_seed, key=lambda n: _key(per_seed[n]))
     separated = None
     if len(ranked) > 1:
@@ -198,8 +196,6 @@ def choose(selection: dict[str, list[dict[str, Any]]]) -> dict[str, Any]:
         n: {k: recipes[recipe_of(n)][k] for k in ("confirm_s", "reflex_threshold")}
         for n in selection
     }
-    for g in recipes.values():
-        del g["_per_seed"]
     return {
         "setting": setting,
         "recipes": recipes,

@@ -177,7 +177,6 @@ def benchmark_figures(
     ``threshold`` defines the soft events, detections and false alarms; the reflex's
     trigger counts a foot at ``trigger_threshold`` (None: ``threshold``).
     """
-    trigger = threshold if trigger_threshold is None else trigger_threshold
     base = score_model(trials, estimates, start, threshold, onset)
     groups: dict[str, dict[str, dict[str, float]]] = {}
     keys = sorted({(FAMILY_GROUPS.get(t.family, t.family), t.kind) for t in trials})
@@ -191,52 +190,66 @@ def benchmark_figures(
         cell["trials"] = len(sel)
         groups.setdefault(group, {})[kind] = cell
     rigid = [t for t in trials if t.kind == "rigid"]
-    per_trial: dict[str, int] = {}
-    per_family: dict[str, int] = {}
     alarms = samples = 0
     for t in rigid:
         e = estimates[t.trial_id][start:]
         valid = np.isfinite(e)
         alarms += int(np.sum(e[valid] >= threshold))
         samples += int(valid.sum())
-        n = len(reflex_times(estimates[t.trial_id], t.time_s, trigger, hold_s, start, confirm_s))
-        per_trial[t.trial_id] = n
-        per_family[t.family] = per_family.get(t.family, 0) + n
     missed = [
         {k: ev[k] for k in ("trial", "kind", "foot")}
         for ev in base["detection"]["per_event"]
         if ev["latency_ms"] is not None and math.isinf(ev["latency_ms"])
     ]
+    reflex = reflex_figures(
+        trials,
+        estimates,
+        start,
+        threshold=threshold,
+        onset=onset,
+        hold_s=hold_s,
+        confirm_s=confirm_s,
+        trigger=threshold if trigger_threshold is None else trigger_threshold,
+    )
     base["mae_pct_by_group"] = groups
     base["rigid"] = {
         "trials": len(rigid),
         "samples": samples,
         "false_alarm_pct": 100.0 * alarms / samples if samples else float("nan"),
-        "reflexes": sum(per_trial.values()),
-        "trials_with_reflex": sum(1 for n in per_trial.values() if n),
-        "reflexes_by_family": per_family,
-        "reflexes_by_trial": per_trial,
-        "reflex_hold_s": hold_s,
+        **reflex["rigid"],
     }
     base["missed_events"] = missed
-    base["soft_reflex"] = _soft_reflex(
-        [t for t in trials if t.kind != "rigid"],
-        estimates,
-        start,
-        threshold,
-        onset,
-        confirm_s,
-        trigger,
-    )
+    base["soft_reflex"] = reflex["soft_reflex"]
     return base
 
 
-def _soft_reflex(trials, estimates, start, threshold, onset, confirm_s, trigger) -> dict[str, Any]:
-    """The reflex on soft trials: latency from the first onset (of a foot whose C_gt reaches
-    ``threshold``) to the first reflex (its trigger at ``trigger``) at or after it; the
-    trials where none fires."""
+def reflex_figures(
+    trials: list[Trial],
+    estimates: dict[str, np.ndarray],
+    start: int,
+    *,
+    threshold: float,
+    onset: float,
+    hold_s: float,
+    confirm_s: float,
+    trigger: float,
+) -> dict[str, Any]:
+    """The reflex's part of :func:`benchmark_figures`, the only part that depends on the
+    trigger (``trigger``, ``confirm_s``, ``hold_s``): ``rigid`` (the reflexes on the rigid
+    trials, in all, per family and per trial, and the trials with one) and ``soft_reflex``
+    (on the soft trials with an event, C_gt ≥ ``threshold``: the latency from the first
+    onset to the first reflex at or after it, and the trials where none fires)."""
+    per_trial: dict[str, int] = {}
+    per_family: dict[str, int] = {}
     latencies: dict[str, float] = {}
     for t in trials:
+        if t.kind == "rigid":
+            n = len(
+                reflex_times(estimates[t.trial_id], t.time_s, trigger, hold_s, start, confirm_s)
+            )
+            per_trial[t.trial_id] = n
+            per_family[t.family] = per_family.get(t.family, 0) + n
+            continue
         g = t.c_gt[start:]
         feet = np.flatnonzero(np.nanmax(g, axis=0) >= threshold)
         if feet.size == 0:
@@ -250,11 +263,20 @@ def _soft_reflex(trials, estimates, start, threshold, onset, confirm_s, trigger)
         latencies[t.trial_id] = (after[0] - t_onset) * 1e3 if after else math.inf
     values = np.array(list(latencies.values()))
     return {
-        "trials": len(latencies),
-        "without_reflex": [k for k, v in latencies.items() if math.isinf(v)],
-        "median_latency_ms": float(np.median(values)) if values.size else float("nan"),
-        "latency_ms_by_trial": latencies,
-        "confirm_s": confirm_s,
+        "rigid": {
+            "reflexes": sum(per_trial.values()),
+            "trials_with_reflex": sum(1 for n in per_trial.values() if n),
+            "reflexes_by_family": per_family,
+            "reflexes_by_trial": per_trial,
+            "reflex_hold_s": hold_s,
+        },
+        "soft_reflex": {
+            "trials": len(latencies),
+            "without_reflex": [k for k, v in latencies.items() if math.isinf(v)],
+            "median_latency_ms": float(np.median(values)) if values.size else float("nan"),
+            "latency_ms_by_trial": latencies,
+            "confirm_s": confirm_s,
+        },
     }
 
 
