@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+import subprocess
+import sys
+from pathlib import Path
+
 import pytest
 
 
@@ -77,3 +81,24 @@ def test_models_scored_on_different_settings_are_refused_by_name(tool):
     }
     with pytest.raises(ValueError, match="a@1"):
         tool("perception_gap").choose(selection)
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--model", "m"], "NAME=CHECKPOINT"),
+        (["--model", "m=x.safetensors", "--confirm-ms", "a"], "comma-separated numbers"),
+        (["--model", "m=missing.safetensors"], "not found"),
+    ],
+)
+def test_bad_arguments_and_missing_files_are_one_line_without_a_traceback(tmp_path, args, message):
+    tool = Path(__file__).resolve().parents[1] / "tools" / "perception_gap.py"
+    run = subprocess.run(
+        [sys.executable, str(tool), "--select", str(tmp_path), "--out", str(tmp_path / "o"), *args],
+        capture_output=True,
+        text=True,
+        cwd=tmp_path,
+        timeout=120,
+    )
+    assert run.returncode != 0
+    assert message in run.stderr and "Traceback" not in run.stderr

@@ -48,9 +48,9 @@ from rich.console import Console
 from rich.table import Table
 
 from ddouble.control.command_mux import MuxConfig
-from ddouble.data.datasets import entry_trial_hash, load_dataset
+from ddouble.data.datasets import DatasetError, entry_trial_hash, load_dataset
 from ddouble.io.summary import write_summary
-from ddouble.perception.checkpoint import load_model
+from ddouble.perception.checkpoint import ModelLoadError, load_model
 from ddouble.perception.detection import EVENT_THRESHOLD
 from ddouble.perception.evaluate import format_figure
 from ddouble.perception.windows import load_trials
@@ -430,4 +430,8 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    try:
+        sys.exit(main())
+    except (ModelLoadError, DatasetError) as exc:
+        # A missing or unreadable checkpoint or dataset: its own message, in one line.
+        sys.exit(f"perception_gap.py: error: {exc}")
